@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# Install, then run the whole test suite (slow tests included).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+export MUJOCO_GL=${MUJOCO_GL:-egl}
+exec .venv/bin/python -m pytest -n 2 --timeout 900 "$@"
