@@ -1,0 +1,175 @@
+"""Frozen, batched encoding of images into spatial feature tokens.
+
+An image (H, W, 3) uint8 RGB is resized to ``input_size``, normalised with the
+ImageNet mean/std and passed through the backbone's convolutional trunk; the
+stride-32 map (C, h, w) is optionally average-pooled to ``grid x grid`` and read
+out row-major as L = h*w tokens of C channels. Tokens are returned as float16,
+the precision they are stored in, so that deployment sees exactly what training saw.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+
+from palmcast.features.backbones import ARCHS, build_backbone, load_weights
+from palmcast.features.errors import FeaturesError
+from palmcast.features.weights import resolve_weights
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+@dataclass
+class BackboneConfig:
+    """How images become tokens. ``weights``: 'packaged', 'none' or a local .pth path."""
+
+    arch: str = "mobilenet_v2"
+    weights: str = "packaged"
+    input_size: tuple[int, int] = (128, 128)  # (H, W)
+    grid: int | None = None  # pool the feature map to grid x grid tokens; None keeps it
+    seed: int = 0  # initialisation when weights is 'none'
+    batch_size: int = 32
+    weights_sha256: str | None = None  # when set, the checkpoint must have this digest
+    mean: tuple[float, float, float] = IMAGENET_MEAN
+    std: tuple[float, float, float] = IMAGENET_STD
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.arch not in ARCHS:
+            raise FeaturesError(f"backbone arch {self.arch!r} unknown; valid: {', '.join(ARCHS)}")
+        size = tuple(int(v) for v in self.input_size)
+        if len(size) != 2 or min(size) < 32:
+            raise FeaturesError(f"input_size {self.input_size!r} invalid; give [H, W], each >= 32")
+        self.input_size = size  # type: ignore[assignment]
+        if self.grid is not None and int(self.grid) < 1:
+            raise FeaturesError(f"grid {self.grid!r} invalid; give a positive int or null")
+        if int(self.batch_size) < 1:
+            raise FeaturesError(f"batch_size {self.batch_size!r} invalid; give a positive int")
+        self.mean = tuple(float(v) for v in self.mean)  # type: ignore[assignment]
+        self.std = tuple(float(v) for v in self.std)  # type: ignore[assignment]
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> BackboneConfig:
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise FeaturesError(f"unknown backbone keys {unknown}; valid: {sorted(known)}")
+        return cls(**d)
+
+
+@dataclass
+class Backbone:
+    """A frozen backbone and the description needed to reproduce its encoding."""
+
+    model: nn.Module
+    config: BackboneConfig
+    pretrained: bool
+    weights_path: str | None
+    weights_sha256: str | None
+    channels: int
+
+    def describe(self, num_tokens: int | None = None) -> dict[str, Any]:
+        """The backbone.json record: enough to encode new images the same way."""
+        cfg = asdict(self.config)
+        cfg["input_size"] = list(self.config.input_size)
+        cfg["weights_sha256"] = self.weights_sha256
+        return {
+            "config": cfg,
+            "pretrained": self.pretrained,
+            "weights_path": self.weights_path,
+            "weights_sha256": self.weights_sha256,
+            "channels": self.channels,
+            "num_tokens": num_tokens,
+            "dtype": "float16",
+            "note": "ImageNet-pretrained features" if self.pretrained
+            else "features are NOT pretrained: fixed-seed random initialisation",
+        }
+
+
+def load_backbone(cfg: BackboneConfig | dict[str, Any] | str | Path) -> Backbone:
+    """Build a frozen backbone from a config, its dict, or a ``backbone.json`` path."""
+    if isinstance(cfg, (str, Path)):
+        path = Path(cfg)
+        try:
+            record = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise FeaturesError(f"{path}: cannot read backbone.json ({exc})") from exc
+        cfg = record["config"] if "config" in record else record
+    if isinstance(cfg, dict):
+        cfg = BackboneConfig.from_dict(cfg)
+    path, digest = resolve_weights(cfg.weights)
+    if cfg.weights_sha256 is not None and digest != cfg.weights_sha256:
+        raise FeaturesError(
+            f"{path}: SHA-256 {str(digest)[:16]}... differs from the recorded {cfg.weights_sha256[:16]}...; "
+            "these are not the weights the features were made with"
+        )
+    model = build_backbone(cfg.arch, seed=cfg.seed)
+    if path is not None:
+        load_weights(model, path)
+    model.eval().requires_grad_(False)
+    model = model.to(memory_format=torch.channels_last)
+    return Backbone(model, cfg, path is not None, str(path) if path else None, digest, int(model.out_channels))
+
+
+def preprocess(images: Sequence[np.ndarray], cfg: BackboneConfig) -> torch.Tensor:
+    """List of (H, W, 3) uint8 RGB -> (B, 3, h, w) float32 normalised, channels_last."""
+    h, w = cfg.input_size
+    out = np.empty((len(images), h, w, 3), np.float32)
+    for i, img in enumerate(images):
+        if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
+            raise FeaturesError(f"image {i}: expected (H, W, 3) uint8 RGB, got {img.shape} {img.dtype}")
+        interp = cv2.INTER_AREA if img.shape[0] >= h else cv2.INTER_LINEAR
+        out[i] = cv2.resize(img, (w, h), interpolation=interp)
+    out = (out / 255.0 - np.asarray(cfg.mean, np.float32)) / np.asarray(cfg.std, np.float32)
+    x = torch.from_numpy(out).permute(0, 3, 1, 2)  # (B, 3, h, w), a channels_last view
+    return x
+
+
+@torch.inference_mode()
+def encode_images(backbone: Backbone, images: Sequence[np.ndarray]) -> np.ndarray:
+    """Encode RGB uint8 images into tokens: (N, L, C) float16, L = h*w row-major."""
+    cfg = backbone.config
+    chunks = []
+    for start in range(0, len(images), cfg.batch_size):
+        x = preprocess(images[start : start + cfg.batch_size], cfg)
+        fmap = backbone.model.forward_tokens(x)  # (B, C, h, w)
+        if cfg.grid is not None:
+            fmap = nn.functional.adaptive_avg_pool2d(fmap, cfg.grid)  # (B, C, g, g)
+        tokens = fmap.flatten(2).transpose(1, 2)  # (B, L, C)
+        chunks.append(tokens.float().numpy().astype(np.float16))
+    if not chunks:
+        return np.zeros((0, 0, backbone.channels), np.float16)
+    return np.ascontiguousarray(np.concatenate(chunks, 0))
+
+
+def read_rgb(path: Path) -> np.ndarray:
+    """A PNG/JPEG frame as (H, W, 3) uint8 RGB."""
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise FeaturesError(f"{path}: cannot read image (missing or not an image)")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def encode_paths(
+    backbone: Backbone,
+    paths: Sequence[Path],
+    progress: Callable[[Iterable[Any], int, str], Iterable[Any]] | None = None,
+) -> np.ndarray:
+    """Encode image files batch by batch (bounded memory): (N, L, C) float16."""
+    bs = backbone.config.batch_size
+    starts = range(0, len(paths), bs)
+    it = progress(starts, len(starts), "features") if progress else starts
+    chunks = [encode_images(backbone, [read_rgb(p) for p in paths[s : s + bs]]) for s in it]
+    if not chunks:
+        raise FeaturesError("no images to encode")
+    return np.concatenate(chunks, 0)
+

@@ -1,0 +1,384 @@
+"""The hand-trajectory model: Transformer encoder-decoder with a per-timestep CVAE head.
+
+Read top to bottom (nanoGPT-style): config -> attention -> blocks -> encoder ->
+decoder -> CVAE head -> the model (loss, sampling) -> checkpoint I/O.
+
+Notation (paper, section "Model" and appendix). f_1: spatial feature tokens of the
+first image o_1 (L tokens of C channels); f_g: those of the goal image (last
+frame), goal-conditioned variant only. Trajectory h_1..h_T with
+h = (x, y, s, tx, ty, α, β, γ); delta actions a_t = h_t ⊖ h_{t-1}, t = 2..T
+(palmcast.geometry.deltas).
+
+**The start pose.** The paper leaves open whether h_1 is predicted. At
+deployment the robot's image has no hand in it, so the model must say where the
+interaction starts: we make h_1 the first "action" of the same autoregressive
+CVAE. Step 1 decodes u_1 = h_1 (absolute) from a learned begin token; steps
+t = 2..T decode u_t = a_t from the previous u_{t-1}. The start is thus sampled
+like the deltas, so several plausible start points (two handles) stay distinct
+instead of being averaged. Each u_t is standardised with training-set statistics
+(one mean/std for h_1, one for the deltas) kept as buffers in the checkpoint.
+
+**Loss.** Per step t (masked where the label is missing):
+    L = Σ_t [ ||u_t - û_t||² + β · KL( N(μ_t, σ_t²) || N(0, I) ) ]
+The paper prints "reconstruction − KL"; the CVAE objective (the negative ELBO
+that is minimised) *adds* the KL term. With a minus sign the encoder would be
+rewarded for moving the posterior away from the prior that sampling uses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from palmcast.geometry.deltas import from_deltas
+
+CHECKPOINT_FORMAT = "palmcast.model/1"
+
+
+class ModelError(ValueError):
+    """A model config, input or checkpoint that cannot be used; the message says what is valid."""
+
+
+@dataclass
+class ModelConfig:
+    token_dim: int  # C, channels of a feature token
+    num_tokens: int  # L, tokens per image
+    horizon: int = 7  # T, poses per trajectory (h_1 .. h_T over 2 s)
+    pose_dim: int = 8  # (x, y, s, tx, ty, α, β, γ)
+    d_model: int = 128
+    n_heads: int = 4
+    n_enc_layers: int = 2
+    n_dec_layers: int = 2
+    mlp_ratio: int = 4
+    dropout: float = 0.0
+    latent_dim: int = 16  # z of the CVAE head
+    cvae_hidden: int = 256  # width of its 2-layer MLPs
+    beta: float = 0.1  # KL weight
+    goal: bool = False  # goal-conditioned: the encoder also sees f_g
+
+    def __post_init__(self) -> None:
+        positive = ("token_dim", "num_tokens", "horizon", "pose_dim", "d_model", "n_heads",
+                    "n_enc_layers", "n_dec_layers", "mlp_ratio", "latent_dim", "cvae_hidden")
+        for name in positive:
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ModelError(f"ModelConfig.{name}={v!r}: must be a positive int")
+        if self.horizon < 2:
+            raise ModelError(f"ModelConfig.horizon={self.horizon}: must be >= 2 (h_1 and at least one delta)")
+        if self.d_model % self.n_heads:
+            raise ModelError(f"ModelConfig.d_model={self.d_model} is not divisible by n_heads={self.n_heads}")
+        if not 0.0 <= float(self.dropout) < 1.0:
+            raise ModelError(f"ModelConfig.dropout={self.dropout!r}: must be in [0, 1)")
+        if float(self.beta) < 0:
+            raise ModelError(f"ModelConfig.beta={self.beta!r}: must be >= 0")
+        if not isinstance(self.goal, bool):
+            raise ModelError(f"ModelConfig.goal={self.goal!r}: must be true or false")
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ModelError(f"unknown model config keys {unknown}; valid: {sorted(names)}")
+        return cls(**d)
+
+
+# ------------------------------------------------------------------------- building blocks
+
+
+class Attention(nn.Module):
+    """Multi-head attention; self-attention when ``kv`` is None, cross-attention otherwise."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.n_heads = cfg.n_heads
+        self.q = nn.Linear(cfg.d_model, cfg.d_model)
+        self.kv = nn.Linear(cfg.d_model, 2 * cfg.d_model)
+        self.proj = nn.Linear(cfg.d_model, cfg.d_model)
+        self.dropout = cfg.dropout
+
+    def forward(self, x: torch.Tensor, kv: torch.Tensor | None = None, causal: bool = False) -> torch.Tensor:
+        B, T, D = x.shape
+        src = x if kv is None else kv
+        S = src.shape[1]
+        hs = D // self.n_heads
+        q = self.q(x).view(B, T, self.n_heads, hs).transpose(1, 2)  # (B, nh, T, hs)
+        k, v = self.kv(src).split(D, dim=2)
+        k = k.view(B, S, self.n_heads, hs).transpose(1, 2)  # (B, nh, S, hs)
+        v = v.view(B, S, self.n_heads, hs).transpose(1, 2)  # (B, nh, S, hs)
+        y = F.scaled_dot_product_attention(
+            q, k, v, dropout_p=self.dropout if self.training else 0.0, is_causal=causal
+        )  # (B, nh, T, hs)
+        y = y.transpose(1, 2).contiguous().view(B, T, D)  # (B, T, D)
+        return F.dropout(self.proj(y), self.dropout, self.training)
+
+
+class MLP(nn.Module):
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.fc = nn.Linear(cfg.d_model, cfg.mlp_ratio * cfg.d_model)
+        self.proj = nn.Linear(cfg.mlp_ratio * cfg.d_model, cfg.d_model)
+        self.dropout = cfg.dropout
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.dropout(self.proj(F.gelu(self.fc(x))), self.dropout, self.training)
+
+
+class Block(nn.Module):
+    """Pre-LayerNorm block: self-attention, optional cross-attention to ``memory``, MLP."""
+
+    def __init__(self, cfg: ModelConfig, cross: bool, causal: bool):
+        super().__init__()
+        self.causal = causal
+        self.ln1 = nn.LayerNorm(cfg.d_model)
+        self.attn = Attention(cfg)
+        self.ln_x = nn.LayerNorm(cfg.d_model) if cross else None
+        self.cross = Attention(cfg) if cross else None
+        self.ln2 = nn.LayerNorm(cfg.d_model)
+        self.mlp = MLP(cfg)
+
+    def forward(self, x: torch.Tensor, memory: torch.Tensor | None = None) -> torch.Tensor:
+        x = x + self.attn(self.ln1(x), causal=self.causal)
+        if self.cross is not None:
+            x = x + self.cross(self.ln_x(x), kv=memory)
+        return x + self.mlp(self.ln2(x))
+
+
+# ---------------------------------------------------------------------- encoder and decoder
+
+
+class Encoder(nn.Module):
+    """E: self-attention over f_1 tokens (and f_g tokens, told apart by a type embedding)."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.in_norm = nn.LayerNorm(cfg.token_dim)
+        self.proj = nn.Linear(cfg.token_dim, cfg.d_model)
+        self.pos = nn.Parameter(torch.zeros(cfg.num_tokens, cfg.d_model))  # spatial position
+        self.kind = nn.Parameter(torch.zeros(2, cfg.d_model))  # 0: first image, 1: goal image
+        self.drop = nn.Dropout(cfg.dropout)
+        self.blocks = nn.ModuleList(Block(cfg, cross=False, causal=False) for _ in range(cfg.n_enc_layers))
+        self.ln_f = nn.LayerNorm(cfg.d_model)
+        nn.init.normal_(self.pos, std=0.02)
+        nn.init.normal_(self.kind, std=0.02)
+
+    def embed(self, tokens: torch.Tensor, kind: int) -> torch.Tensor:
+        return self.proj(self.in_norm(tokens)) + self.pos + self.kind[kind]  # (B, L, D)
+
+    def forward(self, first: torch.Tensor, goal: torch.Tensor | None) -> torch.Tensor:
+        x = self.embed(first, 0)  # (B, L, D)
+        if goal is not None:
+            x = torch.cat([x, self.embed(goal, 1)], dim=1)  # (B, 2L, D)
+        x = self.drop(x)
+        for blk in self.blocks:
+            x = blk(x)
+        return self.ln_f(x)  # z^e: (B, L or 2L, D)
+
+
+class Decoder(nn.Module):
+    """D: causal self-attention over [BOS, u_1 .. u_{T-1}], cross-attention to z^e -> z^d_1..z^d_T."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.bos = nn.Parameter(torch.zeros(1, 1, cfg.d_model))
+        self.act = nn.Linear(cfg.pose_dim, cfg.d_model)
+        self.pos = nn.Parameter(torch.zeros(cfg.horizon, cfg.d_model))  # step t
+        self.drop = nn.Dropout(cfg.dropout)
+        self.blocks = nn.ModuleList(Block(cfg, cross=True, causal=True) for _ in range(cfg.n_dec_layers))
+        self.ln_f = nn.LayerNorm(cfg.d_model)
+        nn.init.normal_(self.bos, std=0.02)
+        nn.init.normal_(self.pos, std=0.02)
+
+    def forward(self, prev: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
+        """prev: (B, t-1, P) previous standardised actions (t-1 may be 0) -> z^d: (B, t, D)."""
+        B, n, _ = prev.shape
+        x = torch.cat([self.bos.expand(B, 1, -1), self.act(prev)], dim=1)  # (B, t, D)
+        x = self.drop(x + self.pos[: n + 1])
+        for blk in self.blocks:
+            x = blk(x, memory)
+        return self.ln_f(x)
+
+
+def _mlp2(cin: int, hidden: int, cout: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(cin, hidden), nn.GELU(), nn.Linear(hidden, cout))
+
+
+class CVAEHead(nn.Module):
+    """Per-timestep CVAE: q(z | z^d_t, u_t) = N(μ_t, σ_t²) and p(u_t | z, z^d_t); prior N(0, I)."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.latent_dim = cfg.latent_dim
+        self.enc = _mlp2(cfg.d_model + cfg.pose_dim, cfg.cvae_hidden, 2 * cfg.latent_dim)
+        self.dec = _mlp2(cfg.d_model + cfg.latent_dim, cfg.cvae_hidden, cfg.pose_dim)
+
+    def posterior(self, zd: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(…, D), (…, P) -> μ, log σ²: (…, Z) each."""
+        mu, logvar = self.enc(torch.cat([zd, u], dim=-1)).chunk(2, dim=-1)
+        return mu, logvar.clamp(-12.0, 8.0)
+
+    def decode(self, z: torch.Tensor, zd: torch.Tensor) -> torch.Tensor:
+        """(…, Z), (…, D) -> û: (…, P)."""
+        return self.dec(torch.cat([z, zd], dim=-1))
+
+
+# ------------------------------------------------------------------------------- the model
+
+
+class TrajectoryModel(nn.Module):
+    """Predicts palm trajectories (T, 8) from first-image (and goal-image) feature tokens."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.encoder = Encoder(cfg)
+        self.decoder = Decoder(cfg)
+        self.head = CVAEHead(cfg)
+        P = cfg.pose_dim
+        # standardisation of u_1 = h_1 and of u_t = a_t (t >= 2), set from training data
+        self.register_buffer("start_mean", torch.zeros(P))
+        self.register_buffer("start_std", torch.ones(P))
+        self.register_buffer("delta_mean", torch.zeros(P))
+        self.register_buffer("delta_std", torch.ones(P))
+
+    def set_normalizer(self, h1: np.ndarray, deltas: np.ndarray, mask: np.ndarray) -> None:
+        """Fit the standardisation on training targets: h1 (N, P), deltas (N, T-1, P), mask (N, T)."""
+        s = h1[mask[:, 0]]
+        d = deltas[mask[:, 1:]]
+        for name, arr in (("start", s), ("delta", d)):
+            if len(arr) == 0:
+                raise ModelError(f"no valid {name} labels to fit the normaliser on")
+            mean = arr.mean(0)
+            std = np.maximum(arr.std(0), 1e-4)
+            getattr(self, f"{name}_mean").copy_(torch.as_tensor(mean, dtype=torch.float32))
+            getattr(self, f"{name}_std").copy_(torch.as_tensor(std, dtype=torch.float32))
+
+    def standardise(self, h1: torch.Tensor, deltas: torch.Tensor) -> torch.Tensor:
+        """h1 (B, P), deltas (B, T-1, P) -> u (B, T, P)."""
+        u1 = (h1 - self.start_mean) / self.start_std
+        ud = (deltas - self.delta_mean) / self.delta_std
+        return torch.cat([u1[:, None], ud], dim=1)
+
+    def unstandardise(self, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """u (B, T, P) -> h1 (B, P), deltas (B, T-1, P)."""
+        return u[:, 0] * self.start_std + self.start_mean, u[:, 1:] * self.delta_std + self.delta_mean
+
+    def _check_tokens(self, first: torch.Tensor, goal: torch.Tensor | None) -> None:
+        want = (self.cfg.num_tokens, self.cfg.token_dim)
+        if first.ndim != 3 or tuple(first.shape[1:]) != want:
+            raise ModelError(f"first tokens must be (B, {want[0]}, {want[1]}), got {tuple(first.shape)}")
+        if self.cfg.goal and (goal is None or tuple(goal.shape) != tuple(first.shape)):
+            raise ModelError(f"goal-conditioned model needs goal tokens shaped like first {tuple(first.shape)}")
+
+    def forward(
+        self, first: torch.Tensor, goal: torch.Tensor | None, u: torch.Tensor, mask: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        """Teacher-forced loss. first/goal: (B, L, C); u: (B, T, P) standardised; mask: (B, T) bool.
+
+        Returns loss (scalar, mean over the batch), recon and kl (batch means, summed over steps).
+        """
+        self._check_tokens(first, goal)
+        u = torch.where(mask[..., None], u, torch.zeros_like(u))  # missing labels -> the mean
+        ze = self.encoder(first, goal if self.cfg.goal else None)  # (B, S, D)
+        zd = self.decoder(u[:, :-1], ze)  # (B, T, D)
+        mu, logvar = self.head.posterior(zd, u)  # (B, T, Z) each
+        z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)  # reparameterisation
+        u_hat = self.head.decode(z, zd)  # (B, T, P)
+        m = mask.float()
+        recon = (((u_hat - u) ** 2).sum(-1) * m).sum(1)  # (B,)
+        kl = (0.5 * (mu**2 + logvar.exp() - 1.0 - logvar).sum(-1) * m).sum(1)  # (B,)
+        loss = recon + self.cfg.beta * kl  # + beta*KL: the CVAE objective (paper prints "-")
+        return {"loss": loss.mean(), "recon": recon.mean(), "kl": kl.mean()}
+
+    @torch.no_grad()
+    def sample_batch(
+        self, first: np.ndarray, goal: np.ndarray | None = None, num_samples: int = 20, seed: int = 0
+    ) -> np.ndarray:
+        """K trajectories per image from the prior, feeding back its own predictions.
+
+        first/goal: (N, L, C) tokens. Returns (N, K, T, 8) float64 absolute poses.
+        """
+        if num_samples < 1:
+            raise ModelError(f"num_samples={num_samples}: must be >= 1")
+        was_training = self.training
+        self.eval()
+        f = torch.as_tensor(np.asarray(first), dtype=torch.float32)
+        g = torch.as_tensor(np.asarray(goal), dtype=torch.float32) if goal is not None else None
+        self._check_tokens(f, g)
+        N, K, T, P = f.shape[0], num_samples, self.cfg.horizon, self.cfg.pose_dim
+        gen = torch.Generator().manual_seed(int(seed))
+        ze = self.encoder(f, g if self.cfg.goal else None)  # (N, S, D)
+        ze = ze.repeat_interleave(K, dim=0)  # (N*K, S, D)
+        u = torch.zeros(N * K, 0, P)
+        for _t in range(T):
+            zd = self.decoder(u, ze)[:, -1]  # (N*K, D): z^d_t
+            z = torch.randn(N * K, self.cfg.latent_dim, generator=gen)  # prior N(0, I)
+            u = torch.cat([u, self.head.decode(z, zd)[:, None]], dim=1)  # (N*K, t+1, P)
+        h1, deltas = self.unstandardise(u)
+        self.train(was_training)
+        traj = from_deltas(h1.double().numpy(), deltas.double().numpy())  # (N*K, T, P)
+        return traj.reshape(N, K, T, P)
+
+    def sample(
+        self, first_tokens: np.ndarray, goal_tokens: np.ndarray | None = None, num_samples: int = 20, seed: int = 0
+    ) -> np.ndarray:
+        """K trajectories for one image: first_tokens (L, C) or (1, L, C) -> (K, T, 8)."""
+        f = np.asarray(first_tokens)
+        g = None if goal_tokens is None else np.asarray(goal_tokens)
+        if f.ndim == 2:
+            f = f[None]
+            g = None if g is None else g[None]
+        if f.shape[0] != 1:
+            raise ModelError(f"sample() takes one image's tokens, got {f.shape}; use sample_batch for many")
+        return self.sample_batch(f, g, num_samples, seed)[0]
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+
+# --------------------------------------------------------------------------- checkpoints
+
+
+def checkpoint_dict(model: TrajectoryModel) -> dict[str, Any]:
+    """What checkpoint.pt holds: plain types and tensors only, so weights_only=True loads it."""
+    return {"format": CHECKPOINT_FORMAT, "config": asdict(model.cfg), "state_dict": model.state_dict()}
+
+
+def save_checkpoint(model: TrajectoryModel, path: str | Path) -> None:
+    torch.save(checkpoint_dict(model), Path(path))
+
+
+def load_checkpoint(path: str | Path) -> TrajectoryModel:
+    """Rebuild a model from checkpoint.pt (weights_only: no code runs while loading)."""
+    path = Path(path)
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError as exc:
+        raise ModelError(f"{path}: no such checkpoint") from exc
+    except Exception as exc:  # noqa: BLE001 - refused or corrupt pickles
+        raise ModelError(f"{path}: not a weights-only palmcast checkpoint ({exc.__class__.__name__})") from exc
+    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
+        raise ModelError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint (keys format, config, state_dict)")
+    model = TrajectoryModel(ModelConfig.from_dict(ck["config"]))
+    try:
+        model.load_state_dict(ck["state_dict"], strict=True)
+    except RuntimeError as exc:
+        raise ModelError(f"{path}: state dict does not match its config: {str(exc)[:300]}") from exc
+    return model.eval()
+
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "ModelConfig",
+    "ModelError",
+    "TrajectoryModel",
+    "checkpoint_dict",
+    "load_checkpoint",
+    "save_checkpoint",
+]
