@@ -1,0 +1,7 @@
+"""The one exception of `palmcast.report`."""
+
+from __future__ import annotations
+
+
+class ReportError(Exception):
+    """A report input is missing or malformed; the message names the file and what is valid."""

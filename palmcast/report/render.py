@@ -1,0 +1,243 @@
+"""Assemble `report.md` and its figures from the study's artifacts; byte-stable.
+
+The report holds only what the inputs determine: counts, intervals, metrics,
+artifact keys and package versions, never wall times, hosts or commits (those
+live in the run record). Same inputs, same bytes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from string import Template
+from typing import Any
+
+import yaml
+
+from palmcast.report import figures
+from palmcast.report.errors import ReportError
+from palmcast.report.tables import (
+    Row,
+    Table,
+    comparison_table,
+    count_cell,
+    door_angles,
+    failure_table,
+    fmt_interval,
+    paired_comparison,
+    table1,
+    table2,
+    table3,
+)
+from palmcast.trials.design import METHODS, TABLE1, TABLE2
+
+TEMPLATE_PATH = Path(__file__).with_name("template.md")
+
+DIFFERENCES = (
+    "The robot, scenes and camera are simulated (MuJoCo), not a real Franka with a RealSense; "
+    "the training videos come from the bundled synthetic smoke world in the smoke profile.",
+    "The 3D scene-flow baseline substitutes RAFT-3D (CUDA and downloaded weights) with OpenCV "
+    "DIS dense optical flow between the initial and goal RGB images, lifted to 3D with both depth "
+    "images and the calibrated intrinsics; the dominant (median) 3D motion of the moving region "
+    "drives the end effector from that region's centroid through the same deploy/IK path.",
+    "The Panda hand stands in for the paper's Robotiq two-finger gripper.",
+    "Each trial executes one sample from the model's prior, as the paper describes; no sample is picked.",
+    "The random baseline and the oracle are not in the paper: they bound the sim results from below and above.",
+)
+
+
+@dataclass
+class ReportInputs:
+    """Everything the report reads, already loaded.
+
+    ``rows``: all methods' trials rows; ``paper``: data/paper_results.yaml;
+    ``metrics``: evaluate's metrics.json per variant; ``losses``: per variant
+    (steps, values); ``provenance``: profile, stage keys, package versions.
+    """
+
+    profile: str
+    rows: Sequence[Row]
+    paper: Mapping[str, Any]
+    trials_per_cell: int
+    metrics: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    losses: Mapping[str, tuple[Sequence[float], Sequence[float]]] = field(default_factory=dict)
+    label_quality: Mapping[str, Any] | None = None
+    calibration: Mapping[str, Any] | None = None
+    stage_keys: Mapping[str, str] = field(default_factory=dict)
+    packages: Mapping[str, str] = field(default_factory=dict)
+    door_key: str = "door"
+    door_closed_below: float = 0.05
+    criteria: Sequence[str] = ()
+
+
+def load_paper(path: Path) -> dict[str, Any]:
+    """Read data/paper_results.yaml and check it has the three tables."""
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as e:
+        raise ReportError(f"{path}: cannot read the paper's results: {e}") from None
+    for k in ("table1", "table2", "table3", "door_histogram", "failures"):
+        if not isinstance(data, dict) or k not in data:
+            raise ReportError(f"{path}: missing section {k!r}; needs table1, table2, table3, door_histogram, failures")
+    return data
+
+
+def markdown_table(t: Table) -> str:
+    """A `Table` as a GitHub Markdown table, with its title as a heading and notes below."""
+    lines = [f"### {t.title}", ""]
+    if not t.rows:
+        lines.append("_No trials ran for this table in this profile._")
+    else:
+        lines.append("| " + " | ".join(t.header) + " |")
+        lines.append("|" + "|".join(["---"] * len(t.header)) + "|")
+        lines.extend("| " + " | ".join(r) + " |" for r in t.rows)
+    lines.extend(["", *(f"_{n}_" for n in t.notes)])
+    return "\n".join(lines).rstrip()
+
+
+def _num(v: Any) -> str:
+    if isinstance(v, bool):
+        return str(v).lower()
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else f"{v:.4g}"
+    return str(v)
+
+
+def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested dict → {"a.b.c": scalar} (lists of scalars joined; other lists skipped)."""
+    out: dict[str, Any] = {}
+    for k in sorted(d):
+        v = d[k]
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(flatten(v, key + "."))
+        elif isinstance(v, (list, tuple)):
+            if all(isinstance(x, (int, float, str, bool)) for x in v) and len(v) <= 8:
+                out[key] = ", ".join(_num(x) for x in v)
+        else:
+            out[key] = v
+    return out
+
+
+def metrics_section(metrics: Mapping[str, Mapping[str, Any]]) -> str:
+    """One row per metric, one column per variant (evaluate's metrics.json, flattened)."""
+    if not metrics:
+        return "_No forecasting metrics were bound in this profile._"
+    variants = sorted(metrics)
+    flat = {v: flatten(metrics[v]) for v in variants}
+    keys = sorted({k for f in flat.values() for k in f})
+    lines = ["| metric | " + " | ".join(variants) + " |", "|---|" + "---|" * len(variants)]
+    for k in keys:
+        lines.append(f"| {k} | " + " | ".join(_num(flat[v][k]) if k in flat[v] else "–" for v in variants) + " |")
+    return "\n".join(lines)
+
+
+def scalars_section(title: str, data: Mapping[str, Any] | None) -> str:
+    """A two-column table of a JSON document's scalars."""
+    if not data:
+        return f"_{title}: not bound in this profile._"
+    flat = flatten(data)
+    lines = [f"**{title}**", "", "| quantity | value |", "|---|---|"]
+    lines.extend(f"| {k} | {_num(v)} |" for k, v in flat.items())
+    return "\n".join(lines)
+
+
+def summary_lines(inp: ReportInputs) -> list[str]:
+    """The pass/fail statements the study must meet, with their figures."""
+    rows = inp.rows
+    out = []
+    oracle = [count_cell(rows, "oracle", c) for c in (*TABLE1, *TABLE2)]
+    k, n = sum(i.k for i in oracle), sum(i.n for i in oracle)
+    if n:
+        worst = min((i.rate, c.key) for i, c in zip(oracle, (*TABLE1, *TABLE2), strict=True) if i.n)
+        out.append(
+            f"- Oracle (scripted from the true object geometry, same deploy path): {k}/{n} = "
+            f"{round(100 * k / n)}% overall (target ≥ 90%); weakest cell {worst[1]} at {round(100 * worst[0])}%."
+        )
+    for m, cells in (("uncond", TABLE1), ("uncond-30", TABLE1), ("goal", TABLE2), ("goal-30", TABLE2), ("scene_flow", TABLE2)):
+        c = paired_comparison(rows, m, "random", cells)
+        if c.n_pairs:
+            verdict = "better than random (p < 0.01)" if c.p_value < 0.01 else "NOT clearly better than random"
+            out.append(
+                f"- {m}: {c.method_successes}/{c.n_pairs} vs random {c.baseline_successes}/{c.n_pairs} "
+                f"on the same seeds; exact McNemar p = {c.p_value:.2g}: {verdict}; "
+                f"separated intervals in {c.cells_separated}/{c.cells} cells."
+            )
+    return out or ["_No trials in this run._"]
+
+
+def provenance_section(inp: ReportInputs) -> str:
+    """Profile, artifact keys of every stage read, package versions."""
+    lines = [f"- profile: `{inp.profile}`", "- artifacts (stage → key):"]
+    lines.extend(f"  - `{s}`: `{k}`" for s, k in sorted(inp.stage_keys.items()))
+    lines.append("- packages: " + ", ".join(f"{p} {v}" for p, v in sorted(inp.packages.items())))
+    lines.append("- wall times, host and commit: in the run record (`palmcast show`), not here, so this file is byte-stable.")
+    return "\n".join(lines)
+
+
+def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> Path:
+    """Write ``report.md`` and its PNG figures into ``out_dir``; return the report path."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows, paper = inp.rows, inp.paper
+    unknown = sorted({r["method"] for r in rows} - set(METHODS))
+    if unknown:
+        raise ReportError(f"trials rows name unknown methods {unknown}; valid: {', '.join(METHODS)}")
+    order = [m for m in METHODS if any(r["method"] == m for r in rows)]
+
+    t1_methods = [m for m in ("uncond", "uncond-30", "random", "oracle") if m in order]
+    t2_methods = [m for m in ("goal", "goal-30", "scene_flow", "random", "oracle") if m in order]
+    figures.save_png(figures.success_figure(rows, TABLE1, t1_methods, paper["table1"]["rows"], "Table 1"), out_dir / "success_table1.png")
+    figures.save_png(figures.success_figure(rows, TABLE2, t2_methods, paper["table2"]["rows"], "Table 2"), out_dir / "success_table2.png")
+    figures.save_png(figures.failure_figure(rows, order), out_dir / "failure_modes.png")
+
+    angles = [math.degrees(a) for a in door_angles(rows, "uncond", inp.door_key, inp.door_closed_below)]
+    figures.save_png(
+        figures.door_histogram_figure(angles, list(range(0, 105, 15)), "Unconditioned model, door starts closed"),
+        out_dir / "door_histogram.png",
+    )
+    nonzero = sum(a >= math.degrees(inp.door_closed_below) for a in angles)
+    door_text = (
+        f"{nonzero}/{len(angles)} trials of the unconditioned model from a closed door end with the door open "
+        f"beyond {math.degrees(inp.door_closed_below):.1f}° ({round(100 * nonzero / len(angles)) if angles else 0}%)."
+    )
+    training = "_No loss curves were bound._"
+    if inp.losses:
+        figures.save_png(figures.loss_figure(inp.losses), out_dir / "loss_curves.png")
+        training = "![training loss](loss_curves.png)"
+    if inp.label_quality:
+        scal = {k: float(v) for k, v in flatten(inp.label_quality).items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+        if scal:
+            figures.save_png(figures.bars_figure(scal, "Label quality", "value"), out_dir / "label_quality.png")
+    criteria = "\n".join(f"- {c}" for c in inp.criteria)
+    text = Template(Path(template).read_text(encoding="utf-8")).substitute(
+        profile=inp.profile,
+        trials_per_cell=inp.trials_per_cell,
+        summary="\n".join(summary_lines(inp)) + (f"\n\nSuccess criteria (from the robot world):\n\n{criteria}" if criteria else ""),
+        table1=markdown_table(table1(rows, paper)),
+        table2=markdown_table(table2(rows, paper)),
+        table3=markdown_table(table3(rows, paper)),
+        door_paper=paper["door_histogram"]["text"] + f" (of {paper['door_histogram']['trials']} trials).",
+        door_text=door_text,
+        failures=markdown_table(failure_table(rows, order, paper)),
+        comparisons=markdown_table(comparison_table(rows)),
+        metrics=metrics_section(inp.metrics),
+        quality=scalars_section("Label quality (labels stage, against synthetic ground truth)", inp.label_quality)
+        + ("\n\n![label quality](label_quality.png)" if (out_dir / "label_quality.png").exists() else ""),
+        calibration=scalars_section("Calibration (calibrate stage)", inp.calibration),
+        training=training,
+        differences="\n".join(f"- {d}" for d in DIFFERENCES),
+        provenance=provenance_section(inp),
+    )
+    path = out_dir / "report.md"
+    path.write_text(text.rstrip() + "\n", encoding="utf-8")
+    return path
+
+
+def cell_summary(rows: Sequence[Row], method: str) -> dict[str, str]:
+    """cell key → formatted interval, for ``method`` (used by tests and the CLI)."""
+    return {c.key: fmt_interval(count_cell(rows, method, c)) for c in (*TABLE1, *TABLE2)}

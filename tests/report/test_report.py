@@ -1,0 +1,119 @@
+"""The report's numbers equal a recount from the trials tables; the report is byte-stable."""
+
+import csv
+import re
+from pathlib import Path
+
+import pytest
+
+from palmcast.report import ReportInputs, build, load_paper
+from palmcast.report.errors import ReportError
+from palmcast.report.tables import COLUMN_LABELS, METHOD_LABELS
+from palmcast.trials.design import TABLE1, TABLE2, TABLE3_CONFIGS, TABLE3_GOAL
+from palmcast.trials.results import read_csv
+
+PAPER = Path(__file__).resolve().parents[2] / "data" / "paper_results.yaml"
+CELL = re.compile(r"(\d+)/(\d+) · (\d+)% \[(\d+)–(\d+)\](?: · paper (\S+))?")
+
+
+def _rows(trials_dirs):
+    return [r for d in trials_dirs.values() for r in read_csv(d / "trials.csv")]
+
+
+def _section_rows(text: str, title_prefix: str) -> dict[str, list[str]]:
+    """Body rows of the Markdown table under the heading starting with ``title_prefix``."""
+    part = text.split(f"### {title_prefix}", 1)[1].split("###", 1)[0]
+    out = {}
+    for line in part.splitlines():
+        if line.startswith("| ") and not line.startswith("|---"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            out.setdefault(cells[0], cells[1:])
+    return out
+
+
+def _recount(path_rows, method, table, cell, pred):
+    sel = [r for r in path_rows if r["method"] == method and r["table"] == table and r["cell"] == cell]
+    return sum(pred(r) for r in sel), len(sel)
+
+
+def _build(trials_dirs, out):
+    return build(ReportInputs("smoke", _rows(trials_dirs), load_paper(PAPER), 20,
+                              stage_keys={"trials[uncond]": "abc123"}, packages={"numpy": "2"}), out)
+
+
+def test_report_numbers_equal_a_recount(trials_dirs, tmp_path):
+    text = _build(trials_dirs, tmp_path / "r").read_text()
+    # Recount straight from the CSV files, independently of the library.
+    raw = []
+    for d in trials_dirs.values():
+        with open(d / "trials.csv", newline="") as f:
+            raw.extend(csv.DictReader(f))
+    paper = load_paper(PAPER)
+    for title, cells, methods, ref in (
+        ("Table 1", TABLE1, ("uncond", "uncond-30", "random", "oracle"), paper["table1"]["rows"]),
+        ("Table 2", TABLE2, ("goal", "goal-30", "scene_flow", "random", "oracle"), paper["table2"]["rows"]),
+    ):
+        body = _section_rows(text, title)
+        for m in methods:
+            cells_txt = body[METHOD_LABELS[m]] if METHOD_LABELS[m] in body else None
+            assert cells_txt is not None, (title, m)
+            ks, ns = 0, 0
+            for c, txt in zip(cells, cells_txt, strict=False):
+                k, n = _recount(raw, m, c.table, c.name, lambda r: r["success"] == "1")
+                got = CELL.fullmatch(txt)
+                assert got, txt
+                assert (int(got[1]), int(got[2])) == (k, n)
+                assert int(got[3]) == round(100 * k / n)
+                if m in ref:
+                    assert got[6] == f"{ref[m][c.name]}%"
+                ks, ns = ks + k, ns + n
+            avg = CELL.fullmatch(cells_txt[len(cells)])
+            assert (int(avg[1]), int(avg[2])) == (ks, ns)
+    body = _section_rows(text, "Table 3")
+    unc = body["Unconditioned (10 trials overall)"]
+    for txt, task in zip(unc, TABLE3_CONFIGS.values(), strict=True):
+        k, n = _recount(raw, "uncond", "table3", "uncond", lambda r, t=task: t in r["outcome"].split("+"))
+        assert CELL.fullmatch(txt).groups()[0:2] == (str(k), str(n))
+    goal = body["Goal-conditioned (10 trials each)"]
+    for txt, c in zip(goal, TABLE3_GOAL, strict=True):
+        k, n = _recount(raw, "goal", "table3", c.name, lambda r: r["success"] == "1")
+        assert CELL.fullmatch(txt).groups()[0:2] == (str(k), str(n))
+        assert CELL.fullmatch(txt)[6] == "{}/{}".format(*paper["table3"]["rows"]["goal"][c.name])
+    # Failure modes: counts per method.
+    fails = _section_rows(text, "Failure modes")
+    for m in ("uncond", "goal", "oracle"):
+        mine = [r for r in raw if r["method"] == m]
+        assert fails[m][0] == str(len(mine))
+        assert fails[m][1] == str(sum(r["success"] == "0" for r in mine))
+        assert fails[m][2].startswith(str(sum(r["failure_mode"] == "no_contact" for r in mine)) + " (")
+    assert "abc123" in text and COLUMN_LABELS["open_drawer"] in text
+
+
+def test_report_is_byte_stable(trials_dirs, tmp_path):
+    a, b = _build(trials_dirs, tmp_path / "a").parent, _build(trials_dirs, tmp_path / "b").parent
+    names = sorted(p.name for p in a.iterdir())
+    assert names == sorted(p.name for p in b.iterdir())
+    assert {"report.md", "success_table1.png", "door_histogram.png", "failure_modes.png"} <= set(names)
+    for n in names:
+        assert (a / n).read_bytes() == (b / n).read_bytes(), n
+    assert b"Software" not in (a / "door_histogram.png").read_bytes()
+
+
+def test_paired_summary_reports_the_learned_policies(trials_dirs, tmp_path):
+    text = _build(trials_dirs, tmp_path / "r").read_text()
+    assert re.search(r"- uncond: \d+/100 vs random \d+/100 on the same seeds; exact McNemar p = \S+: better than random", text)
+    assert "Oracle (scripted" in text
+
+
+def test_report_rejects_unknown_methods(trials_dirs, tmp_path):
+    rows = _rows(trials_dirs)
+    rows[0] = {**rows[0], "method": "ours"}
+    with pytest.raises(ReportError, match="unknown methods"):
+        build(ReportInputs("smoke", rows, load_paper(PAPER), 20), tmp_path / "x")
+
+
+def test_load_paper_names_missing_sections(tmp_path):
+    p = tmp_path / "p.yaml"
+    p.write_text("table1: {}\n")
+    with pytest.raises(ReportError, match="missing section 'table2'"):
+        load_paper(p)
