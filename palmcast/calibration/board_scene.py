@@ -246,8 +246,8 @@ def sample_view_poses(
     the camera, tilted by up to ``max_tilt_deg`` about a random in-plane axis
     and rolled by up to 180°. Varied tilt is what makes focal length observable.
     """
-    if count < 1:
-        raise CalibrationInputError(f"views must be at least 1, got {count}")
+    if count < 0:
+        raise CalibrationInputError(f"views must be at least 0, got {count}")
     K = rig.K
     w, h = board.size
     centre_in_board = np.array([w / 2, h / 2, 0.0])
