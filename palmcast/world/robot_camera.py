@@ -64,10 +64,12 @@ HEIGHT_RANGE: tuple[float, float] = (0.4, 0.9)
 AZIMUTH_RANGE: tuple[float, float] = (np.deg2rad(15.0), np.deg2rad(70.0))  # |azimuth|
 MAX_AXIS_OFFSET: float = float(np.deg2rad(15.0))
 
-# Nominal pose: the far-right corner, 1.1 m from the centre, 0.65 m above the table.
-NOMINAL_AZIMUTH: float = float(np.deg2rad(-40.0))
+# Nominal pose: the far-right corner (58° round from the far edge), 1.1 m from the centre, 0.65 m above the table.
+NOMINAL_AZIMUTH: float = float(np.deg2rad(-58.0))
 NOMINAL_DISTANCE: float = 1.1
 NOMINAL_HEIGHT: float = 0.65
+# It looks a little above and behind the centre so the arm stays in view.
+NOMINAL_LOOK_AT: tuple[float, float, float] = (-0.05, 0.0, 0.10)
 
 # Randomisation used by the robot world (strictly inside the range above).
 SAMPLE_AZIMUTH_JITTER: float = float(np.deg2rad(8.0))
@@ -136,7 +138,7 @@ def _from_spherical(azimuth: float, distance: float, height: float) -> np.ndarra
 def nominal_pose() -> CameraPose:
     """The robot camera's nominal pose (workspace frame)."""
     pos = _from_spherical(NOMINAL_AZIMUTH, NOMINAL_DISTANCE, NOMINAL_HEIGHT)
-    return CameraPose(tuple(float(v) for v in pos))
+    return CameraPose(tuple(float(v) for v in pos), NOMINAL_LOOK_AT)
 
 
 def sample_pose(rng: np.random.Generator) -> CameraPose:
@@ -148,7 +150,9 @@ def sample_pose(rng: np.random.Generator) -> CameraPose:
     roll = rng.uniform(-SAMPLE_ROLL_JITTER, SAMPLE_ROLL_JITTER)
     pos = _from_spherical(az, dist, height)
     return CameraPose(
-        tuple(float(v) for v in pos), (float(look[0]), float(look[1]), 0.0), float(roll)
+        tuple(float(v) for v in pos),
+        (NOMINAL_LOOK_AT[0] + float(look[0]), NOMINAL_LOOK_AT[1] + float(look[1]), NOMINAL_LOOK_AT[2]),
+        float(roll),
     )
 
 

@@ -20,8 +20,8 @@ def test_camera_looks_at_target_with_image_y_down() -> None:
     pose = rc.nominal_pose()
     r = pose.rotation()
     c = np.array(pose.position)
-    # the workspace centre projects near the image centre, the world up is image-up (y < 0)
-    p_cam = r.T @ (np.zeros(3) - c)
+    # the look-at point projects to the image centre, the world up is image-up (y < 0)
+    p_cam = r.T @ (np.array(pose.look_at) - c)
     assert p_cam[2] > 0 and abs(p_cam[0]) < 1e-9 and abs(p_cam[1]) < 1e-9
     up_cam = r.T @ np.array([0.0, 0.0, 1.0])
     assert up_cam[1] < 0
