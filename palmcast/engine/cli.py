@@ -1,0 +1,285 @@
+"""``palmcast``: the command line (argument parsing plus one library call per command).
+
+Exit codes are decided here only: 0 success, 1 a stage failed / verification
+failed, 2 invalid pipeline.yaml or arguments, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from palmcast.engine.errors import EngineError, SpecError, UsageError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse's own convention)
+        raise UsageError(f"{self.prog}: {message} (see {self.prog.split()[0]} --help)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="palmcast", description="Cached, reproducible pipeline runner (see docs/engine.md).")
+    p.add_argument("-C", dest="root", default=".", help="project root (the directory holding pipeline.yaml)")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def common(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--profile", "-p", default=None, help="parameter profile (default: the file's default_profile)")
+        sp.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE", help="override one parameter (YAML scalar)")
+
+    r = sub.add_parser("run", help="build stale stages")
+    r.add_argument("stages", nargs="*", help="stages to build (globs such as 'train[*]'); default: all")
+    common(r)
+    r.add_argument("--until", default=None, help="build everything up to and including this stage")
+    r.add_argument("--force", action="append", default=[], metavar="STAGE", help="rebuild this stage even if up to date (globs)")
+    r.add_argument("--dry-run", "-n", action="store_true", help="only say what would run and why")
+    r.add_argument("-j", "--jobs", type=int, default=1, help="units (stages, shards) to run at once")
+    r.add_argument("--keep-going", "-k", action="store_true", help="after a failure, keep building what does not depend on it")
+    r.add_argument("--json", action="store_true", help="print the run record as JSON")
+    r.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
+
+    s = sub.add_parser("status", help="which stages are up to date or stale, and why")
+    s.add_argument("stages", nargs="*")
+    common(s)
+    s.add_argument("--explain", action="store_true", help="the whole chain of causes")
+    s.add_argument("--json", action="store_true")
+
+    d = sub.add_parser("dag", help="print the stage graph")
+    common(d)
+    d.add_argument("--mermaid", action="store_true", help="Mermaid flowchart")
+
+    sh = sub.add_parser("show", help="key, path, params and metrics of a stage")
+    sh.add_argument("stage")
+    common(sh)
+    sh.add_argument("--path", action="store_true", help="print only where the current output lives")
+    sh.add_argument("--json", action="store_true")
+
+    v = sub.add_parser("verify", help="re-hash every artifact; optionally recompute a stage")
+    v.add_argument("--recompute", action="append", default=[], metavar="STAGE")
+    common(v)
+    v.add_argument("--json", action="store_true")
+
+    g = sub.add_parser("gc", help="remove artifacts no recent run uses")
+    g.add_argument("--keep-last", type=int, default=1, metavar="N", help="keep what the last N runs of each profile used")
+    g.add_argument("--dry-run", "-n", action="store_true")
+    return p
+
+
+def _project(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    from palmcast.engine.project import Project
+
+    root = Path(args.root)
+    if not (root / "pipeline.yaml").is_file():
+        raise UsageError(f"{root.resolve() / 'pipeline.yaml'}: no pipeline.yaml here; run in the project root or pass -C DIR")
+    return Project.open(root)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from palmcast.engine.reporter import PlainReporter
+    from palmcast.engine.runner import Runner, RunOptions, write_record
+    from palmcast.engine.spec import select
+
+    if args.jobs < 1:
+        raise UsageError(f"palmcast run: -j must be >= 1, got {args.jobs}")
+    t0 = time.monotonic()
+    started = datetime.now(UTC).isoformat(timespec="milliseconds")
+    project = _project(args)
+    plan = project.plan(args.profile, args.sets)
+    names = select(plan, args.stages, args.until)
+    forced: set[str] = set()
+    for f in args.force:
+        forced.update(_match(plan, f))
+    keyed = project.keymaker.keys(plan, names)
+    stream = sys.stderr if args.json else sys.stdout
+    runner = Runner(project, plan, keyed, RunOptions(args.jobs, args.keep_going, args.force, args.dry_run), PlainReporter(stream, args.quiet))
+    runner.prepare(forced)
+    if args.dry_run:
+        for n, a in runner.actions.items():
+            (runner.rep.reused if a["action"] == "reused" else runner.rep.planned)(n, a["reason"])
+        project.keymaker.save()
+        if args.json:
+            print(json.dumps({"profile": plan.profile, "stages": runner.actions}, indent=1))
+        return 0
+    rep: Any = runner.rep
+    for n, a in runner.actions.items():
+        if a["action"] == "reused":
+            rep.reused(n, a["reason"])
+    if runner.units and stream.isatty() and not args.quiet:
+        from palmcast.engine.reporter import RichReporter
+
+        rep = runner.rep = RichReporter(len(runner.units))
+    try:
+        status = runner.execute()
+    finally:
+        rep.close()
+    record = runner.summarise(status, started, t0)
+    path = write_record(project, record)
+    project.keymaker.save()
+    if args.json:
+        print(json.dumps(record, indent=1, sort_keys=True))
+    built = sum(1 for a in record["stages"].values() if a["action"] == "built")
+    reused = sum(1 for a in record["stages"].values() if a["action"] == "reused")
+    if status == "ok":
+        rep.line(f"ok: {built} built, {reused} reused in {record['duration_s']:.2f} s (record {project.rel(path)})")
+    for n, a in record["stages"].items():
+        if a["action"] == "failed":
+            unit = next((u for u in runner.units.values() if u.instance == n and u.status == "failed"), None)
+            tail = runner._tail(unit.log) if unit else ""
+            print(f"palmcast: stage {n} failed: {a.get('error')}; log: {a.get('log')}", file=sys.stderr)
+            if tail:
+                print("  " + tail.replace("\n", "\n  "), file=sys.stderr)
+    if status == "interrupted":
+        print("palmcast: interrupted; temporary builds were removed", file=sys.stderr)
+    return record["exit_code"]
+
+
+def _match(plan, pattern: str) -> list[str]:  # type: ignore[no-untyped-def]
+    import fnmatch
+
+    from palmcast.engine.spec import suggest
+
+    esc = pattern.replace("[", "[[]")
+    hits = [n for n, i in plan.instances.items() if n == pattern or i.template == pattern or fnmatch.fnmatchcase(n, esc)]
+    if not hits:
+        raise SpecError(f"unknown stage '{pattern}' in profile '{plan.profile}'" + suggest(pattern, set(plan.instances)))
+    return hits
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    from palmcast.engine.explain import chain, explain_all
+    from palmcast.engine.spec import select
+
+    project = _project(args)
+    plan = project.plan(args.profile, args.sets)
+    names = select(plan, args.stages)
+    keyed = project.keymaker.keys(plan, names)
+    report = explain_all(plan, keyed, project.store)
+    project.keymaker.save()
+    if args.json:
+        print(json.dumps({"profile": plan.profile, "stages": report}, indent=1))
+        return 0
+    for n, r in report.items():
+        if r["state"] == "up-to-date":
+            print(f"up to date  {n}")
+        else:
+            print(f"stale       {n}  ({r['causes'][0]})")
+            if args.explain:
+                print("\n".join(chain(report, plan, n, depth=2)))
+    return 0
+
+
+def cmd_dag(args: argparse.Namespace) -> int:
+    project = _project(args)
+    plan = project.plan(args.profile, args.sets)
+    from palmcast.engine.dag import mermaid, text
+
+    print(mermaid(plan) if args.mermaid else text(plan))
+    return 0
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    project = _project(args)
+    plan = project.plan(args.profile, args.sets)
+    names = _match(plan, args.stage)
+    keyed = project.keymaker.keys(plan, names)
+    project.keymaker.save()
+    out: dict[str, Any] = {}
+    for n in names:
+        k = keyed[n]
+        done = project.store.complete(k.key)
+        info: dict[str, Any] = {"key": k.key, "path": project.rel(project.store.path(k.key)), "built": done, "params": k.instance.params}
+        if done:
+            m = project.store.manifest(k.key)
+            info.update(metrics=m.get("metrics", {}), outputs={o: project.rel(project.store.path(k.key) / o) for o in k.instance.outputs}, built_at=m.get("ended"), duration_s=m.get("duration_s"))
+        out[n] = info
+    if args.path:
+        missing = [n for n in names if not out[n]["built"]]
+        if missing:
+            raise EngineError(f"stage {missing[0]} has no current output (run `palmcast run {missing[0]}` first)")
+        for n in names:
+            print(project.store.path(out[n]["key"]))
+        return 0
+    if args.json:
+        print(json.dumps(out, indent=1, sort_keys=True))
+        return 0
+    for n, i in out.items():
+        print(f"{n}\n  key:     {i['key']}\n  path:    {i['path']}{'' if i['built'] else '  (not built)'}")
+        print(f"  params:  {json.dumps(i['params'], sort_keys=True)}")
+        if i["built"]:
+            for o, p in i["outputs"].items():
+                print(f"  output:  {o} -> {p}")
+            for m, v in sorted(i["metrics"].items()):
+                print(f"  metric:  {m} = {v}")
+    return 0
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    from palmcast.engine.verify import recompute, verify_store
+
+    project = _project(args)
+    bad = verify_store(project.store)
+    results: dict[str, Any] = {"corrupt": bad, "recompute": {}}
+    for line in bad:
+        print(f"CORRUPT  {line}", file=sys.stderr)
+    code = 1 if bad else 0
+    if args.recompute:
+        plan = project.plan(args.profile, args.sets)
+        for pat in args.recompute:
+            for n in _match(plan, pat):
+                diffs = recompute(project, plan, n)
+                results["recompute"][n] = diffs
+                if diffs:
+                    code = 1
+                    print(f"NOT DETERMINISTIC  {n}: " + "; ".join(diffs), file=sys.stderr)
+                else:
+                    print(f"deterministic  {n}: recomputed outputs are byte-identical")
+    if args.json:
+        print(json.dumps(results, indent=1))
+    elif not bad:
+        print(f"ok: {len(project.store.keys())} artifacts verified")
+    return code
+
+
+def cmd_gc(args: argparse.Namespace) -> int:
+    from palmcast.engine.gc import collect
+
+    if args.keep_last < 1:
+        raise UsageError(f"palmcast gc: --keep-last must be >= 1, got {args.keep_last}")
+    project = _project(args)
+    removed, kept = collect(project, args.keep_last, args.dry_run)
+    verb = "would remove" if args.dry_run else "removed"
+    for k in removed:
+        print(f"{verb} {k}")
+    print(f"{verb} {len(removed)} artifacts, kept {kept}")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "status": cmd_status, "dag": cmd_dag, "show": cmd_show, "verify": cmd_verify, "gc": cmd_gc}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``palmcast`` console script."""
+    try:
+        args = build_parser().parse_args(argv)
+        code = COMMANDS[args.command](args)
+    except EngineError as e:
+        print(f"palmcast: {e}" if "\n" not in str(e) else "\n".join(f"palmcast: {x}" for x in str(e).splitlines()), file=sys.stderr)
+        code = e.exit_code
+    except KeyboardInterrupt:
+        print("palmcast: interrupted", file=sys.stderr)
+        code = 130
+    except SystemExit as e:  # --help
+        code = int(e.code or 0)
+    sys.stdout.flush()
+    if os.environ.get("PALMCAST_NO_EXIT"):
+        return code
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()

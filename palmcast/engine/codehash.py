@@ -1,0 +1,286 @@
+"""Static import analysis: which source files and distributions a stage depends on.
+
+Nothing here imports the analysed code. From the stage module, every
+``import``/``from ... import`` (at any depth of the file, including inside
+functions and ``try`` blocks) is followed:
+
+- a module found under the project root (``root/a/b.py``, ``root/a/b/__init__.py``,
+  plus every parent ``__init__.py``) is a *project module*: its digest enters
+  the key and its own imports are followed;
+- a standard-library module is ignored (the Python version is in the key);
+- anything else is *third-party*: its top-level name is mapped to the
+  installed distribution(s) and their versions through
+  ``importlib.metadata.packages_distributions`` (cached, see ``PackageIndex``).
+
+A file's digest is BLAKE3 over ``ast.dump`` of its syntax tree with docstrings
+removed: comment-only, formatting-only and docstring-only edits do not
+invalidate; any other change does. Calls that import by name at run time
+(``importlib.import_module``, ``__import__``, ``spec_from_file_location``, ...)
+cannot be followed: they are an error unless the stage declares the modules in
+``imports:``.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from palmcast.engine.errors import CodeAnalysisError
+from palmcast.engine.hashing import RACY_NS, digest_bytes
+
+DYNAMIC_CALLS = frozenset(
+    {"__import__", "import_module", "spec_from_file_location", "run_module", "run_path", "load_module"}
+)
+STDLIB = frozenset(sys.stdlib_module_names) | frozenset(sys.builtin_module_names)
+
+
+def _strip_docstrings(tree: ast.AST) -> None:
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                if isinstance(body[0].value.value, str):
+                    node.body = body[1:] or [ast.Pass()]
+
+
+def analyse_source(source: bytes, filename: str, module: str, is_package: bool) -> tuple[str, list[str], list[str]]:
+    """(digest of the normalised AST, absolute imported module names, dynamic-import sites)."""
+    try:
+        tree = ast.parse(source, filename=filename)
+    except SyntaxError as e:
+        raise CodeAnalysisError(f"{filename}:{e.lineno}: syntax error: {e.msg}") from None
+    package = module if is_package else module.rpartition(".")[0]
+    imports: list[str] = []
+    dynamic: list[str] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            imports.extend(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = package.split(".") if package else []
+                if node.level - 1 > len(parts):
+                    raise CodeAnalysisError(f"{filename}:{node.lineno}: relative import beyond the top-level package")
+                base = ".".join(parts[: len(parts) - (node.level - 1)])
+                mod = f"{base}.{node.module}" if node.module and base else (node.module or base)
+            else:
+                mod = node.module or ""
+            if mod:
+                imports.append(mod)
+            # `from pkg import sub` may name a submodule: keep it as a candidate.
+            imports.extend(f"{mod}.{a.name}" if mod else a.name for a in node.names if a.name != "*")
+        elif isinstance(node, ast.Call):
+            f = node.func
+            name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else None
+            if name in DYNAMIC_CALLS:
+                dynamic.append(f"{filename}:{node.lineno}: {name}()")
+    _strip_docstrings(tree)
+    digest = digest_bytes(ast.dump(tree).encode())
+    return digest, sorted(set(imports)), dynamic
+
+
+@dataclass
+class CodeClosure:
+    """What one stage's code depends on."""
+
+    files: dict[str, str] = field(default_factory=dict)  # project relpath -> AST digest
+    third_party: set[str] = field(default_factory=set)  # top-level import names
+    dynamic: list[str] = field(default_factory=list)  # "file:line: call()" sites
+
+
+class CodeAnalyser:
+    """Follows imports from stage modules; caches per-file results by stat."""
+
+    def __init__(self, root: Path, cache_path: Path | None) -> None:
+        self.root = root
+        self.cache_path = cache_path
+        self._cache: dict[str, list] | None = None
+        self.dirty = False
+        self._resolved: dict[str, list[tuple[str, str, bool]] | None] = {}
+
+    @property
+    def cache(self) -> dict[str, list]:
+        if self._cache is None:
+            self._cache = {}
+            if self.cache_path is not None:
+                try:
+                    data = json.loads(self.cache_path.read_bytes())
+                    if data.get("v") == 1:
+                        self._cache = data["files"]
+                except (OSError, ValueError, KeyError):
+                    pass
+        return self._cache
+
+    def save(self) -> None:
+        if not self.dirty or self.cache_path is None:
+            return
+        self.cache_path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.cache_path.with_name(f"{self.cache_path.name}.{os.getpid()}.tmp")
+        tmp.write_bytes(json.dumps({"v": 1, "files": self.cache}, separators=(",", ":")).encode())
+        os.replace(tmp, self.cache_path)
+        self.dirty = False
+
+    def _file_info(self, rel: str, module: str, is_package: bool) -> tuple[str, list[str], list[str]]:
+        full = os.path.join(self.root, rel)
+        st = os.stat(full)
+        e = self.cache.get(rel)
+        if e is not None and e[0] == st.st_size and e[1] == st.st_mtime_ns and e[2] == st.st_ino and e[3] == module:
+            return e[4], e[5], e[6]
+        with open(full, "rb") as f:
+            src = f.read()
+        if rel.endswith(".py"):
+            info = analyse_source(src, rel, module, is_package)
+        else:  # compiled extension inside the project: hash its bytes
+            info = (digest_bytes(src), [], [])
+        import time
+
+        if time.time_ns() - st.st_mtime_ns > RACY_NS:
+            self.cache[rel] = [st.st_size, st.st_mtime_ns, st.st_ino, module, *info]
+            self.dirty = True
+        return info
+
+    def resolve(self, module: str) -> list[tuple[str, str, bool]] | None:
+        """Project files executed by ``import module``: [(relpath, module, is_pkg)], or None if not a project module."""
+        if module in self._resolved:
+            return self._resolved[module]
+        parts = module.split(".")
+        files: list[tuple[str, str, bool]] = []
+        d = self.root
+        result: list[tuple[str, str, bool]] | None = None
+        for i, p in enumerate(parts):
+            name = ".".join(parts[: i + 1])
+            pkg = d / p
+            if (pkg / "__init__.py").is_file():
+                files.append((pkg.joinpath("__init__.py").relative_to(self.root).as_posix(), name, True))
+                d = pkg
+                if i == len(parts) - 1:
+                    result = files
+            elif i == len(parts) - 1 and (d / f"{p}.py").is_file():
+                files.append(((d / f"{p}.py").relative_to(self.root).as_posix(), name, False))
+                result = files
+            elif pkg.is_dir() and i < len(parts) - 1:
+                d = pkg  # namespace package directory
+            else:
+                break
+        self._resolved[module] = result
+        return result
+
+    def closure(self, entry_rel: str, extra_modules: list[str] = ()) -> CodeClosure:
+        """Follow imports from ``entry_rel`` (a path under the root) and ``extra_modules``."""
+        out = CodeClosure()
+        entry_path = Path(entry_rel)
+        if not (self.root / entry_path).is_file():
+            raise CodeAnalysisError(f"{entry_rel}: stage module not found under {self.root}")
+        mod = ".".join(entry_path.with_suffix("").parts)
+        todo: list[tuple[str, str, bool]] = []
+        parent = self.resolve(mod.rpartition(".")[0]) if "." in mod else []
+        todo.extend(parent or [])
+        todo.append((entry_path.as_posix(), mod, False))
+        for m in extra_modules:
+            self._follow(m, todo, out)
+        seen: set[str] = set()
+        while todo:
+            rel, name, is_pkg = todo.pop()
+            if rel in seen:
+                continue
+            seen.add(rel)
+            digest, imports, dynamic = self._file_info(rel, name, is_pkg)
+            out.files[rel] = digest
+            out.dynamic.extend(dynamic)
+            for imp in imports:
+                self._follow(imp, todo, out)
+        return out
+
+    def _follow(self, imp: str, todo: list[tuple[str, str, bool]], out: CodeClosure) -> None:
+        top = imp.partition(".")[0]
+        files = self.resolve(imp)
+        if files is not None:
+            todo.extend(files)
+            return
+        if self.resolve(top) is not None or (self.root / top).is_dir():
+            # `from pkg import name` where name is an attribute, not a submodule:
+            # the longest resolvable prefix is already queued by its own entry.
+            prefix = imp
+            while "." in prefix:
+                prefix = prefix.rpartition(".")[0]
+                files = self.resolve(prefix)
+                if files is not None:
+                    todo.extend(files)
+                    return
+            return
+        if top in STDLIB or top == "__future__":
+            return
+        out.third_party.add(top)
+
+
+class PackageIndex:
+    """Top-level import name -> installed distributions and versions.
+
+    Built with ``importlib.metadata.packages_distributions()`` (about 0.2 s),
+    cached in a JSON file and reused while the mtimes of the ``sys.path``
+    directories are unchanged (installing, removing or upgrading a
+    distribution adds or renames its ``.dist-info`` directory, which changes
+    the mtime of the directory holding it).
+    """
+
+    def __init__(self, cache_path: Path | None, exclude: set[str]) -> None:
+        self.cache_path = cache_path
+        self.exclude = exclude
+        self._map: dict[str, list[list[str]]] | None = None
+
+    def _path_stamp(self) -> dict[str, int]:
+        stamp: dict[str, int] = {}
+        for p in sys.path:
+            if not p or os.path.abspath(p) in self.exclude:
+                continue
+            try:
+                stamp[p] = os.stat(p).st_mtime_ns
+            except OSError:
+                stamp[p] = -1
+        return stamp
+
+    @property
+    def map(self) -> dict[str, list[list[str]]]:
+        if self._map is not None:
+            return self._map
+        stamp = self._path_stamp()
+        if self.cache_path is not None:
+            try:
+                data = json.loads(self.cache_path.read_bytes())
+                if data.get("v") == 1 and data["stamp"] == stamp and data["python"] == sys.version:
+                    self._map = data["map"]
+                    return self._map
+            except (OSError, ValueError, KeyError):
+                pass
+        import importlib.metadata as md
+
+        versions: dict[str, str] = {}
+        for dist in md.distributions():
+            name = dist.metadata["Name"]
+            if name and name not in versions:
+                versions[name] = dist.version
+        m: dict[str, list[list[str]]] = {}
+        for top, dists in md.packages_distributions().items():
+            m[top] = sorted({(d, versions.get(d, "?")) for d in dists})  # type: ignore[assignment]
+        self._map = {k: [list(x) for x in v] for k, v in m.items()}
+        if self.cache_path is not None:
+            self.cache_path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = self.cache_path.with_name(f"{self.cache_path.name}.{os.getpid()}.tmp")
+            tmp.write_text(json.dumps({"v": 1, "stamp": stamp, "python": sys.version, "map": self._map}))
+            os.replace(tmp, self.cache_path)
+        return self._map
+
+    def versions(self, tops: set[str]) -> dict[str, str]:
+        """``{distribution: version}`` for the given top-level names (``<name>: unknown`` if none)."""
+        out: dict[str, str] = {}
+        for t in sorted(tops):
+            dists = self.map.get(t)
+            if not dists:
+                out[f"import:{t}"] = "not-installed-or-unversioned"
+                continue
+            for d, v in dists:
+                out[d] = v
+        return out

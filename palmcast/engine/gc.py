@@ -1,0 +1,54 @@
+"""Garbage collection: remove artifacts that no recent run of any profile uses."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from palmcast.engine.keys import shard_key
+from palmcast.engine.store import rmtree
+
+
+def _with_shards(key: str, comp: dict[str, Any]) -> set[str]:
+    n = comp.get("shards")
+    return {key} | ({shard_key(key, i, n) for i in range(n)} if n else set())
+
+
+def live_keys(project, keep_last: int) -> set[str]:  # type: ignore[no-untyped-def]
+    """Keys used by the latest-index of every profile and by the last ``keep_last`` runs of each profile."""
+    store = project.store
+    keep: set[str] = set()
+    for prof in store.latest_profiles():
+        for e in store.latest(prof).values():
+            keep |= _with_shards(e["key"], e.get("components", {}))
+    runs = sorted((project.root / "runs").glob("*.json"), reverse=True)
+    per_profile: dict[str, int] = {}
+    for r in runs:
+        try:
+            rec = json.loads(r.read_text())
+        except (OSError, ValueError):
+            continue
+        prof = rec.get("profile", "")
+        if per_profile.get(prof, 0) >= keep_last:
+            continue
+        per_profile[prof] = per_profile.get(prof, 0) + 1
+        for st in rec.get("stages", {}).values():
+            keep.add(st.get("key", ""))
+            for u in (st.get("units") or {}).values():
+                keep.add(u.get("key", ""))
+    return keep
+
+
+def collect(project, keep_last: int = 1, dry_run: bool = False) -> tuple[list[str], int]:  # type: ignore[no-untyped-def]
+    """Remove (or list, with ``dry_run``) every unreferenced artifact; returns (removed keys, kept count)."""
+    store = project.store
+    keep = live_keys(project, keep_last)
+    all_keys = store.keys()
+    dead = [k for k in all_keys if k not in keep]
+    if not dry_run:
+        for k in dead:
+            with store.lock(k):
+                rmtree(store.path(k))
+        store.sweep_tmp()
+        rmtree(store.base / ".verify")
+    return dead, len(all_keys) - len(dead)

@@ -1,0 +1,128 @@
+"""Content digests (BLAKE3) and the stat cache that avoids re-hashing.
+
+- A file's digest is BLAKE3 over its bytes; large files are hashed through
+  ``update_mmap`` with BLAKE3's own threads (about 10 GB/s from page cache).
+- A directory's digest is BLAKE3 over the canonical JSON of
+  ``[[relpath, size, digest], ...]`` sorted by POSIX relative path, so it
+  depends on names and contents only (not on mtimes, owners or walk order).
+- The stat cache maps ``path -> (size, mtime_ns, inode, digest)``; a file whose
+  stat matches is not read again. A touched but unchanged file is re-hashed
+  once, gets the same digest, and so never causes a rerun. Entries whose mtime
+  is too close to "now" are not cached (a later write within the same
+  timestamp tick could otherwise go unseen; git calls this "racy").
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import blake3
+
+MMAP_THRESHOLD = 4 << 20  # bytes; below this, one read() is cheaper than mmap
+RACY_NS = 100_000_000  # 0.1 s: entries younger than this are not cached
+
+
+def canonical_json(obj: Any) -> bytes:
+    """Canonical JSON: sorted keys, no whitespace, UTF-8 (the key's preimage)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False).encode()
+
+
+def digest_bytes(data: bytes) -> str:
+    """Hex BLAKE3 digest of ``data``."""
+    return blake3.blake3(data).hexdigest()
+
+
+def digest_json(obj: Any) -> str:
+    """Hex BLAKE3 digest of the canonical JSON of ``obj``."""
+    return digest_bytes(canonical_json(obj))
+
+
+def hash_file(path: str | os.PathLike[str], size: int | None = None) -> str:
+    """Hex BLAKE3 digest of one file's bytes."""
+    if size is None:
+        size = os.stat(path).st_size
+    if size >= MMAP_THRESHOLD:
+        h = blake3.blake3(max_threads=blake3.blake3.AUTO)
+        h.update_mmap(os.fspath(path))
+        return h.hexdigest()
+    with open(path, "rb") as f:
+        return blake3.blake3(f.read()).hexdigest()
+
+
+def walk_files(root: Path, follow_links: bool = True) -> list[tuple[str, os.stat_result]]:
+    """All regular files under ``root`` as ``(posix relpath, stat)``, sorted by relpath."""
+    out: list[tuple[str, os.stat_result]] = []
+    stack = [("", os.fspath(root))]
+    while stack:
+        rel, full = stack.pop()
+        with os.scandir(full) as it:
+            for e in it:
+                r = f"{rel}{e.name}"
+                if e.is_dir(follow_symlinks=follow_links):
+                    stack.append((r + "/", e.path))
+                elif e.is_file(follow_symlinks=follow_links):
+                    out.append((r, e.stat(follow_symlinks=follow_links)))
+    out.sort(key=lambda t: t[0])
+    return out
+
+
+class StatCache:
+    """Persistent ``path -> (size, mtime_ns, inode, digest)`` map (JSON file)."""
+
+    def __init__(self, path: Path | None) -> None:
+        self.path = path
+        self._entries: dict[str, list[Any]] | None = None
+        self.dirty = False
+        self.hashed_bytes = 0
+
+    @property
+    def entries(self) -> dict[str, list[Any]]:
+        if self._entries is None:
+            self._entries = {}
+            if self.path is not None:
+                try:
+                    data = json.loads(self.path.read_bytes())
+                    if data.get("v") == 1:
+                        self._entries = data["entries"]
+                except (OSError, ValueError, KeyError):
+                    pass  # a missing or damaged cache only costs re-hashing
+        return self._entries
+
+    def digest(self, path: str, st: os.stat_result | None = None) -> str:
+        """Digest of file ``path`` (absolute), re-hashing only when its stat changed."""
+        if st is None:
+            st = os.stat(path)
+        e = self.entries.get(path)
+        if e is not None and e[0] == st.st_size and e[1] == st.st_mtime_ns and e[2] == st.st_ino:
+            return e[3]
+        d = hash_file(path, st.st_size)
+        self.hashed_bytes += st.st_size
+        if time.time_ns() - st.st_mtime_ns > RACY_NS:
+            self.entries[path] = [st.st_size, st.st_mtime_ns, st.st_ino, d]
+            self.dirty = True
+        return d
+
+    def tree(self, root: Path) -> list[list[Any]]:
+        """``[[relpath, size, digest], ...]`` for every file under directory ``root``."""
+        base = os.fspath(root)
+        return [[rel, st.st_size, self.digest(os.path.join(base, rel), st)] for rel, st in walk_files(root)]
+
+    def path_digest(self, p: Path) -> str:
+        """Digest of a file, or of a directory tree (see module docstring)."""
+        if p.is_dir():
+            return digest_json(self.tree(p))
+        return self.digest(os.fspath(p))
+
+    def save(self) -> None:
+        """Write the cache back (atomically) if anything was added."""
+        if not self.dirty or self.path is None:
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_name(f"{self.path.name}.{os.getpid()}.tmp")
+        tmp.write_bytes(json.dumps({"v": 1, "entries": self.entries}, separators=(",", ":")).encode())
+        os.replace(tmp, self.path)
+        self.dirty = False

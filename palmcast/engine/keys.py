@@ -1,0 +1,155 @@
+"""Cache keys: what a stage instance's result depends on, and its digest.
+
+``key = BLAKE3(canonical_json(components))[:32]`` where ``components`` holds:
+the key-schema version, the Python version, the entry point, the variant, the
+resolved params, each input (upstream artifact key + output name, or the
+content digest of an external path), the output names, the digest of every
+project source file the stage imports transitively (``codehash``), the
+versions of the third-party distributions those files import, the digests of
+the declared ``deps`` files, and the shard count. Timings, hosts and commits
+are never part of it. A shard's key is ``BLAKE3(json([stage key, i, n]))[:32]``.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from palmcast.engine.codehash import CodeAnalyser, CodeClosure, PackageIndex
+from palmcast.engine.errors import CodeAnalysisError, SpecError
+from palmcast.engine.hashing import StatCache, digest_json
+from palmcast.engine.spec import Instance, Plan
+
+KEY_SCHEMA = 1
+KEY_LEN = 32
+
+
+def shard_key(stage_key: str, index: int, count: int) -> str:
+    """The key of shard ``index`` of ``count`` of the stage with ``stage_key``."""
+    return digest_json(["shard", stage_key, index, count])[:KEY_LEN]
+
+
+def _is_magic(p: str) -> bool:
+    return any(c in p for c in "*?[")
+
+
+@dataclass
+class Keyed:
+    """An instance with its key, key components and resolved input paths."""
+
+    instance: Instance
+    key: str
+    components: dict[str, Any]
+    input_paths: dict[str, Path]  # external inputs only (stage inputs come from the store)
+
+
+class KeyMaker:
+    """Computes keys for the instances of a plan (caches shared with the project)."""
+
+    def __init__(self, root: Path, cache_dir: Path) -> None:
+        self.root = root
+        self.stat = StatCache(cache_dir / "statcache.json")
+        self.code = CodeAnalyser(root, cache_dir / "codecache.json")
+        self.packages = PackageIndex(cache_dir / "packages.json", {os.path.abspath(root), os.path.abspath(".")})
+        self._closures: dict[tuple[str, tuple[str, ...]], CodeClosure] = {}
+
+    def save(self) -> None:
+        self.stat.save()
+        self.code.save()
+
+    def external(self, inst: Instance, name: str, pattern: str) -> tuple[Path, str]:
+        """(path given to the stage, content digest) of an external input."""
+        base = Path(pattern) if os.path.isabs(pattern) else self.root / pattern
+        if _is_magic(pattern):
+            hits = sorted(glob.glob(os.fspath(base), recursive=True))
+            if not hits:
+                raise SpecError(f"stage {inst.name}: input '{name}': the glob {pattern!r} matches no file")
+            entries = []
+            for h in hits:
+                rel = os.path.relpath(h, self.root)
+                entries.append([rel, self.stat.path_digest(Path(h))])
+            prefix = Path(pattern.split("*")[0].split("?")[0].split("[")[0])
+            shown = prefix if prefix.is_absolute() else self.root / prefix
+            return (shown if shown.is_dir() else shown.parent), digest_json(entries)
+        if not base.exists():
+            raise SpecError(f"stage {inst.name}: input '{name}': {pattern} does not exist (create it, or bind the input to another path in the profile)")
+        return base, self.stat.path_digest(base)
+
+    def closure(self, inst: Instance) -> CodeClosure:
+        ck = (inst.entry_file, tuple(inst.imports))
+        c = self._closures.get(ck)
+        if c is None:
+            c = self.code.closure(inst.entry_file, inst.imports)
+            if c.dynamic and not inst.imports:
+                raise CodeAnalysisError(
+                    f"{c.dynamic[0]} imports by name at run time, which import analysis cannot follow; "
+                    f"list the modules it loads under 'imports:' of stage '{inst.template}' in pipeline.yaml"
+                )
+            self._closures[ck] = c
+        return c
+
+    def deps(self, inst: Instance) -> dict[str, str]:
+        out: dict[str, str] = {}
+        for d in inst.deps:
+            full = os.fspath(self.root / d)
+            hits = sorted(glob.glob(full, recursive=True)) if _is_magic(d) else ([full] if os.path.exists(full) else [])
+            if not hits:
+                raise SpecError(f"stage {inst.name}: deps {d!r} matches no file under {self.root}")
+            for h in hits:
+                p = Path(h)
+                files = [p] if p.is_file() else [p / rel for rel, _ in _walk(p)]
+                for f in files:
+                    out[f.relative_to(self.root).as_posix()] = self.stat.digest(os.fspath(f))
+        return out
+
+    def key(self, inst: Instance, upstream: dict[str, str]) -> Keyed:
+        """Key of ``inst`` given the keys of the instances it reads from."""
+        inputs: dict[str, Any] = {}
+        paths: dict[str, Path] = {}
+        for name, ref in inst.inputs.items():
+            if ref.stage is not None:
+                inputs[name] = {"stage": upstream[ref.stage], "output": ref.output, "from": ref.stage}
+            else:
+                p, d = self.external(inst, name, ref.path or "")
+                paths[name] = p
+                inputs[name] = {"path": ref.path, "digest": d}
+        c = self.closure(inst)
+        comp: dict[str, Any] = {
+            "schema": KEY_SCHEMA,
+            "python": f"{sys.implementation.name}-{sys.version_info[0]}.{sys.version_info[1]}",
+            "entry": f"{inst.entry_file}:{inst.function}" + (f"+{inst.merge_function}" if inst.shards else ""),
+            "variant": inst.variant,
+            "params": inst.params,
+            "inputs": inputs,
+            "outputs": inst.outputs,
+            "code": c.files,
+            "packages": self.packages.versions(c.third_party),
+            "deps": self.deps(inst),
+            "shards": inst.shards,
+        }
+        return Keyed(inst, digest_json(comp)[:KEY_LEN], comp, paths)
+
+    def keys(self, plan: Plan, names: list[str] | None = None) -> dict[str, Keyed]:
+        """Keys of ``names`` (default: all instances) and of everything upstream of them."""
+        want: set[str] = set(plan.instances) if names is None else set()
+        todo = list(names or [])
+        while todo:
+            n = todo.pop()
+            if n not in want:
+                want.add(n)
+                todo.extend(plan.instances[n].upstream)
+        out: dict[str, Keyed] = {}
+        for n, inst in plan.instances.items():  # topological order
+            if n in want:
+                out[n] = self.key(inst, {u: out[u].key for u in inst.upstream})
+        return out
+
+
+def _walk(p: Path) -> list[tuple[str, os.stat_result]]:
+    from palmcast.engine.hashing import walk_files
+
+    return walk_files(p)

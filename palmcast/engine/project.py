@@ -1,0 +1,63 @@
+"""A project: its root (the directory holding pipeline.yaml), store, caches and plan."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from palmcast.engine.keys import KeyMaker
+from palmcast.engine.spec import Plan, Spec, load_spec, resolve
+from palmcast.engine.store import Store
+
+SPEC_FILE = "pipeline.yaml"
+
+
+@dataclass
+class Project:
+    root: Path
+    spec: Spec
+    store: Store
+    cache_dir: Path
+    _keymaker: KeyMaker | None = None
+
+    @classmethod
+    def open(cls, root: Path) -> Project:
+        root = root.resolve()
+        cache = root / ".palmcast"
+        spec = load_spec(root / SPEC_FILE, cache / "spec")
+        return cls(root, spec, Store(root), cache)
+
+    def plan(self, profile: str | None, overrides: list[str] | dict[str, Any] = ()) -> Plan:
+        return resolve(self.spec, profile, overrides)
+
+    @property
+    def keymaker(self) -> KeyMaker:
+        if self._keymaker is None:
+            self._keymaker = KeyMaker(self.root, self.cache_dir)
+        return self._keymaker
+
+    def commit(self) -> str | None:
+        """The git commit of the work tree (read from .git without running git)."""
+        g = self.root / ".git"
+        try:
+            head = (g / "HEAD").read_text().strip()
+            if not head.startswith("ref: "):
+                return head
+            ref = head[5:]
+            p = g / ref
+            if p.exists():
+                return p.read_text().strip()
+            for line in (g / "packed-refs").read_text().splitlines():
+                if line.endswith(" " + ref):
+                    return line.split()[0]
+        except OSError:
+            return None
+        return None
+
+    def rel(self, p: Path | str) -> str:
+        try:
+            return os.path.relpath(p, self.root)
+        except ValueError:
+            return os.fspath(p)

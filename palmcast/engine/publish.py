@@ -1,0 +1,38 @@
+"""Publish a stage output into the work tree (``publish: reports/{profile}``).
+
+The destination is replaced atomically: the output is copied next to it,
+then swapped in with renames, so readers see the old or the new tree, never a
+mix. The copy is skipped when the destination already holds the same bytes
+(checked through the stat cache), so a no-op run touches nothing.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import uuid
+from pathlib import Path
+
+from palmcast.engine.hashing import StatCache
+from palmcast.engine.store import rmtree
+
+
+def publish_output(src: Path, dest: Path, stat: StatCache) -> bool:
+    """Copy ``src`` (file or directory) to ``dest``; return whether anything was written."""
+    if dest.exists() and src.is_dir() == dest.is_dir():
+        if stat.path_digest(dest) == stat.path_digest(src):
+            return False
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.with_name(f".{dest.name}.{uuid.uuid4().hex[:8]}.tmp")
+    if src.is_dir():
+        shutil.copytree(src, tmp, copy_function=shutil.copyfile)
+    else:
+        shutil.copyfile(src, tmp)
+    if os.path.lexists(dest):
+        old = dest.with_name(f".{dest.name}.{uuid.uuid4().hex[:8]}.old")
+        os.rename(dest, old)
+        os.rename(tmp, dest)
+        rmtree(old) if old.is_dir() and not old.is_symlink() else os.unlink(old)
+    else:
+        os.rename(tmp, dest)
+    return True

@@ -1,0 +1,324 @@
+"""The runner: decide what to build, build it in worker processes, record the run.
+
+Units are stages, shards and merges. A unit starts when every unit it reads
+from has been built or reused; up to ``jobs`` run at once, each in its own
+``python -m palmcast.engine.worker`` process (so a crashing stage cannot take
+the runner down). A failure skips its dependants; without ``keep_going`` no
+new unit starts after it (running ones finish), as with make. Ctrl-C (or
+SIGTERM) stops the workers, which remove their temporary builds. Every run
+writes ``runs/<id>.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from palmcast.engine.explain import explain_all
+from palmcast.engine.keys import Keyed, shard_key
+from palmcast.engine.project import Project
+from palmcast.engine.publish import publish_output
+from palmcast.engine.spec import Plan
+
+ENGINE_PARENT = str(Path(__file__).resolve().parents[2])
+
+
+@dataclass
+class Unit:
+    id: str
+    instance: str
+    kind: str  # "stage" | "shard" | "merge"
+    key: str
+    deps: list[str]
+    shard: tuple[int, int] | None = None
+    force: bool = False
+    status: str = "pending"  # pending running built reused failed skipped interrupted
+    error: str = ""
+    duration: float = 0.0
+    log: str = ""
+
+
+@dataclass
+class RunOptions:
+    jobs: int = 1
+    keep_going: bool = False
+    force: list[str] = field(default_factory=list)
+    dry_run: bool = False
+
+
+def run_id() -> str:
+    return datetime.now(UTC).strftime("%Y%m%dT%H%M%S%fZ") + f"-{os.getpid()}"
+
+
+class Runner:
+    def __init__(self, project: Project, plan: Plan, keyed: dict[str, Keyed], options: RunOptions, reporter: Any) -> None:
+        self.p = project
+        self.plan = plan
+        self.keyed = keyed
+        self.opt = options
+        self.rep = reporter
+        self.id = run_id()
+        self.units: dict[str, Unit] = {}
+        self.actions: dict[str, dict[str, Any]] = {}
+        self.final: dict[str, str | None] = {}
+
+    # ------------------------------------------------------------ planning
+
+    def prepare(self, forced: set[str]) -> None:
+        store = self.p.store
+        why = None
+        for name, k in self.keyed.items():
+            inst = k.instance
+            force = name in forced
+            if store.complete(k.key) and not force:
+                self.actions[name] = {"action": "reused", "reason": "up to date", "key": k.key}
+                self.final[name] = None
+                continue
+            if why is None:
+                why = explain_all(self.plan, self.keyed, store)
+            reason = "forced (--force)" if force else why[name]["causes"][0]
+            self.actions[name] = {"action": "run", "reason": reason, "key": k.key}
+            deps = [u for u in (self.final[x] for x in inst.upstream) if u is not None]
+            if inst.shards:
+                n = inst.shards
+                shard_ids = []
+                for i in range(n):
+                    sk = shard_key(k.key, i, n)
+                    if store.complete(sk) and not force:
+                        continue
+                    uid = f"{name}#shard-{i}-of-{n}"
+                    self.units[uid] = Unit(uid, name, "shard", sk, list(deps), (i, n), force)
+                    shard_ids.append(uid)
+                uid = f"{name}#merge"
+                self.units[uid] = Unit(uid, name, "merge", k.key, deps + shard_ids, None, force)
+            else:
+                uid = name
+                self.units[uid] = Unit(uid, name, "stage", k.key, deps, None, force)
+            self.final[name] = uid
+
+    def job(self, u: Unit) -> dict[str, Any]:
+        k = self.keyed[u.instance]
+        inst = k.instance
+        store = self.p.store
+        inputs: dict[str, str] = {}
+        for n, ref in inst.inputs.items():
+            if ref.stage is not None:
+                inputs[n] = os.fspath(store.path(self.keyed[ref.stage].key) / (ref.output or ""))
+            else:
+                inputs[n] = os.fspath(k.input_paths[n])
+        shard_outputs = []
+        if u.kind == "merge":
+            n = inst.shards or 0
+            shard_outputs = [{o: os.fspath(store.path(shard_key(k.key, i, n)) / o) for o in inst.outputs} for i in range(n)]
+        safe = u.id.replace("/", "_").replace("#", ".")
+        u.log = os.fspath(self.p.root / "runs" / "logs" / self.id / f"{safe}.log")
+        return {
+            "root": os.fspath(self.p.root),
+            "key": u.key,
+            "unit": u.id,
+            "instance": u.instance,
+            "entry_file": inst.entry_file,
+            "function": inst.merge_function if u.kind == "merge" else inst.function,
+            "params": inst.params,
+            "variant": inst.variant,
+            "inputs": inputs,
+            "outputs": inst.outputs,
+            "shard": list(u.shard) if u.shard else None,
+            "shard_outputs": shard_outputs,
+            "force": u.force,
+            "log": u.log,
+            "manifest": {
+                "stage": u.instance,
+                "unit": u.kind,
+                "shard": list(u.shard) if u.shard else None,
+                "stage_key": k.key,
+                "components": k.components,
+                "profile": self.plan.profile,
+                "overrides": self.plan.overrides,
+                "run": self.id,
+                "commit": self.p.commit(),
+                "python": sys.version.split()[0],
+            },
+        }
+
+    # ------------------------------------------------------------ execution
+
+    def execute(self) -> str:
+        """Run every unit; returns the run status: ok | failed | interrupted."""
+        if not self.units:
+            return "ok"
+        import selectors
+        import subprocess
+
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(x for x in (os.fspath(self.p.root), ENGINE_PARENT, env.get("PYTHONPATH", "")) if x)
+        env["PALMCAST_ROOT"] = os.fspath(self.p.root)
+        sel = selectors.DefaultSelector()
+        running: dict[str, tuple[Any, bytearray, float]] = {}
+        stopping = False
+        status = "ok"
+        try:
+            while True:
+                self._skip_failed_deps()
+                if not stopping:
+                    for u in self.units.values():
+                        if len(running) >= max(1, self.opt.jobs):
+                            break
+                        if u.status == "pending" and all(self.units[d].status in ("built", "reused") for d in u.deps):
+                            job = self.job(u)
+                            proc = subprocess.Popen(
+                                [sys.executable, "-m", "palmcast.engine.worker"],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, cwd=self.p.root, env=env,
+                            )
+                            proc.stdin.write(json.dumps(job).encode())
+                            proc.stdin.close()
+                            os.set_blocking(proc.stdout.fileno(), False)
+                            sel.register(proc.stdout, selectors.EVENT_READ, u.id)
+                            running[u.id] = (proc, bytearray(), time.monotonic())
+                            u.status = "running"
+                            self.rep.start(u, self.actions[u.instance]["reason"])
+                if not running:
+                    break
+                for sk, _ in sel.select(timeout=1.0):
+                    uid = sk.data
+                    proc, buf, t0 = running[uid]
+                    chunk = os.read(sk.fd, 65536)
+                    if chunk:
+                        buf.extend(chunk)
+                        continue
+                    sel.unregister(sk.fileobj)
+                    proc.stdout.close()
+                    rc = proc.wait()
+                    del running[uid]
+                    u = self.units[uid]
+                    u.duration = time.monotonic() - t0
+                    self._finish(u, rc, bytes(buf))
+                    if u.status == "failed":
+                        status = "failed"
+                        if not self.opt.keep_going:
+                            stopping = True
+        except KeyboardInterrupt:
+            status = "interrupted"
+            for proc, _, _ in running.values():
+                try:
+                    proc.terminate()
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + 10
+            for uid, (proc, _, _) in running.items():
+                try:
+                    proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+                self.units[uid].status = "interrupted"
+        for u in self.units.values():
+            if u.status == "pending":
+                u.status = "skipped" if status != "interrupted" else "interrupted"
+                if not u.error:
+                    u.error = "not started (an earlier stage failed)" if status == "failed" else "interrupted"
+        return status
+
+    def _skip_failed_deps(self) -> None:
+        changed = True
+        while changed:
+            changed = False
+            for u in self.units.values():
+                if u.status == "pending":
+                    bad = [d for d in u.deps if self.units[d].status in ("failed", "skipped")]
+                    if bad:
+                        u.status = "skipped"
+                        u.error = f"skipped: {self.units[bad[0]].instance} failed"
+                        self.rep.skipped(u)
+                        changed = True
+
+    def _finish(self, u: Unit, rc: int, out: bytes) -> None:
+        res: dict[str, Any] = {}
+        try:
+            res = json.loads(out.decode().strip().splitlines()[-1]) if out.strip() else {}
+        except (ValueError, IndexError):
+            res = {}
+        st = res.get("status")
+        if st in ("built", "reused") and rc == 0:
+            u.status = st
+            if st == "reused":
+                u.log = ""
+        elif st == "interrupted":
+            u.status = "interrupted"
+            u.error = "interrupted"
+        else:
+            u.status = "failed"
+            u.error = res.get("error") or (f"worker died from signal {-rc}" if rc < 0 else f"worker exited with status {rc}")
+        self.rep.finish(u, self._tail(u.log) if u.status == "failed" else "")
+
+    @staticmethod
+    def _tail(log: str, n: int = 12) -> str:
+        try:
+            with open(log, "rb") as f:
+                f.seek(0, 2)
+                size = f.tell()
+                f.seek(max(0, size - 8192))
+                lines = f.read().decode(errors="replace").splitlines()
+            return "\n".join(lines[-n:])
+        except OSError:
+            return ""
+
+    # ------------------------------------------------------------ after
+
+    def summarise(self, status: str, started: str, t0: float) -> dict[str, Any]:
+        store = self.p.store
+        stages: dict[str, Any] = {}
+        latest: dict[str, Any] = {}
+        for name, k in self.keyed.items():
+            a = dict(self.actions[name])
+            units = [u for u in self.units.values() if u.instance == name]
+            if units:
+                final = self.units[self.final[name] or ""]
+                a["action"] = final.status
+                a["duration_s"] = round(sum(u.duration for u in units), 4)
+                a["units"] = {u.id: {"status": u.status, "key": u.key, "log": self.p.rel(u.log) if u.log else None, "error": u.error or None, "duration_s": round(u.duration, 4)} for u in units}
+                if final.status == "failed" or any(u.status == "failed" for u in units):
+                    failed = next(u for u in units if u.status == "failed")
+                    a["error"] = failed.error
+                    a["log"] = self.p.rel(failed.log)
+                elif final.status in ("skipped", "interrupted"):
+                    a["error"] = final.error
+            stages[name] = a
+            if store.complete(k.key):
+                latest[name] = {"key": k.key, "components": k.components, "run": self.id}
+        if latest:
+            store.update_latest(self.plan.profile, latest)
+        for name in latest:
+            inst = self.keyed[name].instance
+            for out, dest in inst.publish.items():
+                publish_output(store.path(self.keyed[name].key) / out, self.p.root / dest, self.p.keymaker.stat)
+        return {
+            "id": self.id,
+            "profile": self.plan.profile,
+            "overrides": self.plan.overrides,
+            "started": started,
+            "ended": datetime.now(UTC).isoformat(timespec="milliseconds"),
+            "duration_s": round(time.monotonic() - t0, 4),
+            "status": status,
+            "exit_code": {"ok": 0, "failed": 1, "interrupted": 130}[status],
+            "commit": self.p.commit(),
+            "host": os.uname().nodename,
+            "jobs": self.opt.jobs,
+            "stages": stages,
+        }
+
+
+def write_record(project: Project, record: dict[str, Any]) -> Path:
+    d = project.root / "runs"
+    d.mkdir(exist_ok=True)
+    p = d / f"{record['id']}.json"
+    tmp = p.with_name(p.name + ".tmp")
+    tmp.write_text(json.dumps(record, indent=1, sort_keys=True))
+    os.replace(tmp, p)
+    return p

@@ -1,0 +1,205 @@
+"""The content-addressed artifact store under ``artifacts/``.
+
+Layout::
+
+    artifacts/<aa>/<key>/<output>...   outputs of one stage instance (or shard)
+    artifacts/<aa>/<key>/manifest.json digests, sizes, params, inputs, code, versions, timings
+    artifacts/.tmp/<key>.<pid>.<nonce>/ a build in progress (never read as an artifact)
+    artifacts/.locks/<key>.lock         per-key lock (flock: the kernel drops it when its holder dies)
+    artifacts/latest/<profile>.json     what the latest run of each profile used (status, gc)
+    artifacts/latest/<profile>/<stage>  symlink to that stage's artifact
+
+An artifact is complete exactly when ``artifacts/<aa>/<key>/`` exists: it is
+built in ``.tmp``, fsynced, and published with one ``rename``; a crash at any
+moment leaves at most a ``.tmp`` directory, which the next builder of that key
+(holding its lock) removes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import stat
+import uuid
+from pathlib import Path
+from typing import Any
+
+from palmcast.engine.errors import StoreError
+
+
+def fsync_tree(root: Path) -> None:
+    """fsync every file and directory under ``root`` (files first, then dirs bottom-up)."""
+    for dirpath, _dirs, filenames in os.walk(root, topdown=False):
+        for f in filenames:
+            p = os.path.join(dirpath, f)
+            if os.path.islink(p):
+                continue
+            fd = os.open(p, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        fsync_dir(Path(dirpath))
+
+
+def fsync_dir(d: Path) -> None:
+    fd = os.open(d, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def make_read_only(root: Path) -> None:
+    """Clear write bits on every file (stages must not modify their inputs)."""
+    for dirpath, _, filenames in os.walk(root):
+        for f in filenames:
+            p = os.path.join(dirpath, f)
+            if not os.path.islink(p):
+                mode = os.stat(p).st_mode
+                os.chmod(p, stat.S_IMODE(mode) & ~0o222)
+
+
+def rmtree(p: Path) -> None:
+    """Remove a tree even when its files are read-only (only dirs need write bits)."""
+    if not os.path.lexists(p):
+        return
+
+    def onerror(func, path, exc_info):  # type: ignore[no-untyped-def]
+        try:
+            os.chmod(os.path.dirname(path), 0o755)
+            func(path)
+        except FileNotFoundError:
+            pass
+
+    shutil.rmtree(p, onerror=onerror)
+
+
+class Store:
+    """Paths, completeness, locks and atomic publication of artifacts."""
+
+    def __init__(self, root: Path) -> None:
+        self.base = root / "artifacts"
+
+    def path(self, key: str) -> Path:
+        return self.base / key[:2] / key
+
+    def complete(self, key: str) -> bool:
+        return os.path.isdir(os.path.join(self.base, key[:2], key))
+
+    def manifest(self, key: str) -> dict[str, Any]:
+        p = self.path(key) / "manifest.json"
+        try:
+            return json.loads(p.read_bytes())
+        except OSError:
+            raise StoreError(f"{p}: no such artifact (run the stage first)") from None
+        except ValueError as e:
+            raise StoreError(f"{p}: corrupt manifest ({e}); run `palmcast verify` and rerun the stage with --force") from None
+
+    def lock(self, key: str):  # type: ignore[no-untyped-def]
+        """A per-key inter-process lock (filelock over flock; released by the kernel if the holder dies)."""
+        from filelock import FileLock
+
+        d = self.base / ".locks"
+        d.mkdir(parents=True, exist_ok=True)
+        return FileLock(os.fspath(d / f"{key}.lock"))
+
+    def new_tmp(self, key: str) -> Path:
+        d = self.base / ".tmp" / f"{key}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
+        d.mkdir(parents=True)
+        return d
+
+    def clean_tmp(self, key: str) -> int:
+        """Remove leftovers of earlier builds of ``key`` (call only while holding its lock)."""
+        d = self.base / ".tmp"
+        n = 0
+        if d.is_dir():
+            for e in os.scandir(d):
+                if e.name.startswith(key + "."):
+                    rmtree(Path(e.path))
+                    n += 1
+        return n
+
+    def sweep_tmp(self) -> list[str]:
+        """Remove every ``.tmp`` build whose key lock nobody holds (crash leftovers)."""
+        from filelock import Timeout
+
+        d = self.base / ".tmp"
+        removed: list[str] = []
+        if not d.is_dir():
+            return removed
+        for e in sorted(os.scandir(d), key=lambda e: e.name):
+            key = e.name.split(".")[0]
+            lk = self.lock(key)
+            try:
+                with lk.acquire(timeout=0):
+                    if os.path.lexists(e.path):
+                        rmtree(Path(e.path))
+                        removed.append(e.name)
+            except Timeout:
+                continue
+        return removed
+
+    def publish(self, tmp: Path, key: str, replace: bool = False) -> Path:
+        """fsync ``tmp`` and rename it to the artifact path (``replace``: swap out an existing one)."""
+        final = self.path(key)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        fsync_tree(tmp)
+        if replace and final.exists():
+            trash = self.base / ".tmp" / f"{key}.{os.getpid()}.{uuid.uuid4().hex[:8]}.old"
+            os.rename(final, trash)
+            os.rename(tmp, final)
+            rmtree(trash)
+        else:
+            os.rename(tmp, final)
+        fsync_dir(final.parent)
+        return final
+
+    def keys(self) -> list[str]:
+        """Every complete artifact key in the store."""
+        out: list[str] = []
+        if not self.base.is_dir():
+            return out
+        for d in os.scandir(self.base):
+            if len(d.name) == 2 and d.is_dir():
+                out.extend(e.name for e in os.scandir(d.path) if e.is_dir())
+        return sorted(out)
+
+    # -------------------------------------------------------------- latest index
+
+    def latest_file(self, profile: str) -> Path:
+        return self.base / "latest" / f"{profile}.json"
+
+    def latest(self, profile: str) -> dict[str, Any]:
+        try:
+            return json.loads(self.latest_file(profile).read_bytes())
+        except (OSError, ValueError):
+            return {}
+
+    def latest_profiles(self) -> list[str]:
+        d = self.base / "latest"
+        return sorted(p.stem for p in d.glob("*.json")) if d.is_dir() else []
+
+    def update_latest(self, profile: str, entries: dict[str, dict[str, Any]]) -> None:
+        """Merge ``{stage: {key, components, shards}}`` into the profile's index and refresh its links."""
+        from filelock import FileLock
+
+        f = self.latest_file(profile)
+        f.parent.mkdir(parents=True, exist_ok=True)
+        with FileLock(os.fspath(f) + ".lock"):
+            cur = self.latest(profile)
+            cur.update(entries)
+            tmp = f.with_name(f"{f.name}.{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(cur, sort_keys=True, indent=1))
+            os.replace(tmp, f)
+            links = f.parent / profile
+            links.mkdir(exist_ok=True)
+            for stage, e in entries.items():
+                link = links / stage
+                target = os.path.relpath(self.path(e["key"]), links)
+                tmpl = links / f".{stage}.{os.getpid()}.tmp"
+                if os.path.lexists(tmpl):
+                    os.unlink(tmpl)
+                os.symlink(target, tmpl)
+                os.replace(tmpl, link)

@@ -1,0 +1,237 @@
+"""Build one unit (a stage, one shard of it, or its merge) in this process.
+
+Run as ``python -m palmcast.engine.worker`` by the runner, one process per
+unit, with a JSON job on stdin; the result is one JSON line on the original
+stdout, while the stage's own stdout/stderr go to its log file. Steps:
+
+1. take the key's lock (waiting if another run builds it); if the artifact
+   appeared meanwhile, report ``reused``;
+2. remove leftovers of earlier crashed builds of the key;
+3. call the stage function with a ``StageContext`` whose outputs point into
+   ``artifacts/.tmp/<key>.<pid>.<nonce>/``;
+4. check that exactly the declared outputs exist, hash them, write
+   ``manifest.json``, make files read-only, fsync, rename into place.
+
+``PALMCAST_TEST_KILL_AT=<point>`` makes the worker SIGKILL itself at that
+point (tests of crash safety); the points are listed in ``KILL_POINTS``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import socket
+import sys
+import time
+import traceback
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+KILL_POINTS = ("locked", "tmp", "stage", "outputs", "hashed", "manifest", "fsynced", "published")
+
+
+def _hook(point: str) -> None:
+    if os.environ.get("PALMCAST_TEST_KILL_AT") == point:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat(timespec="milliseconds")
+
+
+def hash_outputs(tmp: Path, outputs: list[str], unit: str) -> dict[str, Any]:
+    """Digests of the declared outputs; raises ``StageError`` on missing or undeclared ones."""
+    from palmcast.engine.errors import StageError
+    from palmcast.engine.hashing import digest_json, hash_file, walk_files
+
+    present = {e.name for e in os.scandir(tmp)} - {".work"}
+    missing = [o for o in outputs if o not in present]
+    extra = sorted(present - set(outputs))
+    if missing:
+        raise StageError(f"{unit}: declared output(s) {missing} were not written (declared: {outputs})")
+    if extra:
+        raise StageError(f"{unit}: wrote undeclared output(s) {extra} (declared: {outputs}); declare them under 'outputs:' or write them elsewhere")
+    out: dict[str, Any] = {}
+    for o in outputs:
+        p = tmp / o
+        if p.is_symlink():
+            raise StageError(f"{unit}: output '{o}' is a symlink; outputs must be regular files or directories")
+        if p.is_file():
+            out[o] = {"type": "file", "size": p.stat().st_size, "digest": hash_file(p)}
+        else:
+            files = {}
+            for rel, st in walk_files(p, follow_links=False):
+                files[rel] = [st.st_size, hash_file(p / rel, st.st_size)]
+            for dirpath, dirnames, filenames in os.walk(p):
+                for n in dirnames + filenames:
+                    if os.path.islink(os.path.join(dirpath, n)):
+                        raise StageError(f"{unit}: output '{o}' contains a symlink {os.path.join(dirpath, n)}; outputs must be regular files")
+            out[o] = {"type": "dir", "digest": digest_json([[r, s, d] for r, (s, d) in files.items()]), "files": files}
+    return out
+
+
+def execute(job: dict[str, Any]) -> dict[str, Any]:
+    """Build the unit described by ``job`` (see runner.unit_job) and return the result record."""
+    root = Path(job["root"])
+    from palmcast.engine.store import Store, make_read_only, rmtree
+
+    store = Store(root)
+    key = job["key"]
+    if job.get("verify_into"):
+        return _verify_build(job, store)
+    if store.complete(key) and not job.get("force"):
+        return {"status": "reused", "key": key}
+    lock = store.lock(key)
+    t_wait = time.monotonic()
+    lock.acquire()
+    waited = time.monotonic() - t_wait
+    tmp: Path | None = None
+    try:
+        _hook("locked")
+        if store.complete(key) and not job.get("force"):
+            return {"status": "reused", "key": key, "waited_s": round(waited, 3)}
+        store.clean_tmp(key)
+        tmp = store.new_tmp(key)
+        _hook("tmp")
+        work = tmp / ".work"
+        work.mkdir()
+        started, t0 = _now(), time.monotonic()
+        metrics = run_stage(job, tmp, work)
+        _hook("outputs")
+        rmtree(work)
+        outputs = hash_outputs(tmp, job["outputs"], job["unit"])
+        _hook("hashed")
+        manifest = dict(job["manifest"])
+        manifest.update(
+            key=key,
+            outputs=outputs,
+            metrics=metrics,
+            started=started,
+            ended=_now(),
+            duration_s=round(time.monotonic() - t0, 6),
+            host=socket.gethostname(),
+            pid=os.getpid(),
+            log=job["log"],
+        )
+        (tmp / "manifest.json").write_text(json.dumps(manifest, sort_keys=True, indent=1))
+        _hook("manifest")
+        make_read_only(tmp)
+        _hook("fsynced")
+        store.publish(tmp, key, replace=bool(job.get("force")))
+        tmp = None
+        _hook("published")
+        return {"status": "built", "key": key, "duration_s": manifest["duration_s"], "waited_s": round(waited, 3)}
+    finally:
+        if tmp is not None:
+            rmtree(tmp)
+        lock.release()
+
+
+def _verify_build(job: dict[str, Any], store: Any) -> dict[str, Any]:
+    """Build into ``job["verify_into"]`` (outside the store) for ``palmcast verify --recompute``."""
+    from palmcast.engine.store import rmtree
+
+    dest = Path(job["verify_into"])
+    tmp = store.new_tmp(job["key"] + "-verify")
+    try:
+        work = tmp / ".work"
+        work.mkdir()
+        metrics = run_stage(job, tmp, work)
+        rmtree(work)
+        manifest = {"key": job["key"], "outputs": hash_outputs(tmp, job["outputs"], job["unit"]), "metrics": metrics}
+        (tmp / "manifest.json").write_text(json.dumps(manifest, sort_keys=True, indent=1))
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.rename(tmp, dest)
+        tmp = None  # type: ignore[assignment]
+        return {"status": "built", "key": job["key"]}
+    finally:
+        if tmp is not None:
+            rmtree(tmp)
+
+
+def run_stage(job: dict[str, Any], tmp: Path, work: Path) -> dict[str, Any]:
+    """Import the stage module and call its function with stdout/stderr sent to the log."""
+    import importlib.util
+
+    from palmcast.engine.context import Shard, StageContext
+
+    root = Path(job["root"])
+    log_path = Path(job["log"])
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    logf = open(log_path, "ab", buffering=0)  # noqa: SIM115 - lives as long as the stage
+    os.dup2(logf.fileno(), 1)
+    os.dup2(logf.fileno(), 2)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr, force=True)
+    if os.fspath(root) not in sys.path:
+        sys.path.insert(0, os.fspath(root))
+    os.chdir(root)
+    entry = root / job["entry_file"]
+    modname = ".".join(Path(job["entry_file"]).with_suffix("").parts)
+    spec = importlib.util.spec_from_file_location(modname, entry)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[modname] = module
+    spec.loader.exec_module(module)
+    fn = getattr(module, job["function"], None)
+    if not callable(fn):
+        from palmcast.engine.errors import StageError
+
+        raise StageError(f"{job['entry_file']}: no function {job['function']}(ctx) (needed by {job['unit']})")
+    shard = Shard(*job["shard"]) if job.get("shard") else None
+    ctx = StageContext(
+        name=job["instance"],
+        params=job["params"],
+        inputs={k: Path(v) for k, v in job["inputs"].items()},
+        outputs={o: tmp / o for o in job["outputs"]},
+        workdir=work,
+        shard=shard,
+        shard_outputs=[{k: Path(v) for k, v in so.items()} for so in job.get("shard_outputs", [])],
+        variant=job.get("variant"),
+        log=logging.getLogger(f"palmcast.stage.{job['instance']}"),
+        show_progress=False,
+    )
+    print(f"[palmcast] {_now()} start {job['unit']} key={job['key']}", flush=True)
+    _hook("stage")
+    fn(ctx)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    print(f"[palmcast] {_now()} end {job['unit']}", flush=True)
+    return ctx.metrics
+
+
+def _on_term(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def main() -> None:
+    """Entry point: job JSON on stdin, result JSON on stdout; exit 0 built/reused, 1 failed, 130 interrupted."""
+    signal.signal(signal.SIGTERM, _on_term)
+    job = json.loads(sys.stdin.buffer.read())
+    result_fd = os.dup(1)
+    try:
+        res = execute(job)
+        code = 0
+    except KeyboardInterrupt:
+        res, code = {"status": "interrupted", "key": job["key"]}, 130
+    except BaseException as e:  # the stage may raise anything; report it, never crash silently
+        tb = traceback.format_exc()
+        try:
+            with open(job["log"], "a") as f:
+                f.write(tb)
+        except OSError:
+            pass
+        from palmcast.engine.errors import EngineError
+
+        msg = str(e) if isinstance(e, EngineError) else f"{type(e).__name__}: {e}"
+        res, code = {"status": "failed", "key": job["key"], "error": msg, "traceback": tb[-4000:]}, 1
+    os.write(result_fd, (json.dumps(res) + "\n").encode())
+    os._exit(code)
+
+
+if __name__ == "__main__":
+    main()
