@@ -141,7 +141,8 @@ def minimal_scene(rig: CameraRig, board: BoardSpec, table_size: tuple[float, flo
 class BoardRenderer:
     """Renders the board (at any pose) and the scene's depth from one camera."""
 
-    def __init__(self, model: mujoco.MjModel, board: BoardSpec, camera: str, size: tuple[int, int]):
+    def __init__(self, model: mujoco.MjModel, board: BoardSpec, camera: str, size: tuple[int, int],
+                 data: mujoco.MjData | None = None):
         if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BOARD_NAME) < 0:
             raise CalibrationInputError(f"board_scene.py: the model has no body {BOARD_NAME!r}; "
                                         "build it with add_board()")
@@ -150,15 +151,16 @@ class BoardRenderer:
         self.model = model
         model.vis.map.znear = ZNEAR_M / model.stat.extent
         model.vis.map.zfar = ZFAR_M / model.stat.extent
-        self.data = mujoco.MjData(model)
+        self.data = data if data is not None else mujoco.MjData(model)
         self.board = board
         self.camera = camera
         self.width, self.height = size
         body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BOARD_NAME)
         self._mocap = int(model.body_mocapid[body])
+        self._camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         self._renderer = mujoco.Renderer(model, height=self.height, width=self.width)
         self._geom_from_board = geom_from_board(board)
-        mujoco.mj_forward(model, self.data)
+        self._refresh()
 
     def close(self) -> None:
         """Free the GL context."""
@@ -170,6 +172,30 @@ class BoardRenderer:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def _refresh(self) -> None:
+        """Body, geom and camera poses from the current state (no dynamics)."""
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_comPos(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
+
+    def set_camera(self, rig: CameraRig) -> None:
+        """Move the (fixed, world-mounted) camera to ``rig``'s pose and fov."""
+        i = self._camera_id
+        if self.model.cam_bodyid[i] != 0:
+            raise CalibrationInputError(f"board_scene.py: camera {self.camera!r} is not fixed to "
+                                        "the world body; cannot move it")
+        self.model.cam_pos[i] = rig.T_base_cam[:3, 3]
+        self.model.cam_quat[i] = _quat(rig.T_base_cam[:3, :3] @ MUJOCO_FROM_OPENCV)
+        self.model.cam_fovy[i] = rig.fovy_deg
+        self._refresh()
+
+    def camera_rig(self) -> CameraRig:
+        """The camera as it is now in the model (the truth, in simulation)."""
+        i = self._camera_id
+        T = make_transform(self.data.cam_xmat[i].reshape(3, 3) @ MUJOCO_FROM_OPENCV,
+                           self.data.cam_xpos[i])
+        return CameraRig(T, float(self.model.cam_fovy[i]), self.width, self.height)
+
     def place(self, T_base_board: np.ndarray | None) -> None:
         """Put the board at ``T_base_board``; None hides it."""
         if T_base_board is None:
@@ -179,7 +205,7 @@ class BoardRenderer:
             T = T_base_board @ self._geom_from_board
             self.data.mocap_pos[self._mocap] = T[:3, 3]
             self.data.mocap_quat[self._mocap] = _quat(T[:3, :3])
-        mujoco.mj_kinematics(self.model, self.data)
+        self._refresh()
 
     def _update(self) -> None:
         self._renderer.update_scene(self.data, camera=self.camera)
@@ -315,3 +341,28 @@ def simulate_capture(renderer: BoardRenderer, view_poses: list[np.ndarray],
         renderer.place(None)
         table = TableView(renderer.depth(), renderer.geom_mask(table_geoms), table_height)
     return BoardCapture((renderer.width, renderer.height), views, known, table)
+
+
+def robot_board_scene(board: BoardSpec, task: str = "open_top_drawer", scene_seed: int = 0,
+                      camera_pose: object | None = None, params: object | None = None
+                      ) -> tuple[object, CameraRig]:
+    """The robot world's scene (``palmcast.world.robot``) with the board added before compile.
+
+    ``camera_pose`` is a ``robot_camera.CameraPose`` (workspace frame); None keeps the
+    layout's (the nominal pose unless ``params.randomize_camera``). The arm is stowed so
+    it stays out of the camera's way. Returns the ``RobotScene`` and its true camera.
+    """
+    import dataclasses
+
+    from palmcast.world import robot
+
+    params = params if params is not None else robot.SceneParams(randomize_camera=False)
+    layout = robot.sample_layout(task, scene_seed, params)
+    if camera_pose is not None:
+        layout = dataclasses.replace(layout, camera=camera_pose)
+    spec, info = robot.build_scene_spec(layout.kind, params)
+    add_board(spec, board)
+    scene = robot.RobotScene.from_spec(spec, info, layout, params)
+    scene.set_robot(np.asarray(robot.STOW_Q), robot.FINGER_OPEN)
+    rig = CameraRig(scene.camera_to_base(), float(params.fovy), *scene.image_size)
+    return scene, rig

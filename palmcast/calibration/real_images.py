@@ -76,6 +76,8 @@ def _pose_matrix(value: object, where: str) -> np.ndarray:
 
 def read_board_spec(folder: Path, poses_file: Path | None = None) -> BoardSpec:
     """The board named in the pose file, or the default board."""
+    if not Path(folder).is_dir():
+        raise CalibrationInputError(f"{folder}: calibration image folder not found")
     data = _read_poses(Path(poses_file) if poses_file else Path(folder) / POSES_FILE)
     return BoardSpec.from_dict(data["board"]) if "board" in data else BoardSpec()
 
