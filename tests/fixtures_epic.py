@@ -202,9 +202,10 @@ def hand_prediction(palm_px: tuple[float, float], s: float, t: tuple[float, floa
 def mocap_dict(image_path: str, right: dict | None, left: dict | None) -> dict:
     """The top-level FrankMocap hand-demo pickle; an undetected hand is ``{}``."""
     def bbox(hand: dict | None) -> np.ndarray | None:
-        if not hand:
+        ratio = (hand or {}).get("bbox_scale_ratio")
+        if not isinstance(ratio, float | np.floating) or "bbox_top_left" not in hand:
             return None
-        crop = 224.0 / float(hand["bbox_scale_ratio"])
+        crop = 224.0 / float(ratio)
         return np.array([*hand["bbox_top_left"], crop, crop], np.float32)
 
     return {

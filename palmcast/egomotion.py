@@ -1,0 +1,101 @@
+"""Ego-motion compensation: homographies from each frame of a clip to its first frame.
+
+Consecutive frames are matched with ORB features (brute-force Hamming, Lowe
+ratio test) and a homography H_{t-1←t} is fitted with RANSAC; the chain
+
+.. math:: H_{1\\leftarrow t} = H_{1\\leftarrow 2} H_{2\\leftarrow 3} \\cdots H_{t-1\\leftarrow t}
+
+maps frame-t pixels into frame 1, as forecasting work on EPIC-KITCHENS does. Hand
+regions can be masked out so the fit follows the scene, not the hand. With
+intrinsics K, a rotation-only camera gives R_{1←t} = polar(K⁻¹ H_{1←t} K).
+OpenCV's RANSAC is seeded internally, so results are deterministic.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from palmcast.geometry import project_to_so3
+
+
+@dataclass(frozen=True)
+class EgoMotionConfig:
+    """Feature and RANSAC settings."""
+
+    features: int = 1000
+    ratio: float = 0.75
+    ransac_px: float = 3.0
+    min_inliers: int = 15
+
+
+def _gray(img: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
+
+
+def pair_homography(img_a: np.ndarray, img_b: np.ndarray, cfg: EgoMotionConfig = EgoMotionConfig(),
+                    mask_a: np.ndarray | None = None, mask_b: np.ndarray | None = None) -> np.ndarray | None:
+    """H (3, 3) with p_a ~ H p_b from ORB + RANSAC; None if too few inliers."""
+    orb = cv2.ORB_create(nfeatures=cfg.features)
+    ka, da = orb.detectAndCompute(_gray(img_a), mask_a)
+    kb, db = orb.detectAndCompute(_gray(img_b), mask_b)
+    if da is None or db is None or len(ka) < 4 or len(kb) < 4:
+        return None
+    matches = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(db, da, k=2)
+    good = [m[0] for m in matches if len(m) == 2 and m[0].distance < cfg.ratio * m[1].distance]
+    if len(good) < cfg.min_inliers:
+        return None
+    src = np.float32([kb[m.queryIdx].pt for m in good])  # (M, 2) in image b
+    dst = np.float32([ka[m.trainIdx].pt for m in good])  # (M, 2) in image a
+    h, inliers = cv2.findHomography(src, dst, cv2.RANSAC, cfg.ransac_px)
+    if h is None or inliers is None or int(inliers.sum()) < cfg.min_inliers:
+        return None
+    return h / h[2, 2]
+
+
+def chain_to_first(images: Sequence[np.ndarray], cfg: EgoMotionConfig = EgoMotionConfig(),
+                   masks: Sequence[np.ndarray | None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Homographies (T, 3, 3) mapping frame t into frame 1, and a (T,) bool of which were found.
+
+    A failed pair breaks the chain: that frame and every later one get the identity
+    and ``False``.
+    """
+    n = len(images)
+    masks = list(masks) if masks is not None else [None] * n
+    out = np.tile(np.eye(3), (n, 1, 1))  # (T, 3, 3)
+    ok = np.zeros(n, dtype=bool)
+    ok[0] = True
+    for t in range(1, n):
+        step = pair_homography(images[t - 1], images[t], cfg, masks[t - 1], masks[t])
+        if step is None or not ok[t - 1]:
+            break
+        out[t] = out[t - 1] @ step
+        out[t] /= out[t][2, 2]
+        ok[t] = True
+    return out, ok
+
+
+def scale_homography(h: np.ndarray, sx: float, sy: float) -> np.ndarray:
+    """A homography fitted on images resized by (sx, sy), expressed at full resolution: S⁻¹ H S."""
+    s = np.diag([sx, sy, 1.0])
+    return np.linalg.inv(s) @ h @ s
+
+
+def rotation_from_homography(h: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Camera rotation R_{1←t} (3, 3) of a rotation-only homography: polar(K⁻¹ H K), det = +1."""
+    m = np.linalg.inv(k) @ h @ k
+    m = m / np.cbrt(np.linalg.det(m))
+    return project_to_so3(m)
+
+
+def hand_mask(shape: tuple[int, int], boxes: Sequence[np.ndarray], pad: float = 0.2) -> np.ndarray:
+    """uint8 mask (H, W): 255 everywhere except the padded xywh boxes (hands)."""
+    mask = np.full(shape, 255, np.uint8)
+    for x, y, w, h in boxes:
+        x0, y0 = int(max(0, x - pad * w)), int(max(0, y - pad * h))
+        x1, y1 = int(min(shape[1], x + (1 + pad) * w)), int(min(shape[0], y + (1 + pad) * h))
+        mask[y0:y1, x0:x1] = 0
+    return mask

@@ -1,0 +1,251 @@
+"""Label clips with palm trajectories h_1..h_T from FrankMocap outputs.
+
+For each clip (a row of the clip stage's ``index.csv``) the pickles of its T
+frames are loaded safely, the chosen hand's palm pose is computed in the first
+frame's image/camera (:mod:`palmcast.hands.palm_pose`, optionally through the
+ego-motion homographies of :mod:`palmcast.egomotion`) and the track is
+gap-filled and checked (:mod:`palmcast.hands.trajectories`).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import Counter
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from palmcast.egomotion import (
+    EgoMotionConfig,
+    chain_to_first,
+    hand_mask,
+    rotation_from_homography,
+    scale_homography,
+)
+from palmcast.hands.frankmocap import (
+    FrameHands,
+    FrankMocapError,
+    UnsafePickleError,
+    detect_naming,
+    load_prediction,
+    mocap_dir,
+    pickle_path,
+)
+from palmcast.hands.palm_pose import mirror_pose, palm_pose
+from palmcast.hands.trajectories import Track, TrajectoryConfig, build_track
+
+HAND_CHOICES = ("right", "left", "auto")
+REQUIRED_INDEX_COLUMNS = ("clip_id", "video_id", "frame_numbers", "frames", "width", "height")
+
+
+class LabelError(ValueError):
+    """Bad label parameters or an unreadable clip index."""
+
+
+@dataclass(frozen=True)
+class LabelConfig:
+    """Parameters of the labels stage (``LabelConfig.from_params`` validates a params dict)."""
+
+    hand: str = "right"  # right | left | auto (the hand detected in more of the clip's frames)
+    mirror_left: bool = False  # express left-hand tracks in the mirrored (right-hand) frame
+    egomotion: bool = False  # map later frames into frame 1 with chained homographies
+    focal_px: float | None = None  # focal length (native pixels) to also compensate camera rotation
+    image_size: tuple[int, int] | None = None  # (W, H) of the images FrankMocap saw; None: the clip's native size
+    max_gap: int = 2
+    max_missing: int = 3
+    max_step_xy: float = 0.35
+    max_step_log_scale: float = 1.0
+    max_step_deg: float = 120.0
+
+    def __post_init__(self) -> None:
+        if self.hand not in HAND_CHOICES:
+            raise LabelError(f"labels param hand={self.hand!r}; valid: {list(HAND_CHOICES)}")
+        if self.focal_px is not None and not (math.isfinite(self.focal_px) and self.focal_px > 0):
+            raise LabelError(f"labels param focal_px={self.focal_px!r} must be null or a positive number")
+        if self.image_size is not None and (len(self.image_size) != 2 or min(self.image_size) < 1):
+            raise LabelError(f"labels param image_size={self.image_size!r} must be null or [W, H]")
+        self.trajectory()  # validates the gap/jump bounds
+
+    def trajectory(self) -> TrajectoryConfig:
+        return TrajectoryConfig(self.max_gap, self.max_missing, self.max_step_xy, self.max_step_log_scale,
+                                self.max_step_deg)
+
+    @classmethod
+    def from_params(cls, params: dict) -> LabelConfig:
+        valid = {f.name for f in fields(cls)}
+        unknown = sorted(set(params) - valid)
+        if unknown:
+            raise LabelError(f"unknown labels params {unknown}; valid params: {sorted(valid)}")
+        p = dict(params)
+        if p.get("image_size") is not None:
+            p["image_size"] = tuple(int(v) for v in p["image_size"])
+        return cls(**p)
+
+
+@dataclass(frozen=True)
+class ClipLabel:
+    """One clip's result: a track (or rejection) and which hand/naming were used."""
+
+    clip_id: str
+    video_id: str
+    track: Track | None
+    hand: str
+    naming: str | None
+    reason: str | None = None
+    detail: str = ""
+    missing_pickles: int = 0
+
+
+@dataclass
+class LabelSet:
+    """All kept trajectories and the rejections."""
+
+    rows: list[dict[str, str]] = field(default_factory=list)
+    trajectories: list[np.ndarray] = field(default_factory=list)  # each (T, 8)
+    detected: list[np.ndarray] = field(default_factory=list)  # each (T,)
+    rejections: list[ClipLabel] = field(default_factory=list)
+    naming: dict[str, str | None] = field(default_factory=dict)  # video_id -> naming
+    missing_pickles: int = 0
+    frames: int = 0
+
+
+def read_index(path: Path) -> list[dict[str, str]]:
+    """The clip stage's ``index.csv`` rows, checked for the columns labels needs."""
+    if not path.is_file():
+        raise LabelError(f"{path}: file not found (expected the clip stage's index.csv)")
+    with path.open(newline="", encoding="utf-8") as f:
+        reader = csv.DictReader(f)
+        missing = [c for c in REQUIRED_INDEX_COLUMNS if c not in (reader.fieldnames or [])]
+        if missing:
+            raise LabelError(f"{path}: missing column(s) {missing}")
+        rows = list(reader)
+    for i, r in enumerate(rows, start=2):
+        try:
+            [int(n) for n in r["frame_numbers"].split(";")]
+            int(r["width"]), int(r["height"])
+        except ValueError:
+            raise LabelError(f"{path}:{i}: frame_numbers/width/height are not integers") from None
+    return rows
+
+
+def _choose(frames: list[FrameHands], which: str) -> str:
+    if which != "auto":
+        return which
+    right = sum(f.right is not None for f in frames)
+    left = sum(f.left is not None for f in frames)
+    return "left" if left > right else "right"
+
+
+def _egomotion(row: dict[str, str], clips_dir: Path, frames: list[FrameHands], hand: str, size: tuple[int, int],
+               cfg: LabelConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Homographies (T, 3, 3) into frame 1 at label resolution, success mask, optional rotations."""
+    images = []
+    for rel in row["frames"].split(";"):
+        img = cv2.imread(str(clips_dir / rel), cv2.IMREAD_COLOR)
+        if img is None:
+            raise LabelError(f"{clips_dir / rel}: clip frame cannot be read")
+        images.append(img[..., ::-1])
+    ih, iw = images[0].shape[:2]
+    sx, sy = iw / size[0], ih / size[1]
+    masks = []
+    for f in frames:
+        boxes = []
+        for obs in (f.right, f.left):
+            if obs is not None:
+                boxes.append(np.array([obs.bbox_top_left[0] * sx, obs.bbox_top_left[1] * sy, obs.crop * sx, obs.crop * sy]))
+        masks.append(hand_mask((ih, iw), boxes))
+    hs, ok = chain_to_first(images, EgoMotionConfig(), masks)
+    hs = np.stack([scale_homography(h, sx, sy) for h in hs])  # (T, 3, 3) at label resolution
+    rots = None
+    if cfg.focal_px is not None:
+        fx = cfg.focal_px * size[0] / int(row["width"])
+        k = np.array([[fx, 0, (size[0] - 1) / 2], [0, fx, (size[1] - 1) / 2], [0, 0, 1]])
+        rots = np.stack([rotation_from_homography(h, k) for h in hs])
+    return hs, ok, rots
+
+
+def label_clip(row: dict[str, str], hands_root: Path, clips_dir: Path, naming: str | None,
+               cfg: LabelConfig) -> ClipLabel:
+    """Trajectory (or rejection) of one clip. Unsafe pickles raise; corrupt ones reject the clip."""
+    cid, vid = row["clip_id"], row["video_id"]
+    if naming is None:
+        return ClipLabel(cid, vid, None, cfg.hand, None, "no_hand_outputs",
+                         f"{mocap_dir(hands_root, vid)}: no *_prediction_result.pkl files")
+    numbers = [int(n) for n in row["frame_numbers"].split(";")]
+    frames: list[FrameHands] = []
+    missing = 0
+    for n in numbers:
+        path = pickle_path(hands_root, vid, n, naming)
+        if not path.is_file():
+            missing += 1
+            frames.append(FrameHands(None, None))
+            continue
+        try:
+            frames.append(load_prediction(path))
+        except UnsafePickleError:
+            raise
+        except FrankMocapError as e:
+            return ClipLabel(cid, vid, None, cfg.hand, naming, "bad_pickle", str(e), missing)
+    hand = _choose(frames, cfg.hand)
+    size = cfg.image_size or (int(row["width"]), int(row["height"]))
+    hs: np.ndarray | None = None
+    rots = None
+    if cfg.egomotion:
+        hs, ok, rots = _egomotion(row, clips_dir, frames, hand, size, cfg)
+        if not ok.all():
+            t = int(np.argmin(ok))
+            return ClipLabel(cid, vid, None, hand, naming, "egomotion_failed",
+                             f"no homography between frames {numbers[t - 1]} and {numbers[t]}", missing)
+    poses = np.zeros((len(numbers), 8))
+    detected = np.zeros(len(numbers), dtype=bool)
+    for t, f in enumerate(frames):
+        obs = f.hand(hand)
+        if obs is None:
+            continue
+        poses[t] = palm_pose(obs, size[0], size[1], None if hs is None else hs[t], None if rots is None else rots[t])
+        detected[t] = True
+    if hand == "left" and cfg.mirror_left:
+        poses[detected] = mirror_pose(poses[detected])
+    track = build_track(poses, detected, cfg.trajectory())
+    return ClipLabel(cid, vid, track, hand, naming, track.reason, track.detail, missing)
+
+
+def label_clips(rows: list[dict[str, str]], hands_root: Path, clips_dir: Path, cfg: LabelConfig,
+                progress=None) -> LabelSet:  # noqa: ANN001 - progress is StageContext.progress-like
+    """Label every clip in index order; the kept rows keep their order."""
+    out = LabelSet()
+    it = progress(rows, len(rows), "labels") if progress else rows
+    for row in it:
+        vid = row["video_id"]
+        if vid not in out.naming:
+            out.naming[vid] = detect_naming(mocap_dir(hands_root, vid))
+        lab = label_clip(row, hands_root, clips_dir, out.naming[vid], cfg)
+        out.missing_pickles += lab.missing_pickles
+        out.frames += len(row["frame_numbers"].split(";"))
+        if lab.reason is not None or lab.track is None or lab.track.poses is None:
+            out.rejections.append(lab)
+            continue
+        size = cfg.image_size or (int(row["width"]), int(row["height"]))
+        out.rows.append(row | {"width": str(size[0]), "height": str(size[1]), "hand": lab.hand,
+                               "naming": lab.naming or ""})
+        out.trajectories.append(lab.track.poses)
+        out.detected.append(lab.track.detected)
+    return out
+
+
+def quality(labels: LabelSet, n_in: int) -> dict:
+    """Label-quality summary: counts, rejections by reason, namings, detection rates."""
+    det = np.array(labels.detected) if labels.detected else np.zeros((0, 0), bool)
+    return {
+        "clips_in": n_in,
+        "clips_kept": len(labels.rows),
+        "rejections": dict(sorted(Counter(r.reason for r in labels.rejections).items())),
+        "naming": dict(sorted(Counter(v or "none" for v in labels.naming.values()).items())),
+        "hands": dict(sorted(Counter(r["hand"] for r in labels.rows).items())),
+        "frames_detected_fraction": float(det.mean()) if det.size else 0.0,
+        "frames_interpolated": int((~det).sum()) if det.size else 0,
+        "missing_pickles": labels.missing_pickles,
+    }
