@@ -84,3 +84,8 @@ def test_bad_params_are_one_line_errors(tmp_path, params, message):
 def test_folder_missing(tmp_path):
     with pytest.raises(CalibrationInputError, match="none: calibration image folder not found"):
         _run(tmp_path, {"source": "folder"}, {"images": tmp_path / "none"})
+
+
+def test_turned_camera_fails_the_stage_in_the_robot_world(tmp_path):
+    with pytest.raises(CalibrationGateError, match=r"verify_rotation_deg .* exceeds 1 deg"):
+        _run(tmp_path, {"verify_turn_deg": [0.0, 2.0, 0.0]})
