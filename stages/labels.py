@@ -1,0 +1,54 @@
+"""Stage `labels`: palm trajectories h_1..h_T for each clip from FrankMocap outputs.
+
+Inputs: ``clips`` (clip stage output), ``hands`` (FrankMocap root:
+``<video_id>/mocap/<frame>_prediction_result.pkl``), optional ``truth`` (smoke
+world ground truth; adds label errors to quality.json). Output ``labels``:
+``trajectories.npy`` float32 (N, T, 8), ``valid.npy`` bool (N, T) (True where the
+hand was detected, False where interpolated), ``clips.csv``, ``quality.json``,
+``rejections.csv``. Params: see ``palmcast.hands.LabelConfig``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from palmcast.engine import StageContext
+from palmcast.hands import LabelConfig, LabelError, label_clips, quality, read_index
+
+REJECTION_COLUMNS = ("reason", "clip_id", "video_id", "detail")
+
+
+def _write_csv(path: Path, columns: list[str], rows: list[dict[str, str]]) -> None:
+    with path.open("w", newline="", encoding="utf-8") as f:
+        w = csv.DictWriter(f, fieldnames=columns, lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+
+
+def run(ctx: StageContext) -> None:
+    """Label every clip of the index; fail only when no clip keeps a trajectory."""
+    cfg = LabelConfig.from_params(ctx.params)
+    clips_dir = Path(ctx.inputs["clips"])
+    rows = read_index(clips_dir / "index.csv")
+    labels = label_clips(rows, Path(ctx.inputs["hands"]), clips_dir, cfg, ctx.progress)
+    summary = quality(labels, len(rows))
+    if not labels.rows:
+        first = labels.rejections[0].detail if labels.rejections else "the clip index is empty"
+        raise LabelError(f"labels: no clip kept a trajectory ({summary['rejections']}); first: {first}")
+    trajectories = np.stack(labels.trajectories).astype(np.float32)  # (N, T, 8)
+    valid = np.stack(labels.detected)  # (N, T)
+    out = Path(ctx.outputs["labels"])
+    out.mkdir(parents=True, exist_ok=True)
+    np.save(out / "trajectories.npy", trajectories)
+    np.save(out / "valid.npy", valid)
+    _write_csv(out / "clips.csv", list(labels.rows[0]), labels.rows)
+    rejected = sorted(({"reason": r.reason or "", "clip_id": r.clip_id, "video_id": r.video_id, "detail": r.detail}
+                       for r in labels.rejections), key=lambda r: (r["video_id"], r["clip_id"]))
+    _write_csv(out / "rejections.csv", list(REJECTION_COLUMNS), rejected)
+    (out / "quality.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    ctx.log_metrics(clips=len(labels.rows), rejected=len(labels.rejections),
+                    detected_fraction=round(summary["frames_detected_fraction"], 4))
