@@ -47,6 +47,7 @@ from palmcast.calibration.procedure import (
     verify,
 )
 from palmcast.calibration.real_images import load_capture, read_board_spec, write_capture
+from palmcast.calibration.simulated import SimConfig, SimOutcome, calibrate_in_simulation
 from palmcast.calibration.table_plane import TablePlaneCheck, check_table_plane
 
 __all__ = [
@@ -66,6 +67,8 @@ __all__ = [
     "Intrinsics",
     "KnownBoardView",
     "Settings",
+    "SimConfig",
+    "SimOutcome",
     "TablePlaneCheck",
     "TableView",
     "Thresholds",
@@ -73,6 +76,7 @@ __all__ = [
     "add_camera",
     "board_image",
     "calibrate",
+    "calibrate_in_simulation",
     "calibrate_intrinsics",
     "check_table_plane",
     "colmap_camera_to_base",

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -28,6 +29,10 @@ from palmcast.calibration.extrinsics import apply_transform, make_transform
 from palmcast.calibration.intrinsics import pinhole_matrix
 from palmcast.calibration.procedure import BoardCapture, KnownBoardView, TableView
 from palmcast.geometry.so3 import exp_so3
+
+if TYPE_CHECKING:
+    from palmcast.world.robot import RobotScene, SceneParams
+    from palmcast.world.robot_camera import CameraPose
 
 BOARD_NAME = "calib_board"
 CAMERA_NAME = "calib_camera"
@@ -344,8 +349,8 @@ def simulate_capture(renderer: BoardRenderer, view_poses: list[np.ndarray],
 
 
 def robot_board_scene(board: BoardSpec, task: str = "open_top_drawer", scene_seed: int = 0,
-                      camera_pose: object | None = None, params: object | None = None
-                      ) -> tuple[object, CameraRig]:
+                      camera_pose: CameraPose | None = None, params: SceneParams | None = None
+                      ) -> tuple[RobotScene, CameraRig]:
     """The robot world's scene (``palmcast.world.robot``) with the board added before compile.
 
     ``camera_pose`` is a ``robot_camera.CameraPose`` (workspace frame); None keeps the

@@ -10,6 +10,7 @@ the stored calibration against it and against the true camera.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -41,6 +42,9 @@ class SimConfig:
     task: str = "open_top_drawer"  # which robot scene (the object on the table)
     scene_seed: int = 0
     camera_seed: int | None = None  # None: the nominal camera pose; else robot_camera.sample_pose
+    width: int = 320  # image size and vertical fov: must match the trials' robot camera
+    height: int = 240
+    fovy: float = 45.0
     views: int = 18
     view_distance: tuple[float, float] = (0.25, 0.5)  # metres from the camera
     view_max_tilt_deg: float = 35.0
@@ -57,6 +61,9 @@ class SimConfig:
     def __post_init__(self) -> None:
         if self.scene not in SCENES:
             raise CalibrationInputError(f"scene {self.scene!r} unknown; valid: {', '.join(SCENES)}")
+        if self.width < 16 or self.height < 16 or not 10.0 <= self.fovy <= 120.0:
+            raise CalibrationInputError(f"image {self.width}x{self.height} at fovy {self.fovy}: need "
+                                        "at least 16x16 pixels and fovy in [10, 120] degrees")
         if self.views < self.settings.min_views:
             raise CalibrationInputError(
                 f"views={self.views} is below settings.min_views={self.settings.min_views}"
@@ -105,26 +112,33 @@ def _scene(config: SimConfig) -> tuple[BoardRenderer, CameraRig, list[str]]:
     if config.camera_seed is not None:
         pose = robot_camera.sample_pose(np.random.default_rng(config.camera_seed))
     if config.scene == "robot":
-        scene, rig = robot_board_scene(config.board, config.task, config.scene_seed, pose)
+        from palmcast.world.robot import SceneParams
+
+        params = SceneParams(width=config.width, height=config.height, fovy=config.fovy,
+                             randomize_camera=False)
+        scene, rig = robot_board_scene(config.board, config.task, config.scene_seed, pose, params)
         renderer = BoardRenderer(scene.model, config.board, "robot_camera", rig.image_size,
                                  data=scene.data)
         return renderer, rig, ["table"]
     pose = (pose or robot_camera.nominal_pose()).in_base()
-    rig = CameraRig.from_rotation(pose.position, pose.rotation(), robot_camera.FOVY_DEG,
-                                  robot_camera.IMAGE_SIZE)
+    rig = CameraRig.from_rotation(pose.position, pose.rotation(), config.fovy,
+                                  (config.width, config.height))
     model = minimal_scene(rig, config.board).compile()
     return BoardRenderer(model, config.board, CAMERA_NAME, rig.image_size), rig, [TABLE_NAME]
 
 
-def calibrate_in_simulation(config: SimConfig) -> SimOutcome:
-    """Calibrate the simulated camera, verify it as the trials will see it, and gate."""
+def calibrate_in_simulation(config: SimConfig, progress: Callable | None = None) -> SimOutcome:
+    """Calibrate the simulated camera, verify it as the trials will see it, and gate.
+
+    ``progress`` wraps the list of view poses while they render (e.g. a progress bar).
+    """
     renderer, rig, table = _scene(config)
     try:
         rng = np.random.default_rng(config.seed)
         view_poses = sample_view_poses(rig, config.board, config.views, rng, config.view_distance,
                                        config.view_max_tilt_deg)
         known = known_board_poses(rig, config.board, config.known_distance, config.known_tilts_deg)
-        capture = simulate_capture(renderer, view_poses, known, table)
+        capture = simulate_capture(renderer, view_poses, known, table, progress=progress)
         calibration = calibrate(capture, config.board, config.settings)
         trial_camera = rig.moved(config.verify_shift_m, config.verify_turn_deg)
         renderer.set_camera(trial_camera)

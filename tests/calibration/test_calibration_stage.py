@@ -89,3 +89,13 @@ def test_folder_missing(tmp_path):
 def test_turned_camera_fails_the_stage_in_the_robot_world(tmp_path):
     with pytest.raises(CalibrationGateError, match=r"verify_rotation_deg .* exceeds 1 deg"):
         _run(tmp_path, {"verify_turn_deg": [0.0, 2.0, 0.0]})
+
+
+def test_image_size_and_fov_are_params(tmp_path):
+    from palmcast.calibration import pinhole_matrix
+
+    path, _ = _run(tmp_path, SMALL | {"width": 480, "height": 360, "fovy": 50.0})
+    cal = load_calibration(path)
+    assert cal.image_size == (480, 360)
+    K_true = pinhole_matrix(50.0, 480, 360)
+    assert abs(cal.K[0, 0] - K_true[0, 0]) / K_true[0, 0] < 0.01
