@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from datetime import UTC, datetime
@@ -262,23 +261,27 @@ def cmd_gc(args: argparse.Namespace) -> int:
 COMMANDS = {"run": cmd_run, "status": cmd_status, "dag": cmd_dag, "show": cmd_show, "verify": cmd_verify, "gc": cmd_gc}
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``palmcast`` console script."""
+def entry(argv: list[str] | None = None) -> int:
+    """Run one command and return its exit code (``main`` without ``sys.exit``)."""
     try:
         args = build_parser().parse_args(argv)
-        code = COMMANDS[args.command](args)
+        return COMMANDS[args.command](args)
     except EngineError as e:
-        print(f"palmcast: {e}" if "\n" not in str(e) else "\n".join(f"palmcast: {x}" for x in str(e).splitlines()), file=sys.stderr)
-        code = e.exit_code
+        for line in str(e).splitlines() or [type(e).__name__]:
+            print(f"palmcast: {line}", file=sys.stderr)
+        return e.exit_code
     except KeyboardInterrupt:
         print("palmcast: interrupted", file=sys.stderr)
-        code = 130
+        return 130
     except SystemExit as e:  # --help
-        code = int(e.code or 0)
-    sys.stdout.flush()
-    if os.environ.get("PALMCAST_NO_EXIT"):
-        return code
-    sys.exit(code)
+        return int(e.code or 0)
+    finally:
+        sys.stdout.flush()
+
+
+def main() -> None:
+    """Entry point of the ``palmcast`` console script."""
+    sys.exit(entry())
 
 
 if __name__ == "__main__":

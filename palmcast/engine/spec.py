@@ -192,6 +192,16 @@ def _validate(data: Any, lines: dict[tuple[str, ...], int], path: Path) -> dict[
                 if err["type"] == "string_pattern_mismatch":
                     msg = f"invalid name {err['input']!r}: {msg}"
             msgs.setdefault(loc, []).append(msg)
+        # "ouputs: [...]" is one problem, not two: drop "missing 'outputs'" when an unknown key suggests it
+        for loc in list(msgs):
+            for m in list(msgs[loc]):
+                if m.startswith("unknown key") and "did you mean" in m:
+                    near = m.split("did you mean ", 1)[1].split("'")[1]
+                    miss = msgs.get(loc[:-1], [])
+                    if f"missing required key '{near}'" in miss:
+                        miss.remove(f"missing required key '{near}'")
+                        if not miss:
+                            del msgs[loc[:-1]]
         first_loc = sorted(msgs, key=lambda k: spec.line(*k))
         out = []
         for loc in first_loc:

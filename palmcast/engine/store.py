@@ -186,6 +186,10 @@ class Store:
         from filelock import FileLock
 
         f = self.latest_file(profile)
+        cur = self.latest(profile)
+        links = f.parent / profile
+        if all(cur.get(s) == e and os.path.lexists(links / s) for s, e in entries.items()):
+            return  # nothing new (a no-op run writes nothing here)
         f.parent.mkdir(parents=True, exist_ok=True)
         with FileLock(os.fspath(f) + ".lock"):
             cur = self.latest(profile)
