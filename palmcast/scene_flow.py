@@ -5,8 +5,8 @@ with classical dense optical flow (OpenCV DIS) lifted to 3D with both depth
 images and the calibrated intrinsics:
 
 1. Flow ``f`` from the initial to the goal grey image, and back (``f'``);
-   pixels that fail the forward–backward check ``‖f(p) + f'(p + f(p))‖ < τ_fb``
-   (occlusions, disocclusions) are dropped.
+   pixels that fail the forward–backward check ``‖f(p) + f'(p + f(p))‖ < τ_fb + ρ‖f(p)‖``
+   (occlusions, disocclusions) are dropped, and so are depths beyond ``max_depth``.
 2. Lift: ``P_0 = D_0(p) K⁻¹ [p, 1]``, ``P_1 = D_1(p + f) K⁻¹ [p + f, 1]`` (camera
    frame, OpenCV axes), so each kept pixel has a 3D displacement ``ΔP = P_1 − P_0``.
 3. Moving region: pixels with ``min_motion < ‖ΔP‖ < max_motion``; the largest
@@ -46,7 +46,9 @@ class FlowParams:
 
     min_motion: float = 0.01  # m: smaller 3D displacements are background / noise
     max_motion: float = 0.6  # m: larger ones are mismatches
-    fb_tolerance: float = 1.0  # px: forward–backward consistency
+    fb_tolerance: float = 1.0  # px: forward–backward consistency, absolute part ...
+    fb_relative: float = 0.5  # ... plus this fraction of the flow's length
+    max_depth: float = 10.0  # m: farther depths are background beyond the scene (sky, far plane)
     min_region: int = 30  # px: smaller moving regions are noise
     inlier_frac: float = 0.5
     inlier_abs: float = 0.01  # m
@@ -122,10 +124,11 @@ def estimate(
     vv, uu = np.mgrid[0:h, 0:w].astype(np.float32)  # (H, W)
     u1, v1 = uu + fw[..., 0], vv + fw[..., 1]
     back = cv2.remap(bw, u1, v1, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(1e6, 1e6))
-    consistent = np.linalg.norm(fw + back, axis=2) < p.fb_tolerance  # (H, W)
+    fb_err = np.linalg.norm(fw + back, axis=2)  # (H, W)
+    consistent = fb_err < p.fb_tolerance + p.fb_relative * np.linalg.norm(fw, axis=2)
     d1 = cv2.remap(depth1.astype(np.float32), u1, v1, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     d0 = depth0.astype(np.float32)
-    valid = consistent & np.isfinite(d0) & (d0 > 0) & np.isfinite(d1) & (d1 > 0)
+    valid = consistent & (d0 > 0) & (d0 < p.max_depth) & (d1 > 0) & (d1 < p.max_depth)
     valid &= (u1 >= 0) & (u1 <= w - 1) & (v1 >= 0) & (v1 <= h - 1)
     idx = np.flatnonzero(valid)
     P0 = _backproject(uu.ravel()[idx], vv.ravel()[idx], d0.ravel()[idx], K)  # (N, 3)

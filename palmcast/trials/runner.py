@@ -1,0 +1,241 @@
+"""Run one method's trials in the robot world: scene → observation → policy → deploy → score.
+
+For every `TrialSpec` of the plan (`palmcast.trials.design`):
+
+1. ``RobotScene.make(task, seed, preset)`` — the seeded randomized initial state,
+   the same for every method (paired).
+2. The observation: the initial RGB-D render from the fixed, calibrated camera
+   with the robot stowed out of view (as the goal render is), and, in goal cells,
+   the render of the same scene in its goal state.
+3. ``policy.act`` → trajectory rows ``h`` (T, 8), which go through the same
+   deploy path for every method (`palmcast.deploy.execute.execute_trajectory`:
+   inverse projection with the calibration, IK, physics).
+4. One `TrialResult` row: success under the cell's criterion (Table 1: any
+   plausible change; Tables 2/3: the task's goal), the failure mode, the
+   configuration reached (outcome tasks), initial and final object states.
+
+Wall times never enter the rows (they go to the stage's metrics). Sharding:
+`shard_specs` gives a shard its round-robin slice of the plan.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import cv2
+import mujoco
+import numpy as np
+
+from palmcast.deploy.execute import ExecuteParams, ExecutionResult, execute_trajectory
+from palmcast.deploy.ik import IKParams, PandaIK
+from palmcast.deploy.inverse_projection import CameraCalibration
+from palmcast.trials.design import TrialSpec, plan
+from palmcast.trials.errors import TrialsError
+from palmcast.trials.policies import Observation, Policy
+from palmcast.trials.results import TrialResult
+from palmcast.world.robot import FINGER_OPEN, STOW_Q, RobotScene, SceneParams
+from palmcast.world.success import state_scalars
+
+# The robot world's table top in the base frame (x range, y range), metres.
+DEFAULT_TABLE_XY: tuple[tuple[float, float], tuple[float, float]] = ((-0.25, 1.15), (-0.85, 0.75))
+
+
+@dataclass(frozen=True)
+class TrialsConfig:
+    """The trials stage's parameters (validated; unknown keys are an error).
+
+    ``scene``: `SceneParams` fields (the camera is fixed — ``randomize_camera``
+    false — because one calibration serves every trial, as in the paper);
+    ``execute``: `ExecuteParams` fields (``ik``: `IKParams` fields);
+    ``scene_flow``: `palmcast.scene_flow.FlowParams` fields plus ``gain``;
+    ``examples``: how many trials per cell to draw (initial image + predicted path).
+    """
+
+    trials_per_cell: int = 20
+    table3_trials: int = 10
+    seed: int = 0
+    suites: tuple[str, ...] | None = None
+    scene: dict[str, Any] = field(default_factory=dict)
+    execute: dict[str, Any] = field(default_factory=dict)
+    scene_flow: dict[str, Any] = field(default_factory=dict)
+    table_xy: tuple[tuple[float, float], tuple[float, float]] = DEFAULT_TABLE_XY
+    examples: int = 1
+    shards: int = 1  # read by the engine (``shards: trials.shards``); the runner ignores it
+
+    def __post_init__(self) -> None:
+        if self.trials_per_cell < 1 or self.table3_trials < 1:
+            raise TrialsError(
+                f"trials params: trials_per_cell={self.trials_per_cell} and table3_trials="
+                f"{self.table3_trials} must be >= 1"
+            )
+        if self.scene.get("randomize_camera", False):
+            raise TrialsError(
+                "trials params: scene.randomize_camera must be false: the trials use the one calibrated camera"
+            )
+
+    @classmethod
+    def from_params(cls, params: dict[str, Any]) -> TrialsConfig:
+        """From the stage's params (plain JSON)."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(params) - known)
+        if unknown:
+            raise TrialsError(f"trials params: unknown keys {unknown}; valid: {sorted(known)}")
+        p = dict(params)
+        if p.get("suites") is not None:
+            p["suites"] = tuple(p["suites"])
+        if "table_xy" in p:
+            (a, b), (c, d) = p["table_xy"]
+            p["table_xy"] = ((float(a), float(b)), (float(c), float(d)))
+        return cls(**p)
+
+    def scene_params(self) -> SceneParams:
+        """The robot world's parameters (fixed camera)."""
+        return SceneParams(**{"randomize_camera": False, **self.scene})
+
+    def execute_params(self) -> ExecuteParams:
+        """Deploy parameters (nested IK parameters)."""
+        p = dict(self.execute)
+        ik = IKParams(**p.pop("ik", {}))
+        return ExecuteParams(ik=ik, **p)
+
+    def specs(self, method: str) -> list[TrialSpec]:
+        """The method's trial plan."""
+        return plan(method, self.trials_per_cell, self.table3_trials, self.seed, self.suites)
+
+
+def shard_specs(specs: Sequence[TrialSpec], index: int, count: int) -> list[TrialSpec]:
+    """Shard ``index`` of ``count``: a round-robin slice, so shards mix cells and stay balanced."""
+    if not 0 <= index < count:
+        raise TrialsError(f"shard {index} of {count}: need 0 <= index < count")
+    return list(specs[index::count])
+
+
+def _spatula_qadr(scene: RobotScene) -> int | None:
+    if scene.spatula_body_id < 0:
+        return None
+    jid = mujoco.mj_name2id(scene.model, mujoco.mjtObj.mjOBJ_JOINT, "spatula/free")
+    return int(scene.model.jnt_qposadr[jid])
+
+
+def render_initial(scene: RobotScene) -> tuple[np.ndarray, np.ndarray]:
+    """RGB-D of the initial state with the robot stowed (and a held spatula hidden); restores the state."""
+    d = scene.data
+    qpos, qvel, ctrl = d.qpos.copy(), d.qvel.copy(), d.ctrl.copy()
+    scene.set_robot(np.asarray(STOW_Q), FINGER_OPEN)
+    adr = _spatula_qadr(scene)
+    if adr is not None:
+        d.qpos[adr + 2] = -0.5  # under the table, out of view (as in the goal render)
+    mujoco.mj_forward(scene.model, d)
+    out = scene.render_rgbd()
+    d.qpos[:], d.qvel[:], d.ctrl[:] = qpos, qvel, ctrl
+    mujoco.mj_forward(scene.model, d)
+    return out
+
+
+def observe(scene: RobotScene, spec: TrialSpec, calib: CameraCalibration, needs_goal: bool) -> Observation:
+    """What the policy sees: the initial render (and the goal render in goal cells)."""
+    rgb, depth = render_initial(scene)
+    goal_rgb = goal_depth = None
+    if needs_goal:
+        if not spec.uses_goal:
+            raise TrialsError(
+                f"runner.py: cell {spec.cell.key} gives no goal image, but this policy needs one; "
+                "run goal-conditioned methods on goal cells (tables 2 and 3)"
+            )
+        goal_rgb, goal_depth = scene.render_goal_rgbd()
+    return Observation(rgb, depth, calib, spec.task, spec.seed, goal_rgb, goal_depth, scene)
+
+
+def check_calibration(scene: RobotScene, calib: CameraCalibration) -> None:
+    """The calibration must describe this scene's camera image size."""
+    if tuple(calib.image_size) != tuple(scene.image_size):
+        raise TrialsError(
+            f"runner.py: calibration image size {calib.image_size} differs from the scene's {scene.image_size}; "
+            "calibrate the camera the trials use (same scene.width/height)"
+        )
+
+
+@dataclass
+class TrialRecord:
+    """A trial's result plus what recordings and example figures need."""
+
+    result: TrialResult
+    observation: Observation
+    trajectory: np.ndarray  # (T, 8)
+    execution: ExecutionResult
+    seconds: float
+
+
+def run_trial(
+    method: str,
+    spec: TrialSpec,
+    policy: Policy,
+    calib: CameraCalibration,
+    cfg: TrialsConfig,
+    ik: PandaIK | None = None,
+) -> TrialRecord:
+    """One trial from scene build to score."""
+    t0 = time.perf_counter()
+    scene = RobotScene.make(spec.task, spec.seed, cfg.scene_params(), preset=spec.cell.scene)
+    check_calibration(scene, calib)
+    obs = observe(scene, spec, calib, policy.needs_goal)
+    h = np.asarray(policy.act(obs), float)
+    if h.ndim != 2 or h.shape[1] != 8:
+        raise TrialsError(f"runner.py: policy {policy.name} returned shape {h.shape}; trajectories are (T, 8)")
+    ex = execute_trajectory(scene, h, calib, cfg.execute_params(), obs.depth, spec.cell.criterion, ik)
+    mode = ex.failure_mode
+    if not ex.success and spec.cell.criterion == "change" and mode == "wrong_goal":
+        mode = "stuck"  # Table 1 has no goal: an implausible change counts as stuck (paper: two modes)
+    result = TrialResult(
+        method=method,
+        table=spec.cell.table,
+        cell=spec.cell.name,
+        index=spec.index,
+        task=spec.task,
+        seed=spec.seed,
+        success=bool(ex.success),
+        failure_mode="" if ex.success else mode,
+        outcome=tuple(ex.outcome),
+        initial_state=state_scalars(scene.info, ex.initial_state),
+        final_state=state_scalars(scene.info, ex.final_state),
+    )
+    return TrialRecord(result, obs, h, ex, time.perf_counter() - t0)
+
+
+def run_trials(
+    method: str,
+    specs: Iterable[TrialSpec],
+    policy: Policy,
+    calib: CameraCalibration,
+    cfg: TrialsConfig,
+    progress: Callable[[Iterable[TrialSpec]], Iterator[TrialSpec]] | None = None,
+    on_record: Callable[[TrialRecord], None] | None = None,
+) -> tuple[list[TrialResult], list[float]]:
+    """Run ``specs`` in order; returns the results and each trial's wall time (s)."""
+    ik = PandaIK(cfg.execute_params().ik)
+    results, seconds = [], []
+    items = progress(specs) if progress else specs
+    for spec in items:
+        rec = run_trial(method, spec, policy, calib, cfg, ik)
+        results.append(rec.result)
+        seconds.append(rec.seconds)
+        if on_record is not None:
+            on_record(rec)
+    return results, seconds
+
+
+def draw_example(rec: TrialRecord, path: Path) -> None:
+    """The initial image with the executed trajectory's pixel path (red) and its start (green); PNG."""
+    img = cv2.cvtColor(rec.observation.rgb, cv2.COLOR_RGB2BGR)
+    w, h = rec.observation.calibration.image_size
+    pts = np.round(rec.trajectory[:, :2] * [w, h]).astype(np.int32)  # (T, 2)
+    cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, (40, 40, 230), 2, cv2.LINE_AA)
+    cv2.circle(img, tuple(int(v) for v in pts[0]), 4, (40, 200, 40), -1, cv2.LINE_AA)
+    r = rec.result
+    label = f"{r.method} {r.cell}#{r.index} {'ok' if r.success else r.failure_mode}"
+    cv2.putText(img, label, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (20, 20, 20), 1, cv2.LINE_AA)
+    cv2.imwrite(str(path), img)
