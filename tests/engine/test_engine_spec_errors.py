@@ -44,7 +44,7 @@ CASES = [
     ("cycle", BASE.replace("    params: a\n", "    params: a\n    inputs: {y: b.out}\n"), [], ["dependency cycle: ", "a -> b -> a"]),
     ("unknown-profile", BASE, ["--profile", "smok"], ["unknown profile 'smok'", "did you mean 'smoke'"]),
     ("extends-unknown", BASE.replace("  smoke:\n", "  smoke:\n    extends: base\n"), [], ["profiles.smoke.extends", "unknown profile 'base'"]),
-    ("extends-cycle", BASE.replace("  smoke:\n", "  paper:\n    extends: smoke\n  smoke:\n    extends: paper\n"), [], ["profiles.smoke.extends"]),
+    ("extends-cycle", BASE.replace("  smoke:\n", "  paper:\n    extends: smoke\n  smoke:\n    extends: paper\n"), [], ["profiles.paper.extends"]),
     ("bind-unknown-input", BASE.replace("    params: {a: {n: 1}, b: {n: 2}}\n", "    params: {a: {n: 1}, b: {n: 2}}\n    inputs: {b.z: a.out}\n"), [], ["profiles.smoke.inputs.b.z", "unknown input 'b.z'", "b.x"]),
     ("set-unknown", BASE, ["--set", "a.m=3"], ["--set a.m", "no parameter", "did you mean 'a.n'"]),
     ("set-malformed", BASE, ["--set", "a.n"], ["--set 'a.n'", "KEY=VALUE"]),
