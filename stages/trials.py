@@ -88,8 +88,12 @@ def run(ctx: StageContext) -> None:
     out = Path(ctx.outputs["trials"])
     (out / "examples").mkdir(parents=True, exist_ok=True)
 
+    undeployable: list[str] = []
+
     def keep_example(rec: TrialRecord) -> None:
         r = rec.result
+        if rec.invalid:
+            undeployable.append(rec.invalid)
         if r.index < cfg.examples:
             draw_example(rec, out / "examples" / f"{r.table}_{r.cell}_{r.index}.png")
 
@@ -104,6 +108,8 @@ def run(ctx: StageContext) -> None:
         successes=sum(r.success for r in results),
         seconds_per_trial_median=statistics.median(seconds) if seconds else 0.0,
         trials_per_second=len(seconds) / sum(seconds) if seconds else 0.0,
+        undeployable=len(undeployable),
+        first_undeployable=undeployable[0] if undeployable else "",
     )
 
 

@@ -30,6 +30,7 @@ import cv2
 import mujoco
 import numpy as np
 
+from palmcast.deploy.errors import DeployInputError
 from palmcast.deploy.execute import ExecuteParams, ExecutionResult, execute_trajectory
 from palmcast.deploy.ik import IKParams, PandaIK
 from palmcast.deploy.inverse_projection import CameraCalibration
@@ -166,8 +167,9 @@ class TrialRecord:
     result: TrialResult
     observation: Observation
     trajectory: np.ndarray  # (T, 8)
-    execution: ExecutionResult
+    execution: ExecutionResult | None  # None: the trajectory could not be deployed
     seconds: float
+    invalid: str = ""  # why the trajectory could not be deployed
 
 
 def run_trial(
@@ -186,17 +188,21 @@ def run_trial(
     h = np.asarray(policy.act(obs), float)
     if h.ndim != 2 or h.shape[1] != 8:
         raise TrialsError(f"runner.py: policy {policy.name} returned shape {h.shape}; trajectories are (T, 8)")
-    ex = execute_trajectory(scene, h, calib, cfg.execute_params(), obs.depth, spec.cell.criterion, ik)
+    base = dict(method=method, table=spec.cell.table, cell=spec.cell.name, index=spec.index,
+                task=spec.task, seed=spec.seed)
+    try:
+        ex = execute_trajectory(scene, h, calib, cfg.execute_params(), obs.depth, spec.cell.criterion, ik)
+    except DeployInputError as e:
+        # A trajectory the camera model cannot deploy (s <= 0, a ray that misses the table, NaN):
+        # the robot does not move, so the trial fails without contact.
+        still = state_scalars(scene.info, scene.object_state())
+        result = TrialResult(**base, success=False, failure_mode="no_contact", initial_state=still, final_state=still)
+        return TrialRecord(result, obs, h, None, time.perf_counter() - t0, str(e))
     mode = ex.failure_mode
     if not ex.success and spec.cell.criterion == "change" and mode == "wrong_goal":
         mode = "stuck"  # Table 1 has no goal: an implausible change counts as stuck (paper: two modes)
     result = TrialResult(
-        method=method,
-        table=spec.cell.table,
-        cell=spec.cell.name,
-        index=spec.index,
-        task=spec.task,
-        seed=spec.seed,
+        **base,
         success=bool(ex.success),
         failure_mode="" if ex.success else mode,
         outcome=tuple(ex.outcome),
@@ -232,7 +238,8 @@ def draw_example(rec: TrialRecord, path: Path) -> None:
     """The initial image with the executed trajectory's pixel path (red) and its start (green); PNG."""
     img = cv2.cvtColor(rec.observation.rgb, cv2.COLOR_RGB2BGR)
     w, h = rec.observation.calibration.image_size
-    pts = np.round(rec.trajectory[:, :2] * [w, h]).astype(np.int32)  # (T, 2)
+    xy = np.nan_to_num(rec.trajectory[:, :2] * [w, h], nan=-1.0).clip(-10 * w, 10 * w)
+    pts = np.round(xy).astype(np.int32)  # (T, 2)
     cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, (40, 40, 230), 2, cv2.LINE_AA)
     cv2.circle(img, tuple(int(v) for v in pts[0]), 4, (40, 200, 40), -1, cv2.LINE_AA)
     r = rec.result
