@@ -88,7 +88,9 @@ def merge(ctx: StageContext) -> None:
         rejections += read_rejections(part / "rejections.csv")
         selected += json.loads((part / "summary.json").read_text())["selected"]
         for r in shard_rows:
-            shutil.copytree(part / "frames" / r["clip_id"], out / "frames" / r["clip_id"])
+            for rel in r["frames"].split(";"):  # plain copies: shard artifacts are read-only
+                (out / rel).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(part / rel, out / rel)
     _require_clips(rows, rejections, selected, cfg)
     _write(out, rows, rejections, selected)
     ctx.log_metrics(clips=len(rows), rejected=len(rejections))

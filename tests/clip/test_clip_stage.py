@@ -101,6 +101,9 @@ def test_stage_is_deterministic_and_shards_merge_to_the_same_output(epic: tuple[
     assert digest_tree(whole) == digest_tree(again)
     shards = [{"clips": run_stage(epic, tmp_path / f"s{i}" / "clips", PARAMS, Shard(i, 2))} for i in range(2)]
     assert {len(read_index(s["clips"])) for s in shards} != {0}
+    for s in shards:  # the engine publishes shard artifacts read-only
+        for p in sorted(s["clips"].rglob("*"), reverse=True):
+            p.chmod(0o555 if p.is_dir() else 0o444)
     merged = tmp_path / "merged" / "clips"
     ctx = StageContext("clip", PARAMS, {"epic": epic[0], "annotations": epic[1]}, {"clips": merged}, tmp_path,
                        shard_outputs=shards, show_progress=False)
