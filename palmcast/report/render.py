@@ -60,16 +60,19 @@ class ReportInputs:
     profile: str
     rows: Sequence[Row]
     paper: Mapping[str, Any]
-    trials_per_cell: int
+    trials_per_cell: int | str
     metrics: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    metrics_md: Mapping[str, str] = field(default_factory=dict)
+    examples: Mapping[str, Sequence[Path]] = field(default_factory=dict)
     losses: Mapping[str, tuple[Sequence[float], Sequence[float]]] = field(default_factory=dict)
     label_quality: Mapping[str, Any] | None = None
     calibration: Mapping[str, Any] | None = None
     stage_keys: Mapping[str, str] = field(default_factory=dict)
     packages: Mapping[str, str] = field(default_factory=dict)
-    door_key: str = "door"
-    door_closed_below: float = 0.05
+    door_key: str = "hinge"
+    door_open_deg: float = 5.0
     criteria: Sequence[str] = ()
+    examples_per_method: int = 3
 
 
 def load_paper(path: Path) -> dict[str, Any]:
@@ -123,8 +126,18 @@ def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def metrics_section(metrics: Mapping[str, Mapping[str, Any]]) -> str:
-    """One row per metric, one column per variant (evaluate's metrics.json, flattened)."""
+def demote(md: str, levels: int = 2) -> str:
+    """Markdown with every heading pushed ``levels`` deeper (to nest a document in the report)."""
+    out = []
+    for line in md.strip().splitlines():
+        out.append("#" * levels + line if line.startswith("#") else line)
+    return "\n".join(out)
+
+
+def metrics_section(metrics: Mapping[str, Mapping[str, Any]], metrics_md: Mapping[str, str] | None = None) -> str:
+    """Evaluate's own Markdown per variant when given; else one row per metric, one column per variant."""
+    if metrics_md:
+        return "\n\n".join(f"### Variant `{v}`\n\n{demote(metrics_md[v])}" for v in sorted(metrics_md))
     if not metrics:
         return "_No forecasting metrics were bound in this profile._"
     variants = sorted(metrics)
@@ -170,6 +183,27 @@ def summary_lines(inp: ReportInputs) -> list[str]:
     return out or ["_No trials in this run._"]
 
 
+def examples_section(examples: Mapping[str, Sequence[Path]], out_dir: Path, per_method: int = 3) -> str:
+    """Copy up to ``per_method`` example images of each method next to the report; Markdown links."""
+    import shutil
+
+    lines = []
+    for m in [m for m in METHODS if m in examples]:
+        chosen = sorted(examples[m], key=lambda p: p.name)[:per_method]
+        if not chosen:
+            continue
+        links = []
+        for p in chosen:
+            name = f"example_{m}_{p.name}"
+            shutil.copyfile(p, out_dir / name)
+            links.append(f"![{m} {p.stem}]({name})")
+        lines.append(f"**{m}**: " + " ".join(links))
+    if not lines:
+        return "_No example images in the trials artifacts._"
+    return ("Initial image of a trial with the executed trajectory's pixel path (red; green dot: start).\n\n"
+            + "\n\n".join(lines))
+
+
 def provenance_section(inp: ReportInputs) -> str:
     """Profile, artifact keys of every stage read, package versions."""
     lines = [f"- profile: `{inp.profile}`", "- artifacts (stage → key):"]
@@ -195,15 +229,17 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
     figures.save_png(figures.success_figure(rows, TABLE2, t2_methods, paper["table2"]["rows"], "Table 2"), out_dir / "success_table2.png")
     figures.save_png(figures.failure_figure(rows, order), out_dir / "failure_modes.png")
 
-    angles = [math.degrees(a) for a in door_angles(rows, "uncond", inp.door_key, inp.door_closed_below)]
+    pairs = door_angles(rows, "uncond", inp.door_key)
+    angles = [math.degrees(f) for _, f in pairs]
     figures.save_png(
         figures.door_histogram_figure(angles, list(range(0, 105, 15)), "Unconditioned model, door starts closed"),
         out_dir / "door_histogram.png",
     )
-    nonzero = sum(a >= math.degrees(inp.door_closed_below) for a in angles)
+    opened = sum(math.degrees(f - i) > inp.door_open_deg for i, f in pairs)
     door_text = (
-        f"{nonzero}/{len(angles)} trials of the unconditioned model from a closed door end with the door open "
-        f"beyond {math.degrees(inp.door_closed_below):.1f}° ({round(100 * nonzero / len(angles)) if angles else 0}%)."
+        f"{opened}/{len(pairs)} trials of the unconditioned model from a closed door (Table 1's open-door trials) "
+        f"open it by more than {inp.door_open_deg:g}° ({round(100 * opened / len(pairs)) if pairs else 0}%); "
+        "final angles in the histogram below."
     )
     training = "_No loss curves were bound._"
     if inp.losses:
@@ -225,7 +261,8 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         door_text=door_text,
         failures=markdown_table(failure_table(rows, order, paper)),
         comparisons=markdown_table(comparison_table(rows)),
-        metrics=metrics_section(inp.metrics),
+        metrics=metrics_section(inp.metrics, inp.metrics_md),
+        examples=examples_section(inp.examples, out_dir, inp.examples_per_method),
         quality=scalars_section("Label quality (labels stage, against synthetic ground truth)", inp.label_quality)
         + ("\n\n![label quality](label_quality.png)" if (out_dir / "label_quality.png").exists() else ""),
         calibration=scalars_section("Calibration (calibrate stage)", inp.calibration),

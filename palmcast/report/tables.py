@@ -223,14 +223,18 @@ def failure_table(rows: Sequence[Row], order: Sequence[str], paper: Mapping[str,
     )
 
 
-def door_angles(rows: Sequence[Row], method: str, key: str, closed_below: float) -> list[float]:
-    """Final door angles of ``method``'s Table-1 door trials that started closed."""
+def door_angles(rows: Sequence[Row], method: str, key: str = "hinge") -> list[tuple[float, float]]:
+    """(initial, final) door angles (rad) of ``method``'s Table-1 door trials that started closed.
+
+    Those are the ``open_door`` trials: the robot world starts them closed (the
+    paper's door analysis: "when a closed door is placed in the scene").
+    """
     out = []
     for r in rows:
-        if r["method"] == method and r["table"] == "table1" and r["cell"] == "door":
+        if r["method"] == method and r["table"] == "table1" and r["cell"] == "door" and r["task"] == "open_door":
             init, fin = state(r, "initial"), state(r, "final")
-            if key in init and key in fin and abs(float(init[key])) < closed_below:
-                out.append(float(fin[key]))
+            if key in init and key in fin:
+                out.append((float(init[key]), float(fin[key])))
     return out
 
 

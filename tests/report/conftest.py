@@ -25,8 +25,8 @@ def make_results(trials_per_cell: int = 20, table3: int = 10, seed: int = 3) -> 
             else:
                 reached = (s.task,) if ok else ()
             mode = "" if ok else rng.choice(FAILURE_MODES[:2] if s.cell.criterion == "change" else FAILURE_MODES)
-            init = {"door": 0.0 if s.task == "open_door" else 1.2}
-            fin = {"door": rng.uniform(0.0, 1.5) if ok else init["door"]}
+            init = {"hinge": 0.0 if s.task == "open_door" else 1.2}
+            fin = {"hinge": rng.uniform(0.0, 1.5) if ok else init["hinge"]}
             res.append(TrialResult(m, s.cell.table, s.cell.name, s.index, s.task, s.seed, ok, mode, reached, init, fin))
         out[m] = res
     return out

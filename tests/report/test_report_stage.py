@@ -1,0 +1,68 @@
+"""The report stage, run by hand: globbed trials inputs, optional inputs, byte-stable output."""
+
+import json
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+from palmcast.engine import StageContext
+from palmcast.report import ReportError
+from palmcast.trials.results import read_csv, state
+from stages import report as stage
+
+PAPER = Path(__file__).resolve().parents[2] / "data" / "paper_results.yaml"
+
+
+def _inputs(trials_dirs, tmp_path):
+    cal = tmp_path / "calibration"
+    cal.mkdir(exist_ok=True)
+    (cal / "calibration.json").write_text(json.dumps({"image_size": [320, 240], "figures": {"reprojection_rms_px": 0.12},
+                                                      "limits": {"reprojection_rms_px": 0.5}, "gate": {"passed": True}}))
+    met = tmp_path / "metrics_uncond"
+    met.mkdir(exist_ok=True)
+    (met / "metrics.json").write_text(json.dumps({"model": {"overall": {"ade_best": 0.05}}}))
+    (met / "metrics.md").write_text("## Forecasting\n\n| method | ade_best |\n|---|---|\n| model | 0.0500 |\n")
+    mod = tmp_path / "model_uncond"
+    mod.mkdir(exist_ok=True)
+    (mod / "loss.csv").write_text("epoch,train_loss,val_loss\n0,2.0,2.1\n1,1.5,1.7\n")
+    inputs = {f"trials[{m}]": d for m, d in trials_dirs.items()}
+    inputs |= {"paper": PAPER, "calibration": cal, "metrics[uncond]": met, "model[uncond]": mod}
+    return inputs
+
+
+def _run(inputs, out):
+    ctx = StageContext("report", {"profile": "smoke"}, inputs, {"report": out}, out.parent, show_progress=False)
+    stage.run(ctx)
+    return ctx
+
+
+def test_report_stage_builds_a_byte_stable_report(trials_dirs, tmp_path):
+    inputs = _inputs(trials_dirs, tmp_path)
+    _run(inputs, tmp_path / "a")
+    _run(inputs, tmp_path / "b")
+    text = (tmp_path / "a" / "report.md").read_text()
+    for p in (tmp_path / "a").iterdir():
+        assert (tmp_path / "b" / p.name).read_bytes() == p.read_bytes(), p.name
+    assert "Profile `smoke`" in text and "#### Forecasting" in text and "![training loss](loss_curves.png)" in text
+    assert "reprojection_rms_px | 0.12" in text and "open_min = 0.35" in text
+    assert "numpy" in text and not re.search(r"\d\d:\d\d:\d\d", text)  # versions, no clock times
+    # The door analysis recounts the open-door rows of Table 1.
+    rows = read_csv(trials_dirs["uncond"] / "trials.csv")
+    pairs = [(state(r, "initial")["hinge"], state(r, "final")["hinge"]) for r in rows
+             if r["cell"] == "door" and r["task"] == "open_door"]
+    opened = sum(math.degrees(f - i) > 5 for i, f in pairs)
+    assert f"{opened}/{len(pairs)} trials of the unconditioned model from a closed door" in text
+
+
+def test_report_stage_needs_trials_and_paper(trials_dirs, tmp_path):
+    with pytest.raises(ReportError, match="no trials"):
+        _run({"paper": PAPER}, tmp_path / "x")
+    with pytest.raises(ReportError, match="'paper'"):
+        _run({f"trials[{m}]": d for m, d in trials_dirs.items()}, tmp_path / "y")
+
+
+def test_artifact_key_from_store_paths():
+    assert stage.artifact_key(Path("artifacts/ab/ab12cd34ef56/trials")) == "ab12cd34ef56"
+    assert stage.artifact_key(Path("/data/paper_results.yaml")) == "(external)"
