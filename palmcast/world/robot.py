@@ -77,7 +77,7 @@ PRESETS: tuple[str, ...] = ("task", "drawers_half")
 ARM_JOINTS: tuple[str, ...] = tuple(f"panda/joint{i}" for i in range(1, 8))
 FINGER_JOINTS: tuple[str, ...] = ("panda/finger_l", "panda/finger_r")
 # Home: TCP about 0.35 m in front of the base, 0.45 m up, pointing down — clear of the workspace.
-HOME_Q: tuple[float, ...] = (0.0, -0.75, 0.0, -2.45, 0.0, 0.9, 0.785)
+HOME_Q: tuple[float, ...] = (0.0, -0.75, 0.0, -2.45, 0.0, 0.13, 0.785)
 # Stowed: folded back so the camera sees the whole workspace (goal images).
 STOW_Q: tuple[float, ...] = (0.0, -1.6, 0.0, -3.0, 0.0, 1.9, 0.785)
 FINGER_OPEN: float = 0.04
@@ -98,7 +98,7 @@ class SceneParams:
     height: int = rc.IMAGE_SIZE[1]
     fovy: float = rc.FOVY_DEG
     randomize_camera: bool = True
-    timestep: float = 0.002
+    timestep: float = 0.004
 
     def __post_init__(self) -> None:
         if self.width < 16 or self.height < 16:
@@ -172,9 +172,9 @@ def sample_layout(
     kind = TASK_OBJECT[task]
     # footprint centre in the base frame; objects face -y (towards the camera side)
     ranges = {
-        "drawers": ((0.50, 0.58), (0.12, 0.18)),
-        "door": ((0.50, 0.58), (0.10, 0.16)),
-        "toaster": ((0.50, 0.58), (0.08, 0.14)),
+        "drawers": ((0.50, 0.58), (0.20, 0.26)),
+        "door": ((0.50, 0.58), (0.18, 0.24)),
+        "toaster": ((0.50, 0.58), (0.14, 0.20)),
         "bowl": ((0.45, 0.55), (-0.08, 0.02)),
         "veggies": ((0.45, 0.55), (-0.08, 0.02)),
     }
@@ -211,10 +211,16 @@ def _franka_dir() -> str:
     import gymnasium_robotics
 
     d = os.path.join(
-        os.path.dirname(gymnasium_robotics.__file__), "envs", "assets", "kitchen_franka", "franka_assets"
+        os.path.dirname(gymnasium_robotics.__file__),
+        "envs",
+        "assets",
+        "kitchen_franka",
+        "franka_assets",
     )
     if not os.path.isfile(os.path.join(d, "chain.xml")):
-        raise RobotWorldError(f"robot.py: Franka model files not found under {d}; reinstall gymnasium-robotics")
+        raise RobotWorldError(
+            f"robot.py: Franka model files not found under {d}; reinstall gymnasium-robotics"
+        )
     return d
 
 
@@ -251,6 +257,9 @@ def _panda_xml(world: str = "", head: str = "") -> str:
     return f'<mujoco model="robot_world">{assets}{actuators}{head}<worldbody>{world}{chain}</worldbody></mujoco>'
 
 
+_STRONG = {f"panda0_joint{i}" for i in range(1, 5)}
+
+
 def _finish_panda(spec: mujoco.MjSpec) -> None:
     """Add the TCP site, gravity compensation, and finger grip strength to a spec holding the Panda."""
     for body in spec.bodies:
@@ -265,10 +274,36 @@ def _finish_panda(spec: mujoco.MjSpec) -> None:
         rgba=[0.0, 1.0, 0.0, 0.0],
         group=4,
     )
+    link7.add_geom(  # a probe at the TCP for distance queries; never collides, never drawn
+        name="panda/tcp_probe",
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[0.005, 0.0, 0.0],
+        pos=[0.0, 0.0, TCP_OFFSET],
+        contype=0,
+        conaffinity=0,
+        group=4,
+        mass=0.0,
+        rgba=[0.0, 1.0, 0.0, 0.0],
+    )
+    # A stiffer joint servo than the kitchen model's (which lags by up to 0.9 rad here), like the
+    # real Panda's joint impedance controller; torque limits stay the Panda's (87 / 12 N·m).
+    for geom in spec.geoms:  # finger pads: torsional friction is enough (condim 6 costs 2x)
+        if geom.parent.name in ("panda0_leftfinger", "panda0_rightfinger") and geom.contype:
+            geom.condim = 4
+    for joint in spec.joints:
+        if joint.name.startswith("panda/joint"):
+            joint.damping = [5.0 if int(joint.name[-1]) <= 4 else 1.0, 0.0, 0.0]
+            joint.armature = 0.1
     for act in spec.actuators:
         if "gripper" in act.name:
-            act.gainprm[0] = 2000.0  # kp: a firm friction grip within the 70 N force range
-            act.biasprm[1] = -2000.0
+            kp, kv = 2000.0, 0.0  # a firm friction grip within the 70 N force range
+        elif act.name in _STRONG:
+            kp, kv = 2000.0, 120.0
+        else:
+            kp, kv = 500.0, 20.0
+        act.gainprm[0] = kp
+        act.biasprm[1] = -kp
+        act.biasprm[2] = -kv
 
 
 @functools.cache
@@ -326,13 +361,21 @@ def _add_spatula(spec: mujoco.MjSpec) -> None:
     body.add_freejoint(name="spatula/free")
     common = dict(rgba=[0.15, 0.15, 0.18, 1.0], friction=[1.2, 0.01, 0.001], condim=4)
     body.add_geom(
-        name="spatula/handle", type=mujoco.mjtGeom.mjGEOM_BOX,
-        size=[0.008, SPATULA_HALF_THICKNESS, 0.065], pos=[0.0, 0.0, 0.04], mass=0.04, **common,
+        name="spatula/handle",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.008, SPATULA_HALF_THICKNESS, 0.065],
+        pos=[0.0, 0.0, 0.04],
+        mass=0.04,
+        **common,
     )
     body.add_geom(
-        name="spatula/blade", type=mujoco.mjtGeom.mjGEOM_BOX,
-        size=[0.055, 0.002, 0.02], pos=[0.0, 0.0, SPATULA_REACH - 0.02], mass=0.02,
-        rgba=[0.7, 0.7, 0.72, 1.0], friction=[0.4, 0.005, 0.0001],
+        name="spatula/blade",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.055, 0.002, 0.02],
+        pos=[0.0, 0.0, SPATULA_REACH - 0.02],
+        mass=0.02,
+        rgba=[0.7, 0.7, 0.72, 1.0],
+        friction=[0.4, 0.005, 0.0001],
     )
 
 
@@ -347,7 +390,9 @@ def build_scene_spec(
     calling :meth:`RobotScene.from_spec`.
     """
     if kind not in obj.OBJECT_KINDS:
-        raise RobotWorldError(f"robot.py: unknown object kind {kind!r}; valid: {', '.join(obj.OBJECT_KINDS)}")
+        raise RobotWorldError(
+            f"robot.py: unknown object kind {kind!r}; valid: {', '.join(obj.OBJECT_KINDS)}"
+        )
     params = params or SceneParams()
     spec = mujoco.MjSpec.from_string(_panda_xml(*_static_xml(params)))
     _finish_panda(spec)
@@ -379,7 +424,10 @@ def _prepare(model: mujoco.MjModel, info: obj.ObjectInfo) -> _Compiled:
     for i in range(model.nbody):
         if model.body(i).name not in names or model.body_parentid[i] != 0:
             continue
-        if model.body_jntnum[i] and model.jnt_type[model.body_jntadr[i]] == mujoco.mjtJoint.mjJNT_FREE:
+        if (
+            model.body_jntnum[i]
+            and model.jnt_type[model.body_jntadr[i]] == mujoco.mjtJoint.mjJNT_FREE
+        ):
             adr = int(model.jnt_qposadr[model.body_jntadr[i]])
             frees.append((adr, model.qpos0[adr : adr + 7].copy()))
         else:
@@ -496,9 +544,13 @@ class RobotScene:
 
     def _index(self) -> None:
         m = self.model
-        jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in ARM_JOINTS + FINGER_JOINTS]
+        jid = [
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in ARM_JOINTS + FINGER_JOINTS
+        ]
         if min(jid) < 0:
-            raise RobotWorldError("robot.py: the scene lacks Panda joints; build it with build_scene_spec")
+            raise RobotWorldError(
+                "robot.py: the scene lacks Panda joints; build it with build_scene_spec"
+            )
         self._ids["qadr"] = np.array([m.jnt_qposadr[j] for j in jid])
         self._ids["dadr"] = np.array([m.jnt_dofadr[j] for j in jid])
         act = {m.actuator(i).trnid[0]: i for i in range(m.nu)}

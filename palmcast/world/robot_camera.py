@@ -118,7 +118,9 @@ def look_at_rotation(position: np.ndarray, target: np.ndarray, roll: float = 0.0
     z = z / n
     x = np.cross(z, np.array([0.0, 0.0, 1.0]))
     if np.linalg.norm(x) < 1e-6:
-        raise RobotCameraError("robot_camera.py: camera looks straight up or down; roll is undefined")
+        raise RobotCameraError(
+            "robot_camera.py: camera looks straight up or down; roll is undefined"
+        )
     x = x / np.linalg.norm(x)
     y = np.cross(z, x)
     c, s = np.cos(roll), np.sin(roll)
@@ -151,7 +153,11 @@ def sample_pose(rng: np.random.Generator) -> CameraPose:
     pos = _from_spherical(az, dist, height)
     return CameraPose(
         tuple(float(v) for v in pos),
-        (NOMINAL_LOOK_AT[0] + float(look[0]), NOMINAL_LOOK_AT[1] + float(look[1]), NOMINAL_LOOK_AT[2]),
+        (
+            NOMINAL_LOOK_AT[0] + float(look[0]),
+            NOMINAL_LOOK_AT[1] + float(look[1]),
+            NOMINAL_LOOK_AT[2],
+        ),
         float(roll),
     )
 

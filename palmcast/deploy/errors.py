@@ -1,0 +1,17 @@
+"""The deploy package's exceptions: one root, one subclass per kind of problem."""
+
+from __future__ import annotations
+
+__all__ = ["DeployError", "DeployInputError", "IKError"]
+
+
+class DeployError(Exception):
+    """Root of every error raised by ``palmcast.deploy``."""
+
+
+class DeployInputError(DeployError, ValueError):
+    """A trajectory, calibration or parameter handed to deploy is malformed."""
+
+
+class IKError(DeployError):
+    """The IK problem is ill-posed (unknown frame, bad tolerance); unreachable targets are *reported*, not raised."""
