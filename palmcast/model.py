@@ -158,18 +158,22 @@ class Encoder(nn.Module):
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        self.in_norm = nn.LayerNorm(cfg.token_dim)
+        # per-channel standardisation of the frozen features, fitted on training tokens
+        # (a LayerNorm over channels would erase each token's magnitude, i.e. where things are)
+        self.register_buffer("token_mean", torch.zeros(cfg.token_dim))
+        self.register_buffer("token_std", torch.ones(cfg.token_dim))
         self.proj = nn.Linear(cfg.token_dim, cfg.d_model)
         self.pos = nn.Parameter(torch.zeros(cfg.num_tokens, cfg.d_model))  # spatial position
         self.kind = nn.Parameter(torch.zeros(2, cfg.d_model))  # 0: first image, 1: goal image
         self.drop = nn.Dropout(cfg.dropout)
         self.blocks = nn.ModuleList(Block(cfg, cross=False, causal=False) for _ in range(cfg.n_enc_layers))
         self.ln_f = nn.LayerNorm(cfg.d_model)
-        nn.init.normal_(self.pos, std=0.02)
-        nn.init.normal_(self.kind, std=0.02)
+        # position must be legible from the first step: where things are is what the model predicts
+        nn.init.normal_(self.pos, std=1.0)
+        nn.init.normal_(self.kind, std=1.0)
 
     def embed(self, tokens: torch.Tensor, kind: int) -> torch.Tensor:
-        return self.proj(self.in_norm(tokens)) + self.pos + self.kind[kind]  # (B, L, D)
+        return self.proj((tokens - self.token_mean) / self.token_std) + self.pos + self.kind[kind]  # (B, L, D)
 
     def forward(self, first: torch.Tensor, goal: torch.Tensor | None) -> torch.Tensor:
         x = self.embed(first, 0)  # (B, L, D)
@@ -247,8 +251,11 @@ class TrajectoryModel(nn.Module):
         self.register_buffer("delta_mean", torch.zeros(P))
         self.register_buffer("delta_std", torch.ones(P))
 
-    def set_normalizer(self, h1: np.ndarray, deltas: np.ndarray, mask: np.ndarray) -> None:
-        """Fit the standardisation on training targets: h1 (N, P), deltas (N, T-1, P), mask (N, T)."""
+    def set_normalizer(self, h1: np.ndarray, deltas: np.ndarray, mask: np.ndarray, tokens: np.ndarray) -> None:
+        """Fit the standardisations on training data: h1 (N, P), deltas (N, T-1, P), mask (N, T), tokens (N, L, C)."""
+        flat = np.asarray(tokens, np.float64).reshape(-1, tokens.shape[-1])  # (N*L, C)
+        self.encoder.token_mean.copy_(torch.as_tensor(flat.mean(0), dtype=torch.float32))
+        self.encoder.token_std.copy_(torch.as_tensor(np.maximum(flat.std(0), 1e-3), dtype=torch.float32))
         s = h1[mask[:, 0]]
         d = deltas[mask[:, 1:]]
         for name, arr in (("start", s), ("delta", d)):

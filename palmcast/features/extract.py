@@ -85,7 +85,7 @@ class Backbone:
         return {
             "config": cfg,
             "pretrained": self.pretrained,
-            "weights_path": self.weights_path,
+            "weights_file": Path(self.weights_path).name if self.weights_path else None,
             "weights_sha256": self.weights_sha256,
             "channels": self.channels,
             "num_tokens": num_tokens,

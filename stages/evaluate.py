@@ -1,0 +1,68 @@
+"""Stage `evaluate[variant]`: forecasting metrics of one trained model against three baselines.
+
+Inputs: ``model`` (train[variant]), ``features``, ``labels``. Output ``metrics``:
+``metrics.json`` (overall and per-task numbers of every method) and ``metrics.md``.
+Params: ``num_samples`` (K, 20 in the paper), ``seed``. Every method gets K samples per
+validation clip: the model (prior samples), ``zero_motion`` (K training starts held
+still), ``random_train`` (K random training trajectories), ``nearest_neighbours``
+(the K training clips nearest in feature space), and ``noise`` (a decoder that
+outputs noise with the model's spread; a sanity check that must not look skilful).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from palmcast import evaluate as ev
+from palmcast.engine import StageContext
+from palmcast.model import load_checkpoint
+from palmcast.train import VAL_SPLITS, load_study
+
+BASELINES = ("zero_motion", "random_train", "nearest_neighbours")
+
+
+def task_id(row: dict[str, str]) -> str:
+    """The task of a clip: its narration in the task vocabulary's spelling ("open top drawer" -> open_top_drawer)."""
+    narration = "_".join(row.get("narration", "").lower().split())
+    return narration or f"{row.get('verb', '')}_{row.get('noun', '')}"
+
+
+def run(ctx: StageContext) -> None:
+    p = dict(ctx.params)
+    k = int(p.pop("num_samples", 20))
+    seed = int(p.pop("seed", 0))
+    if p:
+        raise ev.EvaluationError(f"evaluate[{ctx.variant}]: unknown params {sorted(p)}; valid: num_samples, seed")
+    model = load_checkpoint(Path(ctx.inputs["model"]) / "checkpoint.pt")
+    study = load_study(Path(ctx.inputs["features"]), Path(ctx.inputs["labels"]))
+    tr, va = study.rows(("train",)), study.rows(VAL_SPLITS)
+    if len(va) == 0:
+        raise ev.EvaluationError("no validation clips (split 'validation') in labels' clips.csv")
+    goal = model.cfg.goal
+    val_goal = study.goal[va] if goal else None
+    samples = model.sample_batch(study.first[va], val_goal, k, seed)  # (n, K, T, 8)
+    n = len(va)
+    desc_tr = ev.descriptor(study.first[tr], study.goal[tr] if goal else None)
+    desc_va = ev.descriptor(study.first[va], val_goal)
+    methods = {
+        "model": samples,
+        "zero_motion": ev.zero_motion(study.traj[tr], study.valid[tr], n, k, seed),
+        "random_train": ev.random_trajectories(study.traj[tr], study.valid[tr], n, k, seed),
+        "nearest_neighbours": ev.nearest_neighbours(desc_tr, study.traj[tr], study.valid[tr], desc_va, k),
+        "noise": ev.noise_like(samples, study.traj[tr], study.valid[tr], seed),
+    }
+    tasks = [task_id(study.clips[i]) for i in va]
+    table = ev.compare(methods, study.traj[va], study.valid[va], tasks)
+    verdict = {"model": ev.beats(table, "model", BASELINES), "noise": ev.beats(table, "noise", BASELINES)}
+    out = Path(ctx.outputs["metrics"])
+    out.mkdir(parents=True, exist_ok=True)
+    record = {"variant": ctx.variant, "num_samples": k, "seed": seed, "methods": table, "beats_baselines": verdict}
+    (out / "metrics.json").write_text(json.dumps(record, indent=2, sort_keys=True, default=float) + "\n")
+    md = ev.markdown(table, k, f"Forecasting on validation clips: {ctx.variant or 'model'}")
+    md += "\nModel below all three baselines: " + ", ".join(f"{m} {'yes' if v else 'no'}"
+                                                          for m, v in verdict["model"].items()) + "\n"
+    (out / "metrics.md").write_text(md)
+    o = table["model"]["overall"]
+    ctx.log_metrics(**{m: round(float(o[m]), 5) for m in ("ade_best", "ade_mean", "start_mean", "spread")},
+                    beats_baselines=bool(all(verdict["model"].values())), clips=int(n))

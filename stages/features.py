@@ -1,0 +1,81 @@
+"""Stage `features`: frozen image tokens of each labelled clip's first frame and goal (last) frame.
+
+Inputs: ``clips`` (frames), ``labels`` (its ``clips.csv`` fixes the row order).
+Output ``features``: ``first.npy`` / ``goal.npy`` float16 (N, L, C), ``index.csv``
+(clip_id, in labels' order), ``backbone.json``. Params: ``palmcast.features.BackboneConfig``
+(arch, weights: packaged | none | path, input_size [H, W], grid, seed, batch_size).
+Sharded: each shard encodes a round-robin slice of the rows; ``merge`` restores the order.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from palmcast.engine import StageContext
+from palmcast.features import BackboneConfig, FeaturesError, encode_paths, load_backbone
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
+def _frame_paths(clips_dir: Path, labels_dir: Path) -> tuple[list[str], list[Path], list[Path]]:
+    """Clip ids in labels' order and the paths of their first and last frames."""
+    frames = {r["clip_id"]: r["frames"].split(";") for r in _read_csv(clips_dir / "index.csv")}
+    ids = [r["clip_id"] for r in _read_csv(labels_dir / "clips.csv")]
+    missing = [c for c in ids if c not in frames]
+    if missing:
+        raise FeaturesError(f"{labels_dir / 'clips.csv'}: clips {missing[:3]} are not in {clips_dir / 'index.csv'}")
+    return ids, [clips_dir / frames[c][0] for c in ids], [clips_dir / frames[c][-1] for c in ids]
+
+
+def _config(ctx: StageContext) -> BackboneConfig:
+    return BackboneConfig.from_dict(dict(ctx.params))
+
+
+def run(ctx: StageContext) -> None:
+    """Encode this shard's rows (all rows when unsharded)."""
+    ids, first_paths, goal_paths = _frame_paths(Path(ctx.inputs["clips"]), Path(ctx.inputs["labels"]))
+    rows = list(range(len(ids)))
+    if ctx.shard is not None:
+        rows = ctx.shard.take(rows)
+    backbone = load_backbone(_config(ctx))
+    first = encode_paths(backbone, [first_paths[i] for i in rows], ctx.progress)  # (n, L, C)
+    goal = encode_paths(backbone, [goal_paths[i] for i in rows], ctx.progress)
+    out = Path(ctx.outputs["features"])
+    out.mkdir(parents=True, exist_ok=True)
+    if ctx.shard is not None:
+        np.save(out / "rows.npy", np.asarray(rows, np.int64))
+    _write(out, ids if ctx.shard is None else [ids[i] for i in rows], first, goal, backbone.describe(first.shape[1]))
+    ctx.log_metrics(clips=len(rows), tokens=int(first.shape[1]), channels=int(first.shape[2]),
+                    pretrained=backbone.pretrained)
+
+
+def merge(ctx: StageContext) -> None:
+    """Reassemble the shards' rows into labels' order."""
+    parts = [Path(s["features"]) for s in ctx.shard_outputs]
+    rows = np.concatenate([np.load(p / "rows.npy") for p in parts])
+    order = np.argsort(rows, kind="stable")
+    first = np.concatenate([np.load(p / "first.npy") for p in parts])[order]
+    goal = np.concatenate([np.load(p / "goal.npy") for p in parts])[order]
+    ids = [r["clip_id"] for p in parts for r in _read_csv(p / "index.csv")]
+    ids = [ids[i] for i in order]
+    out = Path(ctx.outputs["features"])
+    out.mkdir(parents=True, exist_ok=True)
+    _write(out, ids, first, goal, json.loads((parts[0] / "backbone.json").read_text()))
+    ctx.log_metrics(clips=len(ids), tokens=int(first.shape[1]), channels=int(first.shape[2]))
+
+
+def _write(out: Path, ids: list[str], first: np.ndarray, goal: np.ndarray, backbone: dict) -> None:
+    np.save(out / "first.npy", first.astype(np.float16))
+    np.save(out / "goal.npy", goal.astype(np.float16))
+    with (out / "index.csv").open("w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(["clip_id"])
+        w.writerows([c] for c in ids)
+    (out / "backbone.json").write_text(json.dumps(backbone, indent=2, sort_keys=True) + "\n")

@@ -1,0 +1,53 @@
+"""Stage `train[variant]`: fit the trajectory model on the training clips.
+
+Inputs: ``features`` (first.npy, goal.npy, index.csv), ``labels`` (trajectories.npy,
+valid.npy, clips.csv with ``split``). Output ``model``: ``checkpoint.pt``
+(weights_only-loadable: state dict + plain config), ``config.json``, ``loss.csv``,
+``loss.png``. Params: ``goal`` (bool), ``fraction`` (1.0 or 0.3: a seeded subset of
+the training clips), ``model`` (palmcast.model.ModelConfig fields except the
+token shape) and ``train`` (palmcast.train.TrainConfig fields except fraction).
+The per-epoch training state lives in ``ctx.workdir``; a rerun that finds it resumes.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from palmcast.engine import StageContext
+from palmcast.model import ModelConfig, save_checkpoint
+from palmcast.train import (
+    TrainConfig,
+    TrainError,
+    load_study,
+    split_datasets,
+    train_model,
+    write_history,
+)
+
+
+def run(ctx: StageContext) -> None:
+    p = dict(ctx.params)
+    goal = bool(p.pop("goal", False))
+    fraction = float(p.pop("fraction", 1.0))
+    model_p = dict(p.pop("model", {}))
+    train_p = dict(p.pop("train", {}))
+    if p:
+        raise TrainError(f"train[{ctx.variant}]: unknown params {sorted(p)}; valid: goal, fraction, model, train")
+    study = load_study(Path(ctx.inputs["features"]), Path(ctx.inputs["labels"]))
+    tcfg = TrainConfig.from_dict({**train_p, "fraction": fraction})
+    mcfg = ModelConfig.from_dict({**model_p, "goal": goal, "token_dim": study.first.shape[2],
+                                  "num_tokens": study.first.shape[1], "horizon": study.traj.shape[1]})
+    train_ds, val_ds = split_datasets(study, goal, tcfg)
+    model, history = train_model(mcfg, tcfg, train_ds, val_ds, Path(ctx.workdir) / "train_state.pt", ctx.log.info)
+    out = Path(ctx.outputs["model"])
+    out.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(model, out / "checkpoint.pt")
+    record = {"model": mcfg.__dict__, "train": tcfg.__dict__, "variant": ctx.variant,
+              "train_clips": len(train_ds), "val_clips": len(val_ds), "parameters": model.num_parameters()}
+    (out / "config.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
+    write_history(history, out / "loss.csv", out / "loss.png")
+    last = history[-1]
+    ctx.log_metrics(train_clips=len(train_ds), val_clips=len(val_ds), epochs=len(history),
+                    train_loss=round(last["train_loss"], 5),
+                    val_loss=round(last.get("val_loss", float("nan")), 5) if "val_loss" in last else None)
