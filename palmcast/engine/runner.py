@@ -52,6 +52,80 @@ class RunOptions:
     dry_run: bool = False
 
 
+class Proc:
+    """A running worker: a forked child (default) or a ``python -m palmcast.engine.worker`` process.
+
+    Fork is the fast path (about 1 ms instead of about 80 ms of interpreter
+    start and imports); ``PALMCAST_EXECUTOR=subprocess`` selects the other.
+    Either way the stage runs in its own process, so its crash cannot take
+    the runner down, and its result comes back as one JSON line on a pipe.
+    """
+
+    def __init__(self, pid: int, fd: int, popen: Any = None) -> None:
+        self.pid, self.fd, self.popen, self.rc = pid, fd, popen, None
+
+    def wait(self) -> int:
+        if self.rc is None:
+            os.close(self.fd)
+            if self.popen is not None:
+                self.rc = self.popen.wait()
+            else:
+                _, status = os.waitpid(self.pid, 0)
+                self.rc = os.waitstatus_to_exitcode(status)
+        return self.rc
+
+    def wait_until(self, deadline: float) -> bool:
+        while time.monotonic() < deadline:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid:
+                self.rc = os.waitstatus_to_exitcode(status)
+                os.close(self.fd)
+                if self.popen is not None:
+                    self.popen.returncode = self.rc
+                return True
+            time.sleep(0.02)
+        return False
+
+    def terminate(self) -> None:
+        os.kill(self.pid, 15)
+
+    def kill(self) -> None:
+        try:
+            os.kill(self.pid, 9)
+        except ProcessLookupError:
+            pass
+
+
+def spawn(job: dict[str, Any], env: dict[str, str]) -> Proc:
+    """Start a worker for ``job``."""
+    if os.environ.get("PALMCAST_EXECUTOR", "fork") == "subprocess" or not hasattr(os, "fork"):
+        import subprocess
+
+        p = subprocess.Popen([sys.executable, "-m", "palmcast.engine.worker"], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, cwd=job["root"], env=env)
+        assert p.stdin is not None and p.stdout is not None
+        p.stdin.write(json.dumps(job).encode())
+        p.stdin.close()
+        fd = os.dup(p.stdout.fileno())
+        p.stdout.close()
+        return Proc(p.pid, fd, p)
+    from palmcast.engine import worker
+
+    worker.preload()
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # child: build, report, and never return into the runner
+        code = 1
+        try:
+            os.close(r)
+            os.environ.update(env)
+            code = worker.serve(job, w)
+        finally:
+            os._exit(code)
+    os.close(w)
+    return Proc(pid, r)
+
+
 def run_id() -> str:
     return datetime.now(UTC).strftime("%Y%m%dT%H%M%S%fZ") + f"-{os.getpid()}"
 
@@ -154,7 +228,6 @@ class Runner:
         if not self.units:
             return "ok"
         import selectors
-        import subprocess
 
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(x for x in (os.fspath(self.p.root), ENGINE_PARENT, env.get("PYTHONPATH", "")) if x)
@@ -171,15 +244,8 @@ class Runner:
                         if len(running) >= max(1, self.opt.jobs):
                             break
                         if u.status == "pending" and all(self.units[d].status in ("built", "reused") for d in u.deps):
-                            job = self.job(u)
-                            proc = subprocess.Popen(
-                                [sys.executable, "-m", "palmcast.engine.worker"],
-                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, cwd=self.p.root, env=env,
-                            )
-                            proc.stdin.write(json.dumps(job).encode())
-                            proc.stdin.close()
-                            os.set_blocking(proc.stdout.fileno(), False)
-                            sel.register(proc.stdout, selectors.EVENT_READ, u.id)
+                            proc = spawn(self.job(u), env)
+                            sel.register(proc.fd, selectors.EVENT_READ, u.id)
                             running[u.id] = (proc, bytearray(), time.monotonic())
                             u.status = "running"
                             self.rep.start(u, self.actions[u.instance]["reason"])
@@ -193,7 +259,6 @@ class Runner:
                         buf.extend(chunk)
                         continue
                     sel.unregister(sk.fileobj)
-                    proc.stdout.close()
                     rc = proc.wait()
                     del running[uid]
                     u = self.units[uid]
@@ -212,9 +277,7 @@ class Runner:
                     pass
             deadline = time.monotonic() + 10
             for uid, (proc, _, _) in running.items():
-                try:
-                    proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
+                if not proc.wait_until(deadline):
                     proc.kill()
                     proc.wait()
                 self.units[uid].status = "interrupted"
@@ -285,6 +348,7 @@ class Runner:
                 a["units"] = {u.id: {"status": u.status, "key": u.key, "log": self.p.rel(u.log) if u.log else None, "error": u.error or None, "duration_s": round(u.duration, 4)} for u in units}
                 if final.status == "failed" or any(u.status == "failed" for u in units):
                     failed = next(u for u in units if u.status == "failed")
+                    a["action"] = "failed"
                     a["error"] = failed.error
                     a["log"] = self.p.rel(failed.log)
                 elif final.status in ("skipped", "interrupted"):

@@ -33,6 +33,13 @@ from typing import Any
 KILL_POINTS = ("locked", "tmp", "stage", "outputs", "hashed", "manifest", "fsynced", "published")
 
 
+def preload() -> None:
+    """Import what every build needs, once, in the runner (forked workers inherit it)."""
+    import filelock  # noqa: F401
+
+    from palmcast.engine import context, errors, hashing, store  # noqa: F401
+
+
 def _hook(point: str) -> None:
     if os.environ.get("PALMCAST_TEST_KILL_AT") == point:
         os.kill(os.getpid(), signal.SIGKILL)
@@ -125,6 +132,9 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
         _hook("published")
         return {"status": "built", "key": key, "duration_s": manifest["duration_s"], "waited_s": round(waited, 3)}
     finally:
+        # a second Ctrl-C / SIGTERM must not interrupt the cleanup
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if tmp is not None:
             rmtree(tmp)
         lock.release()
@@ -161,11 +171,18 @@ def run_stage(job: dict[str, Any], tmp: Path, work: Path) -> dict[str, Any]:
     root = Path(job["root"])
     log_path = Path(job["log"])
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    sys.stdout.flush()
-    sys.stderr.flush()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
     logf = open(log_path, "ab", buffering=0)  # noqa: SIM115 - lives as long as the stage
     os.dup2(logf.fileno(), 1)
     os.dup2(logf.fileno(), 2)
+    # fresh stream objects: never share buffers or locks with the parent's (forked) ones
+    sys.stdout = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115
+    sys.stderr = open(2, "w", buffering=1, closefd=False)  # noqa: SIM115
+    sys.stdin = open(os.devnull)  # noqa: SIM115
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr, force=True)
     if os.fspath(root) not in sys.path:
         sys.path.insert(0, os.fspath(root))
@@ -208,11 +225,10 @@ def _on_term(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
-def main() -> None:
-    """Entry point: job JSON on stdin, result JSON on stdout; exit 0 built/reused, 1 failed, 130 interrupted."""
+def serve(job: dict[str, Any], result_fd: int) -> int:
+    """Build ``job`` and write its result line to ``result_fd``; returns the exit code."""
     signal.signal(signal.SIGTERM, _on_term)
-    job = json.loads(sys.stdin.buffer.read())
-    result_fd = os.dup(1)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         res = execute(job)
         code = 0
@@ -230,7 +246,14 @@ def main() -> None:
         msg = str(e) if isinstance(e, EngineError) else f"{type(e).__name__}: {e}"
         res, code = {"status": "failed", "key": job["key"], "error": msg, "traceback": tb[-4000:]}, 1
     os.write(result_fd, (json.dumps(res) + "\n").encode())
-    os._exit(code)
+    return code
+
+
+def main() -> None:
+    """Entry point: job JSON on stdin, result JSON on stdout; exit 0 built/reused, 1 failed, 130 interrupted."""
+    job = json.loads(sys.stdin.buffer.read())
+    result_fd = os.dup(1)
+    os._exit(serve(job, result_fd))
 
 
 if __name__ == "__main__":
