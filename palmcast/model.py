@@ -16,7 +16,7 @@ CVAE. Step 1 decodes u_1 = h_1 (absolute) from a learned begin token; steps
 t = 2..T decode u_t = a_t from the previous u_{t-1}. The start is thus sampled
 like the deltas, so several plausible start points (two handles) stay distinct
 instead of being averaged. Each u_t is standardised with training-set statistics
-(one mean/std for h_1, one for the deltas) kept as buffers in the checkpoint.
+(one mean/std for h_1, with its scale as log s, one for the deltas) kept as buffers in the checkpoint.
 
 **Loss.** Per step t (masked where the label is missing):
     L = Σ_t [ ||u_t - û_t||² + β · KL( N(μ_t, σ_t²) || N(0, I) ) ]
@@ -235,6 +235,13 @@ class CVAEHead(nn.Module):
 # ------------------------------------------------------------------------------- the model
 
 
+def _log_scale(h):
+    """The start pose with its scale s replaced by log s (so sampled scales stay positive)."""
+    if isinstance(h, torch.Tensor):
+        return torch.cat([h[..., :2], h[..., 2:3].clamp_min(1e-6).log(), h[..., 3:]], dim=-1)
+    return np.concatenate([h[..., :2], np.log(np.maximum(h[..., 2:3], 1e-6)), h[..., 3:]], axis=-1)
+
+
 class TrajectoryModel(nn.Module):
     """Predicts palm trajectories (T, 8) from first-image (and goal-image) feature tokens."""
 
@@ -256,7 +263,7 @@ class TrajectoryModel(nn.Module):
         flat = np.asarray(tokens, np.float64).reshape(-1, tokens.shape[-1])  # (N*L, C)
         self.encoder.token_mean.copy_(torch.as_tensor(flat.mean(0), dtype=torch.float32))
         self.encoder.token_std.copy_(torch.as_tensor(np.maximum(flat.std(0), 1e-3), dtype=torch.float32))
-        s = h1[mask[:, 0]]
+        s = _log_scale(np.asarray(h1, np.float64)[mask[:, 0]])
         d = deltas[mask[:, 1:]]
         for name, arr in (("start", s), ("delta", d)):
             if len(arr) == 0:
@@ -268,13 +275,15 @@ class TrajectoryModel(nn.Module):
 
     def standardise(self, h1: torch.Tensor, deltas: torch.Tensor) -> torch.Tensor:
         """h1 (B, P), deltas (B, T-1, P) -> u (B, T, P)."""
-        u1 = (h1 - self.start_mean) / self.start_std
+        u1 = (_log_scale(h1) - self.start_mean) / self.start_std
         ud = (deltas - self.delta_mean) / self.delta_std
         return torch.cat([u1[:, None], ud], dim=1)
 
     def unstandardise(self, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """u (B, T, P) -> h1 (B, P), deltas (B, T-1, P)."""
-        return u[:, 0] * self.start_std + self.start_mean, u[:, 1:] * self.delta_std + self.delta_mean
+        h1 = u[:, 0] * self.start_std + self.start_mean
+        h1 = torch.cat([h1[:, :2], h1[:, 2:3].exp(), h1[:, 3:]], dim=1)  # log s -> s > 0
+        return h1, u[:, 1:] * self.delta_std + self.delta_mean
 
     def _check_tokens(self, first: torch.Tensor, goal: torch.Tensor | None) -> None:
         want = (self.cfg.num_tokens, self.cfg.token_dim)

@@ -1,0 +1,90 @@
+"""The trajectory model: config validation, causality, sampling, checkpoints."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from palmcast.model import (
+    ModelConfig,
+    ModelError,
+    TrajectoryModel,
+    load_checkpoint,
+    save_checkpoint,
+)
+
+
+def tiny(goal: bool = False) -> ModelConfig:
+    return ModelConfig(token_dim=12, num_tokens=4, d_model=32, n_heads=4, n_enc_layers=1, n_dec_layers=1,
+                       latent_dim=4, cvae_hidden=32, goal=goal)
+
+
+@pytest.mark.parametrize("bad,match", [
+    ({"d_model": 30}, "divisible by n_heads"), ({"horizon": 1}, "horizon"), ({"dropout": 1.5}, "dropout"),
+    ({"beta": -1.0}, "beta"), ({"n_heads": 0}, "n_heads"), ({"goal": "yes"}, "goal"),
+])
+def test_config_validation_names_field(bad, match):
+    with pytest.raises(ModelError, match=match):
+        ModelConfig(**{**tiny().__dict__, **bad})
+    with pytest.raises(ModelError, match="unknown model config keys"):
+        ModelConfig.from_dict({**tiny().__dict__, "width": 3})
+
+
+def test_loss_is_recon_plus_beta_kl_and_masked():
+    torch.manual_seed(0)
+    m = TrajectoryModel(tiny())
+    f = torch.randn(3, 4, 12)
+    u = torch.randn(3, 7, 8)
+    mask = torch.ones(3, 7, dtype=torch.bool)
+    torch.manual_seed(1)
+    out = m(f, None, u, mask)
+    assert torch.isclose(out["loss"], out["recon"] + m.cfg.beta * out["kl"])
+    assert out["kl"] > 0
+    torch.manual_seed(1)
+    none = m(f, None, u, torch.zeros_like(mask))
+    assert float(none["loss"].detach()) == 0.0  # nothing labelled, nothing to learn
+
+
+def test_decoder_is_causal():
+    """z^d_t must not depend on actions at or after t (teacher forcing would leak them)."""
+    torch.manual_seed(0)
+    m = TrajectoryModel(tiny()).eval()
+    ze = m.encoder(torch.randn(1, 4, 12), None)
+    prev = torch.randn(1, 6, 8)
+    a = m.decoder(prev, ze)
+    prev2 = prev.clone()
+    prev2[:, 3:] += 5.0
+    b = m.decoder(prev2, ze)
+    assert torch.allclose(a[:, :4], b[:, :4], atol=1e-6)
+    assert not torch.allclose(a[:, 4:], b[:, 4:])
+
+
+def test_sample_shapes_seeds_and_goal_requirement():
+    torch.manual_seed(0)
+    m = TrajectoryModel(tiny(goal=True))
+    f = np.random.default_rng(0).normal(size=(4, 12)).astype(np.float16)
+    s1 = m.sample(f, f, num_samples=5, seed=3)
+    s2 = m.sample(f, f, num_samples=5, seed=3)
+    s3 = m.sample(f, f, num_samples=5, seed=4)
+    assert s1.shape == (5, 7, 8) and np.array_equal(s1, s2) and not np.array_equal(s1, s3)
+    assert np.all(s1[..., 2] > 0)  # scale composes multiplicatively: stays positive
+    with pytest.raises(ModelError, match="goal"):
+        m.sample(f, None, num_samples=2)
+    with pytest.raises(ModelError, match="first tokens"):
+        m.sample(np.zeros((5, 12)), np.zeros((5, 12)))
+
+
+def test_checkpoint_round_trip_weights_only(tmp_path):
+    torch.manual_seed(0)
+    m = TrajectoryModel(tiny())
+    m.delta_std.fill_(0.5)
+    save_checkpoint(m, tmp_path / "checkpoint.pt")
+    raw = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    assert isinstance(raw["config"], dict) and raw["config"]["d_model"] == 32
+    back = load_checkpoint(tmp_path / "checkpoint.pt")
+    f = np.ones((4, 12), np.float32)
+    assert np.array_equal(m.sample(f, num_samples=3, seed=1), back.sample(f, num_samples=3, seed=1))
+    torch.save({"format": "other"}, tmp_path / "bad.pt")
+    with pytest.raises(ModelError, match="bad.pt"):
+        load_checkpoint(tmp_path / "bad.pt")

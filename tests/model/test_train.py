@@ -1,0 +1,111 @@
+"""Training: targets and masks, seeded subsets, determinism, resume after a kill, learning."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from synthetic import make_split
+
+from palmcast.geometry.deltas import from_deltas
+from palmcast.model import ModelConfig, checkpoint_dict
+from palmcast.train import (
+    TrainConfig,
+    TrainError,
+    make_dataset,
+    prepare_targets,
+    subset_rows,
+    train_model,
+)
+
+HERE = Path(__file__).parent
+
+
+def small_cfgs(epochs: int = 3) -> tuple[ModelConfig, TrainConfig]:
+    mc = ModelConfig(token_dim=24, num_tokens=16, d_model=32, n_heads=4, n_enc_layers=1, n_dec_layers=1,
+                     latent_dim=4, cvae_hidden=32, dropout=0.1)
+    return mc, TrainConfig(epochs=epochs, batch_size=32, lr=2e-3)
+
+
+def digest(model) -> str:
+    buf = io.BytesIO()
+    torch.save(checkpoint_dict(model), buf)
+    return hashlib.sha256(buf.getvalue()).hexdigest()
+
+
+def test_prepare_targets_masks_and_round_trip():
+    sp = make_split(6, 0, missing=0.3)
+    h1, deltas, mask = prepare_targets(sp.traj, sp.valid)
+    assert h1.shape == (6, 8) and deltas.shape == (6, 6, 8) and mask.shape == (6, 7)
+    assert np.array_equal(mask[:, 1:], sp.valid[:, 1:] & sp.valid[:, :-1])
+    full = from_deltas(h1, deltas)
+    assert np.allclose(full[sp.valid], sp.traj[sp.valid], atol=1e-5)  # labelled poses survive ⊖/⊕
+    with pytest.raises(TrainError, match=r"\(N, T, 8\)"):
+        prepare_targets(sp.traj[..., :7], sp.valid)
+
+
+def test_subset_is_seeded_and_shared():
+    a, b = subset_rows(100, 0.3, 0), subset_rows(100, 0.3, 0)
+    assert len(a) == 30 and np.array_equal(a, b) and not np.array_equal(a, subset_rows(100, 0.3, 1))
+    assert np.array_equal(subset_rows(10, 1.0, 5), np.arange(10))
+    with pytest.raises(TrainError, match="fraction"):
+        TrainConfig(fraction=0.0)
+
+
+def test_training_is_deterministic_and_learns():
+    sp = make_split(96, 0)
+    ds = make_dataset(sp.first, None, sp.traj, sp.valid, np.arange(96))
+    mc, tc = small_cfgs(epochs=4)
+    m1, h1 = train_model(mc, tc, ds)
+    m2, h2 = train_model(mc, tc, ds)
+    assert digest(m1) == digest(m2) and h1 == h2
+    assert h1[-1]["train_recon"] < 0.7 * h1[0]["train_recon"]
+
+
+def _script(state: Path, out: Path, epochs: int) -> list[str]:
+    code = f"""
+import sys, time, numpy as np, torch
+sys.path.insert(0, {str(HERE)!r})
+from synthetic import make_split
+from palmcast.model import save_checkpoint
+from palmcast.train import make_dataset, train_model
+from test_train import small_cfgs
+sp = make_split(96, 0)
+ds = make_dataset(sp.first, None, sp.traj, sp.valid, np.arange(96))
+mc, tc = small_cfgs(epochs={epochs})
+m, h = train_model(mc, tc, ds, state_path=__import__('pathlib').Path({str(state)!r}), log=lambda s: print(s, flush=True))
+save_checkpoint(m, {str(out)!r})
+"""
+    return [sys.executable, "-c", code]
+
+
+@pytest.mark.slow
+def test_kill_and_resume_gives_the_same_checkpoint(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(HERE.parents[1])}
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    ref = tmp_path / "a" / "checkpoint.pt"  # torch.save names the archive after the file: same name
+    subprocess.run(_script(tmp_path / "ref_state.pt", ref, 6), check=True, env=env, capture_output=True)
+    state = tmp_path / "state.pt"
+    proc = subprocess.Popen(_script(state, tmp_path / "never.pt", 6), env=env, stdout=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not state.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert state.exists() and not (tmp_path / "never.pt").exists()
+    done = int(torch.load(state, weights_only=True)["epoch"])
+    assert 1 <= done < 6
+    out = tmp_path / "b" / "checkpoint.pt"
+    res = subprocess.run(_script(state, out, 6), check=True, env=env, capture_output=True, text=True)
+    assert f"resuming after epoch {done}" in res.stdout
+    assert ref.read_bytes() == out.read_bytes()
