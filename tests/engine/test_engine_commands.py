@@ -1,0 +1,178 @@
+"""status/show/dag/verify/gc, publish, optional inputs, and the import-free fast path."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from engine_helpers import REPO, cli, env, run, write, write_spec
+
+from palmcast.engine.store import Store
+
+STAGE = """
+def run(ctx):
+    d = ctx.outputs["out"]
+    d.mkdir()
+    (d / "a.txt").write_text("A" * ctx.params["n"])
+    (d / "truth.txt").write_text("truth" if "truth" in ctx.inputs else "none")
+    ctx.log_metrics(n=ctx.params["n"], variant=ctx.variant)
+"""
+
+
+def make(root: Path) -> Path:
+    write_spec(root, {
+        "default_profile": "smoke",
+        "profiles": {
+            "smoke": {"params": {"p": {"n": 3}}, "inputs": {"rep.truth": "data/truth.txt"}},
+            "paper": {"extends": "smoke", "inputs": {"rep.truth": None}},
+        },
+        "stages": {
+            "rep": {"entry": "stages/s.py", "params": "p", "inputs": {"truth": None}, "outputs": ["out"], "publish": "reports/{profile}"},
+            "var": {"entry": "stages/s.py", "params": "p", "outputs": ["out"], "foreach": {"x": {"n": 1}, "y": {"n": 2}}},
+        },
+    })
+    write(root, "data/truth.txt", "T")
+    write(root, "stages/s.py", STAGE)
+    return root
+
+
+def test_publish_and_optional_inputs(tmp_path):
+    root = make(tmp_path)
+    assert run(root)["_code"] == 0
+    assert (root / "reports/smoke/truth.txt").read_text() == "truth"
+    assert run(root, "--profile", "paper")["_code"] == 0
+    assert (root / "reports/paper/truth.txt").read_text() == "none"  # unbound input: absent from ctx.inputs
+    st = (root / "reports/smoke/a.txt").stat()
+    assert run(root)["_code"] == 0
+    assert (root / "reports/smoke/a.txt").stat().st_ino == st.st_ino  # no-op run does not rewrite
+    (root / "reports/smoke/a.txt").write_text("tampered")
+    assert run(root)["_code"] == 0
+    assert (root / "reports/smoke/a.txt").read_text() == "AAA"
+
+
+def test_status_reasons_and_json(tmp_path):
+    root = make(tmp_path)
+    code, out, _ = cli(root, "status")
+    assert "stale       rep  (never built in profile 'smoke')" in out
+    run(root)
+    code, out, _ = cli(root, "status", "--set", "p.n=4", "--explain")
+    assert "stale       rep  (param p.n changed: 3 -> 4)" in out
+    code, out, _ = cli(root, "status", "--json")
+    data = json.loads(out)
+    assert {v["state"] for v in data["stages"].values()} == {"up-to-date"}
+
+
+def test_explain_chain(tmp_path):
+    write_spec(tmp_path, {
+        "profiles": {"smoke": {"params": {"p": {"n": 1}}}},
+        "stages": {"a": {"entry": "stages/s.py", "params": "p", "outputs": ["out"]},
+                   "b": {"entry": "stages/t.py", "inputs": {"x": "a.out"}, "outputs": ["out"]}},
+    })
+    write(tmp_path, "stages/s.py", STAGE)
+    write(tmp_path, "stages/t.py", "import shutil\n\ndef run(ctx):\n    shutil.copytree(ctx.inputs['x'], ctx.outputs['out'])\n")
+    run(tmp_path)
+    code, out, _ = cli(tmp_path, "status", "--explain", "--set", "p.n=2")
+    assert "stale       b  (input 'x' changed: a has a new key)" in out
+    assert "because a is stale:" in out and "param p.n changed: 1 -> 2" in out
+
+
+def test_show_and_latest_links(tmp_path):
+    root = make(tmp_path)
+    run(root)
+    code, out, _ = cli(root, "show", "var[y]", "--json")
+    info = json.loads(out)["var[y]"]
+    assert info["metrics"] == {"n": 2, "variant": "y"}
+    code, out, _ = cli(root, "show", "var[*]", "--path")
+    paths = out.split()
+    assert len(paths) == 2 and all(Path(p).is_dir() for p in paths)
+    assert (root / "artifacts/latest/smoke/rep/out/a.txt").read_text() == "AAA"
+    code, out, err = cli(root, "show", "rep", "--path", "--set", "p.n=9")
+    assert code == 1 and "no current output" in err
+
+
+def test_dag_text_and_mermaid(tmp_path):
+    root = make(tmp_path)
+    code, out, _ = cli(root, "dag")
+    assert "rep  <- data/truth.txt" in out and "var[x]" in out
+    code, out, _ = cli(root, "dag", "--mermaid")
+    assert out.startswith("flowchart TD") and '["var[y]"]' in out and "-->|truth|" in out
+
+
+def test_verify_detects_a_flipped_byte(tmp_path):
+    root = make(tmp_path)
+    run(root)
+    code, out, err = cli(root, "verify")
+    assert code == 0 and "artifacts verified" in out
+    st = Store(root)
+    key = st.latest("smoke")["rep"]["key"]
+    f = st.path(key) / "out" / "a.txt"
+    os.chmod(f, 0o644)
+    data = bytearray(f.read_bytes())
+    data[1] ^= 0x01
+    f.write_bytes(bytes(data))
+    code, out, err = cli(root, "verify")
+    assert code == 1 and f"CORRUPT  {f}: content differs from the manifest" in err
+
+
+def test_verify_recompute_proves_determinism(tmp_path):
+    root = make(tmp_path)
+    run(root)
+    code, out, err = cli(root, "verify", "--recompute", "rep")
+    assert code == 0, err
+    assert "deterministic  rep" in out
+    write(root, "stages/s.py", "import time\n" + STAGE.replace('"A" * ctx.params["n"]', "str(time.time_ns())"))
+    run(root)
+    code, out, err = cli(root, "verify", "--recompute", "rep")
+    assert code == 1 and "NOT DETERMINISTIC  rep: out/a.txt" in err
+
+
+def test_gc_keeps_what_latest_runs_use(tmp_path):
+    root = make(tmp_path)
+    run(root)
+    run(root, "--set", "p.n=5")
+    run(root)
+    st = Store(root)
+    before = set(st.keys())
+    code, out, _ = cli(root, "gc", "--dry-run")
+    assert code == 0 and "would remove 1 artifacts" in out  # the p.n=5 build of rep (var[*] override n)
+    assert set(st.keys()) == before
+    code, out, _ = cli(root, "gc")
+    assert "removed 1 artifacts" in out
+    rec = run(root)
+    assert {s["action"] for s in rec["stages"].values()} == {"reused"}
+    code, out, _ = cli(root, "verify")
+    assert code == 0
+
+
+def test_status_and_noop_run_never_import_heavy_modules(tmp_path):
+    root = make(tmp_path)
+    write(root, "stages/s.py", "import torch, mujoco, cv2  # noqa\n" + STAGE)
+    probe = (
+        "import sys, runpy\n"
+        "from palmcast.engine.cli import entry\n"
+        "for a in (['status'], ['dag'], ['run', '--dry-run'], ['show', 'rep']):\n"
+        "    entry(['-C', sys.argv[1], *a])\n"
+        "heavy = sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'mujoco', 'cv2', 'numpy'))\n"
+        "print('HEAVY', heavy)\n"
+    )
+    p = subprocess.run([sys.executable, "-c", probe, str(root)], capture_output=True, text=True, env=env(), cwd=REPO)
+    assert "HEAVY []" in p.stdout, p.stdout + p.stderr
+    code, out, _ = cli(root, "status")
+    assert "stale       rep" in out  # torch etc. are third-party imports: versions enter the key
+
+
+def test_noop_run_imports_neither_yaml_nor_pydantic(tmp_path):
+    root = make(tmp_path)
+    run(root)
+    probe = (
+        "import sys\n"
+        "from palmcast.engine.cli import entry\n"
+        "entry(['-C', sys.argv[1], 'run', '-q'])\n"
+        "entry(['-C', sys.argv[1], 'status'])\n"
+        "print('LOADED', sorted(m for m in ('yaml', 'pydantic', 'rich', 'subprocess', 'importlib.metadata') if m in sys.modules))\n"
+    )
+    p = subprocess.run([sys.executable, "-c", probe, str(root)], capture_output=True, text=True, env=env(), cwd=REPO)
+    assert "LOADED []" in p.stdout, p.stdout + p.stderr
