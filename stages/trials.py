@@ -5,7 +5,8 @@ Inputs: ``calibration`` (calibrate's directory with calibration.json) for all;
 ``model`` (train[v]'s directory with checkpoint.pt) and ``features`` (with
 backbone.json) for the model variants; ``labels`` (trajectories.npy, valid.npy)
 for ``random``. Output ``trials``: ``trials.csv`` (one row per trial, byte-stable)
-and ``examples/<table>_<cell>_<index>.png`` (the initial image with the executed path).
+``examples/<table>_<cell>_<index>.png`` (the initial image with the executed path)
+and, when ``record`` > 0, ``recordings/<table>_<cell>_<index>.rrd`` (rerun).
 Params: `palmcast.trials.runner.TrialsConfig`.
 """
 
@@ -96,6 +97,11 @@ def run(ctx: StageContext) -> None:
             undeployable.append(rec.invalid)
         if r.index < cfg.examples:
             draw_example(rec, out / "examples" / f"{r.table}_{r.cell}_{r.index}.png")
+        if r.index < cfg.record:
+            from palmcast.trials.recording import write_recording
+
+            (out / "recordings").mkdir(exist_ok=True)
+            write_recording(rec, out / "recordings" / f"{r.table}_{r.cell}_{r.index}.rrd")
 
     results, seconds = run_trials(
         method, specs, policy, calib, cfg,
@@ -122,4 +128,7 @@ def merge(ctx: StageContext) -> None:
     for p in parts:
         for png in sorted((p / "examples").glob("*.png")):
             shutil.copyfile(png, out / "examples" / png.name)
+        for rrd in sorted((p / "recordings").glob("*.rrd")):
+            (out / "recordings").mkdir(exist_ok=True)
+            shutil.copyfile(rrd, out / "recordings" / rrd.name)
     ctx.log_metrics(trials=n)

@@ -53,7 +53,8 @@ class TrialsConfig:
     false — because one calibration serves every trial, as in the paper);
     ``execute``: `ExecuteParams` fields (``ik``: `IKParams` fields);
     ``scene_flow``: `palmcast.scene_flow.FlowParams` fields plus ``gain``;
-    ``examples``: how many trials per cell to draw (initial image + predicted path).
+    ``examples``: how many trials per cell to draw (initial image + predicted path);
+    ``record``: how many trials per cell to save as rerun recordings.
     """
 
     trials_per_cell: int = 20
@@ -65,6 +66,7 @@ class TrialsConfig:
     scene_flow: dict[str, Any] = field(default_factory=dict)
     table_xy: tuple[tuple[float, float], tuple[float, float]] = DEFAULT_TABLE_XY
     examples: int = 1
+    record: int = 0  # trials per cell to save as rerun recordings (.rrd; not byte-stable)
     shards: int = 1  # read by the engine (``shards: trials.shards``); the runner ignores it
 
     def __post_init__(self) -> None:

@@ -79,3 +79,16 @@ def test_missing_inputs_and_bad_params_say_what_to_do(tmp_path, inputs):
         stage.run(_ctx(tmp_path, inputs, variant="ours"))
     with pytest.raises(TrialsError, match="randomize_camera must be false"):
         stage.run(_ctx(tmp_path, inputs, params={**PARAMS, "scene": {"randomize_camera": True}}))
+
+
+def test_recording_holds_images_paths_and_states(tmp_path, inputs, monkeypatch):
+    from rerun.chunk import RrdReader
+
+    import palmcast.trials.design as design
+
+    monkeypatch.setitem(design.SUITES, "table2", design.TABLE2[1:2])  # one cell (open door), to stay fast
+    stage.run(_ctx(tmp_path, inputs, variant="oracle", params={**PARAMS, "suites": ["table2"], "record": 1}))
+    rrd = tmp_path / "out" / "recordings" / "table2_open_door_0.rrd"
+    paths = {c.entity_path for c in RrdReader(str(rrd)).store().stream()}
+    assert {"/camera/initial", "/camera/initial/predicted", "/world/tcp_path", "/object/final/hinge"} <= paths
+    assert read_csv(tmp_path / "out" / "trials.csv")[0]["success"] in ("0", "1")

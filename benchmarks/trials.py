@@ -1,0 +1,87 @@
+"""Benchmark: trials per second per core for each method, and the scene-flow estimate alone.
+
+Run: ``MUJOCO_GL=egl .venv/bin/python benchmarks/trials.py [--per-cell 2] [--methods random,scene_flow,...]``.
+One process (one core). Uses the true camera as the calibration; the model
+methods use a freshly initialised small model (its compute, not its skill) on the
+packaged MobileNetV2 features; ``random`` draws from synthetic trajectories.
+Prints each method's median seconds per trial and trials/s/core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from palmcast.deploy.inverse_projection import CameraCalibration  # noqa: E402
+from palmcast.trials.design import METHODS  # noqa: E402
+from palmcast.trials.policies import ModelPolicy, OraclePolicy, RandomPolicy, SceneFlowPolicy  # noqa: E402
+from palmcast.trials.runner import TrialsConfig, run_trials  # noqa: E402
+from palmcast.world.robot import RobotScene, SceneParams  # noqa: E402
+
+
+def synthetic_pool(n: int = 64, t: int = 7) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    traj = np.zeros((n, t, 8))
+    traj[:, :, 0] = rng.uniform(0.3, 0.7, (n, 1)) + np.cumsum(rng.normal(0, 0.02, (n, t)), 1)
+    traj[:, :, 1] = rng.uniform(0.3, 0.7, (n, 1)) + np.cumsum(rng.normal(0, 0.02, (n, t)), 1)
+    traj[:, :, 2] = 0.3
+    traj[:, :, 5:8] = rng.normal(0, 0.3, (n, 1, 3))
+    return traj
+
+
+def model_policy(name: str):  # noqa: ANN201
+    import torch
+
+    from palmcast.features import encode_images, load_backbone
+    from palmcast.model import ModelConfig, TrajectoryModel
+
+    backbone = load_backbone({"arch": "mobilenet_v2", "weights": "packaged", "input_size": [128, 128]})
+    tokens = encode_images(backbone, [np.zeros((240, 320, 3), np.uint8)])
+    torch.manual_seed(0)
+    cfg = ModelConfig(token_dim=tokens.shape[2], num_tokens=tokens.shape[1], goal=name.startswith("goal"))
+    return ModelPolicy(name, TrajectoryModel(cfg).eval(), backbone, encode_images)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--per-cell", type=int, default=2)
+    ap.add_argument("--methods", default=",".join(METHODS))
+    args = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(1)
+    scene = RobotScene.make("open_door", 0, SceneParams(randomize_camera=False))
+    calib = CameraCalibration(scene.camera_intrinsics(), scene.image_size, scene.camera_to_base())
+    cfg = TrialsConfig(trials_per_cell=args.per_cell, table3_trials=1)
+    print(f"{'method':<11} {'trials':>6} {'median s/trial':>15} {'trials/s/core':>14}")
+    for m in args.methods.split(","):
+        if m == "random":
+            pol = RandomPolicy(synthetic_pool(), np.ones((64, 7), bool), cfg.table_xy)
+        elif m == "scene_flow":
+            pol = SceneFlowPolicy()
+        elif m == "oracle":
+            try:
+                pol = OraclePolicy()
+            except ImportError as e:
+                print(f"{m:<11} skipped: {e}")
+                continue
+        else:
+            pol = model_policy(m)
+        specs = cfg.specs(m)
+        t0 = time.perf_counter()
+        _, secs = run_trials(m, specs, pol, calib, cfg)
+        wall = time.perf_counter() - t0
+        print(f"{m:<11} {len(secs):>6} {statistics.median(secs):>15.3f} {len(secs) / wall:>14.2f}")
+
+
+if __name__ == "__main__":
+    main()
