@@ -1,0 +1,113 @@
+"""features -> train -> evaluate stages on a tiny clips/labels fixture, via hand-built StageContexts."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from palmcast.engine import Shard, StageContext
+from palmcast.model import load_checkpoint
+from stages import evaluate as evaluate_stage
+from stages import features as features_stage
+from stages import train as train_stage
+
+
+def _ctx(tmp: Path, name: str, params: dict, inputs: dict, output: str, **kw) -> StageContext:
+    (tmp / f"{name}.work").mkdir(exist_ok=True)
+    return StageContext(name=name, params=params, inputs=inputs, outputs={output: tmp / name},
+                        workdir=tmp / f"{name}.work", show_progress=False, **kw)
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory) -> tuple[Path, Path]:
+    """Clips whose first frame shows a red square where the palm starts; motion depends on its row."""
+    root = tmp_path_factory.mktemp("study")
+    clips, labels = root / "clips", root / "labels"
+    labels.mkdir()
+    rng = np.random.default_rng(0)
+    rows, trajs = [], []
+    for i in range(40):
+        cid = f"P01_01_{i:03d}"
+        x, y = rng.uniform(0.2, 0.8, 2)
+        d = clips / "frames" / cid
+        d.mkdir(parents=True)
+        for k in range(7):
+            img = np.full((64, 64, 3), 200, np.uint8)
+            cv2.rectangle(img, (int(x * 64) - 5, int(y * 64) - 5), (int(x * 64) + 5, int(y * 64) + 5), (0, 0, 255), -1)
+            cv2.imwrite(str(d / f"{k}.png"), img)
+        t = np.zeros((7, 8), np.float32)
+        t[:, 0] = x + np.linspace(0, 0.1 if y < 0.5 else -0.1, 7)
+        t[:, 1] = y
+        t[:, 2] = 0.3
+        trajs.append(t)
+        rows.append({"clip_id": cid, "split": "train" if i < 30 else "validation", "narration": "open door",
+                     "verb": "open", "noun": "cupboard", "frames": ";".join(f"frames/{cid}/{k}.png" for k in range(7))})
+    with open(clips / "index.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["clip_id", "split", "frames"], extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    with open(labels / "clips.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["clip_id", "split", "narration", "verb", "noun"], extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    np.save(labels / "trajectories.npy", np.stack(trajs))
+    np.save(labels / "valid.npy", np.ones((40, 7), bool))
+    return clips, labels
+
+
+FEAT_PARAMS = {"arch": "resnet18", "weights": "none", "input_size": [64, 64], "batch_size": 8}
+
+
+def test_features_stage_and_shards_merge_byte_identical(tmp_path, tiny_study):
+    clips, labels = tiny_study
+    ins = {"clips": clips, "labels": labels}
+    ctx = _ctx(tmp_path, "features", FEAT_PARAMS, ins, "features")
+    features_stage.run(ctx)
+    out = tmp_path / "features"
+    first = np.load(out / "first.npy")
+    assert first.shape == (40, 4, 512) and first.dtype == np.float16
+    bj = json.loads((out / "backbone.json").read_text())
+    assert bj["pretrained"] is False and "NOT pretrained" in bj["note"]
+    shards = []
+    for i in range(2):
+        sub = tmp_path / f"s{i}"
+        sub.mkdir()
+        features_stage.run(_ctx(sub, "features", FEAT_PARAMS, ins, "features", shard=Shard(i, 2)))
+        shards.append({"features": sub / "features"})
+    merged = tmp_path / "m"
+    merged.mkdir()
+    features_stage.merge(_ctx(merged, "features", FEAT_PARAMS, ins, "features", shard_outputs=shards))
+    for f in ("first.npy", "goal.npy", "index.csv", "backbone.json"):
+        assert (merged / "features" / f).read_bytes() == (out / f).read_bytes(), f
+
+
+def test_train_and_evaluate_stages(tmp_path, tiny_study):
+    clips, labels = tiny_study
+    features_stage.run(_ctx(tmp_path, "features", FEAT_PARAMS, {"clips": clips, "labels": labels}, "features"))
+    params = {"goal": True, "fraction": 1.0,
+              "model": {"d_model": 32, "n_heads": 4, "n_enc_layers": 1, "n_dec_layers": 1, "latent_dim": 4,
+                        "cvae_hidden": 32},
+              "train": {"epochs": 2, "batch_size": 16}}
+    ins = {"features": tmp_path / "features", "labels": labels}
+    ctx = _ctx(tmp_path, "model", params, ins, "model", variant="goal")
+    train_stage.run(ctx)
+    m = tmp_path / "model"
+    assert {p.name for p in m.iterdir()} >= {"checkpoint.pt", "config.json", "loss.csv", "loss.png"}
+    assert torch.load(m / "checkpoint.pt", weights_only=True)["config"]["goal"] is True
+    assert load_checkpoint(m / "checkpoint.pt").cfg.num_tokens == 4
+    assert len((m / "loss.csv").read_text().splitlines()) == 3 and ctx.metrics["train_clips"] == 30
+    ev_ctx = _ctx(tmp_path, "metrics", {"num_samples": 5, "seed": 0}, {**ins, "model": m}, "metrics", variant="goal")
+    evaluate_stage.run(ev_ctx)
+    rec = json.loads((tmp_path / "metrics" / "metrics.json").read_text())
+    assert set(rec["methods"]) == {"model", "zero_motion", "random_train", "nearest_neighbours", "noise"}
+    assert rec["methods"]["model"]["overall"]["clips"] == 10
+    assert "open_door" in rec["methods"]["model"]["per_task"]
+    assert "| model |" in (tmp_path / "metrics" / "metrics.md").read_text()
+    with pytest.raises(ValueError, match="unknown params"):
+        train_stage.run(_ctx(tmp_path, "model2", {**params, "lr": 1}, ins, "model"))
