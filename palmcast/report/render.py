@@ -204,6 +204,20 @@ def examples_section(examples: Mapping[str, Sequence[Path]], out_dir: Path, per_
             + "\n\n".join(lines))
 
 
+def paper_gaps(rows: Sequence[Row], paper: Mapping[str, Any]) -> list[str]:
+    """Cells whose paper figure lies outside our Wilson 95% interval, with both numbers."""
+    out = []
+    for table, cells in (("table1", TABLE1), ("table2", TABLE2)):
+        for m, ref in paper[table]["rows"].items():
+            for c in cells:
+                iv = count_cell(rows, m, c)
+                p = ref.get(c.name)
+                if iv.n and p is not None and not iv.low <= p / 100 <= iv.high:
+                    side = "above" if iv.low > p / 100 else "below"
+                    out.append(f"{table} {m} {c.name}: {fmt_interval(iv)} is {side} the paper's {p}%")
+    return out
+
+
 def provenance_section(inp: ReportInputs) -> str:
     """Profile, artifact keys of every stage read, package versions."""
     lines = [f"- profile: `{inp.profile}`", "- artifacts (stage → key):"]
@@ -267,12 +281,23 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         + ("\n\n![label quality](label_quality.png)" if (out_dir / "label_quality.png").exists() else ""),
         calibration=scalars_section("Calibration (calibrate stage)", inp.calibration),
         training=training,
-        differences="\n".join(f"- {d}" for d in DIFFERENCES),
+        differences="\n".join(f"- {d}" for d in DIFFERENCES) + _gaps_text(paper_gaps(rows, paper)),
         provenance=provenance_section(inp),
     )
     path = out_dir / "report.md"
     path.write_text(text.rstrip() + "\n", encoding="utf-8")
     return path
+
+
+def _gaps_text(gaps: Sequence[str]) -> str:
+    if not gaps:
+        return "\n\nEvery paper figure of Tables 1–2 lies inside our 95% interval for the same cell."
+    return (
+        "\n\nCells where the paper's figure lies outside our 95% interval (the simulated world is "
+        "cleaner than a real kitchen table — one object, known geometry, no clutter — and the smoke "
+        "model is trained on the synthetic smoke world, not EPIC-KITCHENS, so rates can differ either way):\n\n"
+        + "\n".join(f"- {g}" for g in gaps)
+    )
 
 
 def cell_summary(rows: Sequence[Row], method: str) -> dict[str, str]:

@@ -117,3 +117,14 @@ def test_load_paper_names_missing_sections(tmp_path):
     p.write_text("table1: {}\n")
     with pytest.raises(ReportError, match="missing section 'table2'"):
         load_paper(p)
+
+
+def test_paper_gaps_name_cells_outside_our_interval(trials_dirs):
+    from palmcast.report.render import paper_gaps
+
+    rows = _rows(trials_dirs)
+    rows = [{**r, "success": "1", "failure_mode": ""} if (r["method"], r["cell"]) == ("uncond", "drawer") else r
+            for r in rows]
+    gaps = paper_gaps(rows, load_paper(PAPER))
+    assert "table1 uncond drawer: 20/20 · 100% [84–100] is above the paper's 50%" in gaps
+    assert not any(g.startswith("table1 oracle") for g in gaps)  # not in the paper
