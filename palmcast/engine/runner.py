@@ -270,23 +270,38 @@ class Runner:
                             stopping = True
         except KeyboardInterrupt:
             status = "interrupted"
+            # Ctrl-C reaches the workers too (same process group): give them a moment to
+            # clean up on their own, then SIGTERM, then SIGKILL.
+            soft = time.monotonic() + 2
             for proc, _, _ in running.values():
-                try:
-                    proc.terminate()
-                except ProcessLookupError:
-                    pass
-            deadline = time.monotonic() + 10
+                if not proc.wait_until(soft):
+                    try:
+                        proc.terminate()
+                    except ProcessLookupError:
+                        pass
+            hard = time.monotonic() + 10
             for uid, (proc, _, _) in running.items():
-                if not proc.wait_until(deadline):
+                if proc.rc is None and not proc.wait_until(hard):
                     proc.kill()
                     proc.wait()
                 self.units[uid].status = "interrupted"
+                self._clean(self.units[uid].key)
         for u in self.units.values():
             if u.status == "pending":
                 u.status = "skipped" if status != "interrupted" else "interrupted"
                 if not u.error:
                     u.error = "not started (an earlier stage failed)" if status == "failed" else "interrupted"
         return status
+
+    def _clean(self, key: str) -> None:
+        """Remove what a dead worker left in ``.tmp`` for ``key`` (unless another run builds it)."""
+        from filelock import Timeout
+
+        try:
+            with self.p.store.lock(key).acquire(timeout=0):
+                self.p.store.clean_tmp(key)
+        except Timeout:
+            pass
 
     def _skip_failed_deps(self) -> None:
         changed = True
@@ -318,6 +333,8 @@ class Runner:
         else:
             u.status = "failed"
             u.error = res.get("error") or (f"worker died from signal {-rc}" if rc < 0 else f"worker exited with status {rc}")
+            if not res:
+                self._clean(u.key)
         self.rep.finish(u, self._tail(u.log) if u.status == "failed" else "")
 
     @staticmethod
