@@ -33,6 +33,7 @@ __all__ = ["HORIZON", "oracle_tcp_poses", "oracle_trajectory", "true_calibration
 
 HORIZON = 7
 _TARGET_OPEN = 0.8  # fraction of the range the oracle opens to
+_OVERSHOOT = 0.1  # closing aims this far past closed (the joint limit stops the part)
 _TILT = np.deg2rad(45.0)
 
 
@@ -62,7 +63,7 @@ def _articulated(scene: RobotScene, horizon: int) -> tuple[np.ndarray, np.ndarra
     down = np.array([0.0, 0.0, -1.0])
     lo, hi = info.joint_ranges[role]
     q0 = scene.object_state().joints[role]
-    q1 = lo + _TARGET_OPEN * (hi - lo) if task.startswith("open") else lo - 0.02 * (hi - lo)
+    q1 = lo + _TARGET_OPEN * (hi - lo) if task.startswith("open") else lo - _OVERSHOOT * (hi - lo)
     ks = np.linspace(0.0, 1.0, horizon)
     if info.kind == "door":
         r0 = _frame(-normal, bar)

@@ -4,8 +4,11 @@
    with the trial's depth rule) → TCP targets (``gripper``).
 2. A pre-grasp waypoint ``approach_distance`` back along the first target's
    approach axis, then the T targets. Each is solved by IK from the previous
-   solution (``ik``); unreachable ones are reported and the best joint values
-   are used anyway (the robot does not get stuck on a difficult pose).
+   solution (``ik``) through sub-targets on the straight line (and slerp)
+   between them; unreachable ones are reported and the best joint values are
+   used anyway (the robot does not get stuck on a difficult pose). Each target
+   orientation is replaced by its half-turn twin about the approach axis when
+   that is nearer to the previous one (the parallel gripper is symmetric).
 3. Physics: joint targets are interpolated linearly over ``segment_time`` per
    waypoint and sent to the Panda's position actuators. At the first waypoint
    the gripper closes when the object lies within ``grasp_distance`` of the TCP
@@ -30,7 +33,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from palmcast.deploy.errors import DeployInputError
-from palmcast.deploy.gripper import PALM_TO_TCP, tcp_from_palm
+from palmcast.deploy.gripper import PALM_TO_TCP, nearest_grasp, tcp_from_palm
 from palmcast.deploy.ik import IKParams, IKResult, PandaIK, rotation_angle
 from palmcast.deploy.inverse_projection import (
     DEPTH_RULES,
@@ -266,6 +269,10 @@ def execute_trajectory(
     if params.depth_rule == "depth" and depth_image is None:
         depth_image = scene.render_rgbd()[1]
     pos, rot = tcp_targets(scene, h, calib, params, depth_image)
+    # the parallel gripper's half-turn twin of each target, whichever needs less wrist travel
+    ref = scene.tcp_pose()[1]
+    for t in range(len(rot)):
+        rot[t] = ref = nearest_grasp(rot[t], ref)
     ik = ik or PandaIK(params.ik)
     initial = scene.object_state()
     run = _Runner(scene, params)

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["PALM_TO_TCP", "R_HAND_TCP", "palm_from_tcp", "tcp_from_palm"]
+__all__ = ["FLIP", "PALM_TO_TCP", "R_HAND_TCP", "nearest_grasp", "palm_from_tcp", "tcp_from_palm"]
 
 PALM_TO_TCP: float = 0.01  # metres, along the palm normal
 
@@ -65,3 +65,18 @@ def palm_from_tcp(p_tcp: np.ndarray, r_tcp: np.ndarray) -> tuple[np.ndarray, np.
     r_hand = np.asarray(r_tcp, float) @ R_HAND_TCP.T
     p = np.asarray(p_tcp, float) - r_hand @ _OFFSET_HAND
     return p, r_hand
+
+
+# A parallel gripper is symmetric under a half turn about its approach axis.
+FLIP: np.ndarray = np.diag([-1.0, -1.0, 1.0])
+FLIP.setflags(write=False)
+
+
+def nearest_grasp(r_tcp: np.ndarray, r_ref: np.ndarray) -> np.ndarray:
+    """``R`` or its twin ``R · FLIP`` (same grasp), whichever is nearer to ``r_ref``.
+
+    Nearer: larger ``tr(R_refᵀ R)``, i.e. smaller rotation angle between the two.
+    """
+    r_tcp = np.asarray(r_tcp, float)
+    twin = r_tcp @ FLIP
+    return twin if np.trace(r_ref.T @ twin) > np.trace(r_ref.T @ r_tcp) else r_tcp

@@ -30,6 +30,7 @@ compiles a spec made that way.
 from __future__ import annotations
 
 import functools
+import importlib.util
 import os
 import re
 from dataclasses import dataclass, field
@@ -76,8 +77,8 @@ PRESETS: tuple[str, ...] = ("task", "drawers_half")
 
 ARM_JOINTS: tuple[str, ...] = tuple(f"panda/joint{i}" for i in range(1, 8))
 FINGER_JOINTS: tuple[str, ...] = ("panda/finger_l", "panda/finger_r")
-# Home: TCP about 0.35 m in front of the base, 0.45 m up, pointing down — clear of the workspace.
-HOME_Q: tuple[float, ...] = (0.0, -0.75, 0.0, -2.45, 0.0, 0.13, 0.785)
+# Home: TCP 0.34 m in front of the base, 0.56 m up (above the tallest object), pointing down.
+HOME_Q: tuple[float, ...] = (0.0, -0.6, 0.0, -2.0, 0.0, -0.171, 0.785)
 # Stowed: folded back so the camera sees the whole workspace (goal images).
 STOW_Q: tuple[float, ...] = (0.0, -1.6, 0.0, -3.0, 0.0, 1.9, 0.785)
 FINGER_OPEN: float = 0.04
@@ -152,7 +153,9 @@ def _articulated_states(
         roles = ("hinge",)
         target = "hinge"
     opening = task.startswith("open")
-    frac = rng.uniform(0.0, 0.04) if opening else rng.uniform(0.55, 0.8)
+    # a door opens towards the robot: half open is as far as the arm can come round it
+    close_range = (0.35, 0.5) if kind == "door" else (0.55, 0.8)
+    frac = rng.uniform(0.0, 0.04) if opening else rng.uniform(*close_range)
     init = {r: full * rng.uniform(0.0, 0.03) for r in roles}
     init[target] = full * frac
     if preset == "drawers_half":
@@ -173,17 +176,21 @@ def sample_layout(
     # footprint centre in the base frame; objects face -y (towards the camera side)
     ranges = {
         "drawers": ((0.50, 0.58), (0.20, 0.26)),
-        "door": ((0.50, 0.58), (0.18, 0.24)),
+        "door": ((0.46, 0.54), (0.18, 0.24)),
         "toaster": ((0.50, 0.58), (0.14, 0.20)),
         "bowl": ((0.45, 0.55), (-0.08, 0.02)),
         "veggies": ((0.45, 0.55), (-0.08, 0.02)),
     }
     (x0, x1), (y0, y1) = ranges[kind]
-    yaw_range = (-0.35, 0.05) if kind in ("drawers", "door", "toaster") else (-np.pi, np.pi)
+    # fronts face -y, turned up to 20° towards the robot (the door at least 6°: its handle is
+    # on the far edge, near the end of the arm's reach)
+    yaw_range = {"drawers": (-0.35, 0.05), "toaster": (-0.35, 0.05), "door": (-0.4, -0.1)}.get(
+        kind, (-np.pi, np.pi)
+    )
     placement = obj.Placement(
         float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)), 0.0, float(rng.uniform(*yaw_range))
     )
-    oparams = obj.default_params(kind)
+    oparams = object_params(kind)
     init: dict[str, float] = {}
     goal: dict[str, float] = {}
     if kind in ("drawers", "door", "toaster"):
@@ -208,20 +215,17 @@ def sample_layout(
 
 
 def _franka_dir() -> str:
-    import gymnasium_robotics
-
-    d = os.path.join(
-        os.path.dirname(gymnasium_robotics.__file__),
-        "envs",
-        "assets",
-        "kitchen_franka",
-        "franka_assets",
+    """The kitchen Panda's files, located without importing gymnasium_robotics (slow, noisy)."""
+    found = importlib.util.find_spec("gymnasium_robotics")
+    roots = list(found.submodule_search_locations or []) if found else []
+    for root in roots:
+        d = os.path.join(root, "envs", "assets", "kitchen_franka", "franka_assets")
+        if os.path.isfile(os.path.join(d, "chain.xml")):
+            return d
+    raise RobotWorldError(
+        "robot.py: Franka model files (gymnasium_robotics/envs/assets/kitchen_franka) not found; "
+        "install gymnasium-robotics"
     )
-    if not os.path.isfile(os.path.join(d, "chain.xml")):
-        raise RobotWorldError(
-            f"robot.py: Franka model files not found under {d}; reinstall gymnasium-robotics"
-        )
-    return d
 
 
 def _inner(path: str) -> str:
@@ -379,6 +383,15 @@ def _add_spatula(spec: mujoco.MjSpec) -> None:
     )
 
 
+def object_params(kind: str) -> obj.ObjectParams:
+    """The object parameters the robot world uses: the library defaults, except that the
+    toaster's door hinge gets enough friction to stay where it is left (the library's
+    0.3 N·m lets gravity swing a half-open door flat; real doors have a spring)."""
+    if kind == "toaster":
+        return obj.ToasterParams(dynamics=obj.JointDynamics(frictionloss=1.5))
+    return obj.default_params(kind)
+
+
 def build_scene_spec(
     kind: str, params: SceneParams | None = None
 ) -> tuple[mujoco.MjSpec, obj.ObjectInfo]:
@@ -396,7 +409,7 @@ def build_scene_spec(
     params = params or SceneParams()
     spec = mujoco.MjSpec.from_string(_panda_xml(*_static_xml(params)))
     _finish_panda(spec)
-    info = obj.build_object(spec, kind, kind, obj.Placement(), obj.default_params(kind))
+    info = obj.build_object(spec, kind, kind, obj.Placement(), object_params(kind))
     if kind == "veggies":
         _add_spatula(spec)
     return spec, info
