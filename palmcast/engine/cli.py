@@ -273,6 +273,11 @@ def entry(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("palmcast: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `palmcast dag | head`
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except SystemExit as e:  # --help
         return int(e.code or 0)
     finally:

@@ -176,3 +176,23 @@ def test_noop_run_imports_neither_yaml_nor_pydantic(tmp_path):
     )
     p = subprocess.run([sys.executable, "-c", probe, str(root)], capture_output=True, text=True, env=env(), cwd=REPO)
     assert "LOADED []" in p.stdout, p.stdout + p.stderr
+
+
+def test_docs_study_example_resolves_in_both_profiles(tmp_path):
+    text = (REPO / "docs/engine.md").read_text()
+    block = text.split("## A study-shaped pipeline.yaml")[1].split("```yaml\n")[1].split("```")[0]
+    (tmp_path / "pipeline.yaml").write_text(block)
+    from palmcast.engine.project import Project
+
+    proj = Project.open(tmp_path)
+    smoke = proj.plan("smoke")
+    paper = proj.plan("paper")
+    assert "synthesize" in smoke.instances and "synthesize" not in paper.instances
+    assert set(smoke.instances["trials[scene_flow]"].inputs) == {"calibration"}
+    assert smoke.instances["evaluate[goal-30]"].inputs["model"].stage == "train[goal-30]"
+    assert smoke.instances["train[goal-30]"].params["fraction"] == 0.3
+    assert "truth" not in paper.instances["labels"].inputs
+    assert paper.instances["clip"].inputs["epic"].path == "data/epic"
+    assert "trials[goal]" in smoke.instances["report"].inputs and "metrics[uncond]" in smoke.instances["report"].inputs
+    assert smoke.instances["report"].publish == {"report": "reports/smoke"}
+    assert paper.instances["train[goal]"].params["d_model"] == 512
