@@ -2,7 +2,8 @@
 
 Inputs: ``model`` (train[variant]), ``features``, ``labels``. Output ``metrics``:
 ``metrics.json`` (overall and per-task numbers of every method) and ``metrics.md``.
-Params: ``num_samples`` (K, 20 in the paper), ``seed``. Every method gets K samples per
+Optional input ``truth`` (smoke world): start-point error on hand-free renders of the
+validation clips' first frames too. Params: ``num_samples`` (K, 20 in the paper), ``seed``. Every method gets K samples per
 validation clip: the model (prior samples), ``zero_motion`` (K training starts held
 still), ``random_train`` (K random training trajectories), ``nearest_neighbours``
 (the K training clips nearest in feature space), and ``noise`` (a decoder that
@@ -16,10 +17,28 @@ from pathlib import Path
 
 from palmcast import evaluate as ev
 from palmcast.engine import StageContext
+from palmcast.features import encode_paths, load_backbone
 from palmcast.model import load_checkpoint
 from palmcast.train import VAL_SPLITS, load_study
 
 BASELINES = ("zero_motion", "random_train", "nearest_neighbours")
+
+
+def hand_free_frames(truth: Path, clips: list[dict[str, str]]) -> dict[int, Path]:
+    """Row -> the smoke world's hand-free render of that clip's first frame, where one exists.
+
+    synthesize writes ``truth/<video_id>/frames/<action index:03d>_first.png``, the action
+    index being the last field of the EPIC narration_id (``P01_01_7`` -> 7).
+    """
+    found = {}
+    for i, r in enumerate(clips):
+        nid, vid = r.get("narration_id", ""), r.get("video_id", "")
+        tail = nid.rsplit("_", 1)[-1]
+        if vid and tail.isdigit():
+            path = truth / vid / "frames" / f"{int(tail):03d}_first.png"
+            if path.is_file():
+                found[i] = path
+    return found
 
 
 def task_id(row: dict[str, str]) -> str:
@@ -55,14 +74,41 @@ def run(ctx: StageContext) -> None:
     tasks = [task_id(study.clips[i]) for i in va]
     table = ev.compare(methods, study.traj[va], study.valid[va], tasks)
     verdict = {"model": ev.beats(table, "model", BASELINES), "noise": ev.beats(table, "noise", BASELINES)}
+    hand_free = None
+    if "truth" in ctx.inputs:  # smoke profile: the deployment condition, a first frame without a hand
+        hand_free = _hand_free(ctx, model, study, va, k, seed)
     out = Path(ctx.outputs["metrics"])
     out.mkdir(parents=True, exist_ok=True)
-    record = {"variant": ctx.variant, "num_samples": k, "seed": seed, "methods": table, "beats_baselines": verdict}
+    record = {"variant": ctx.variant, "num_samples": k, "seed": seed, "methods": table, "beats_baselines": verdict,
+              "hand_free_start": hand_free}
     (out / "metrics.json").write_text(json.dumps(record, indent=2, sort_keys=True, default=float) + "\n")
     md = ev.markdown(table, k, f"Forecasting on validation clips: {ctx.variant or 'model'}")
     md += "\nModel below all three baselines: " + ", ".join(f"{m} {'yes' if v else 'no'}"
                                                           for m, v in verdict["model"].items()) + "\n"
+    if hand_free:
+        md += ("\n### Start point on hand-free first frames (the deployment condition)\n\n"
+               f"{hand_free['clips']} validation clips; error of the sampled h_1 to the labelled start, "
+               "mean over K (best of K):\n\n"
+               f"- hand visible: {hand_free['with_hand']['start_mean']:.4f} ({hand_free['with_hand']['start_best']:.4f})\n"
+               f"- hand-free: {hand_free['hand_free']['start_mean']:.4f} ({hand_free['hand_free']['start_best']:.4f})\n")
     (out / "metrics.md").write_text(md)
     o = table["model"]["overall"]
     ctx.log_metrics(**{m: round(float(o[m]), 5) for m in ("ade_best", "ade_mean", "start_mean", "spread")},
                     beats_baselines=bool(all(verdict["model"].values())), clips=int(n))
+
+
+def _hand_free(ctx: StageContext, model, study, va, k: int, seed: int) -> dict | None:
+    """Start-point error on hand-free renders of the validation clips' first frames vs with the hand."""
+    frames = hand_free_frames(Path(ctx.inputs["truth"]), [study.clips[i] for i in va])
+    rows = [j for j in sorted(frames) if study.valid[va[j], 0]]
+    if not rows:
+        return None
+    backbone = load_backbone(Path(ctx.inputs["features"]) / "backbone.json")
+    tokens = encode_paths(backbone, [frames[j] for j in rows])  # (n, L, C)
+    sel = va[rows]
+    goal = study.goal[sel] if model.cfg.goal else None
+    true_xy = study.traj[sel, 0, :2]
+    free = model.sample_batch(tokens, goal, k, seed)[:, :, 0]  # (n, K, 8)
+    seen = model.sample_batch(study.first[sel], goal, k, seed)[:, :, 0]
+    return {"clips": len(rows), "hand_free": ev.start_point_error(free, true_xy),
+            "with_hand": ev.start_point_error(seen, true_xy)}

@@ -46,14 +46,17 @@ def tiny_study(tmp_path_factory) -> tuple[Path, Path]:
         t[:, 1] = y
         t[:, 2] = 0.3
         trajs.append(t)
-        rows.append({"clip_id": cid, "split": "train" if i < 30 else "validation", "narration": "open door",
+        free = root / "truth" / "P01_01" / "frames"
+        free.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(free / f"{i:03d}_first.png"), np.full((64, 64, 3), 200, np.uint8))  # no hand, no square
+        rows.append({"clip_id": cid, "narration_id": f"P01_01_{i}", "video_id": "P01_01", "split": "train" if i < 30 else "validation", "narration": "open door",
                      "verb": "open", "noun": "cupboard", "frames": ";".join(f"frames/{cid}/{k}.png" for k in range(7))})
     with open(clips / "index.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=["clip_id", "split", "frames"], extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
     with open(labels / "clips.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["clip_id", "split", "narration", "verb", "noun"], extrasaction="ignore")
+        w = csv.DictWriter(f, fieldnames=["clip_id", "narration_id", "video_id", "split", "narration", "verb", "noun"], extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
     np.save(labels / "trajectories.npy", np.stack(trajs))
@@ -102,12 +105,17 @@ def test_train_and_evaluate_stages(tmp_path, tiny_study):
     assert torch.load(m / "checkpoint.pt", weights_only=True)["config"]["goal"] is True
     assert load_checkpoint(m / "checkpoint.pt").cfg.num_tokens == 4
     assert len((m / "loss.csv").read_text().splitlines()) == 3 and ctx.metrics["train_clips"] == 30
-    ev_ctx = _ctx(tmp_path, "metrics", {"num_samples": 5, "seed": 0}, {**ins, "model": m}, "metrics", variant="goal")
+    truth = clips.parent / "truth"
+    ev_ctx = _ctx(tmp_path, "metrics", {"num_samples": 5, "seed": 0}, {**ins, "model": m, "truth": truth}, "metrics",
+                  variant="goal")
     evaluate_stage.run(ev_ctx)
     rec = json.loads((tmp_path / "metrics" / "metrics.json").read_text())
     assert set(rec["methods"]) == {"model", "zero_motion", "random_train", "nearest_neighbours", "noise"}
     assert rec["methods"]["model"]["overall"]["clips"] == 10
     assert "open_door" in rec["methods"]["model"]["per_task"]
     assert "| model |" in (tmp_path / "metrics" / "metrics.md").read_text()
+    hf = rec["hand_free_start"]
+    assert hf["clips"] == 10 and set(hf) == {"clips", "hand_free", "with_hand"}
+    assert "hand-free" in (tmp_path / "metrics" / "metrics.md").read_text()
     with pytest.raises(ValueError, match="unknown params"):
         train_stage.run(_ctx(tmp_path, "model2", {**params, "lr": 1}, ins, "model"))
