@@ -33,6 +33,7 @@ __all__ = [
     "intrinsics",
     "look_at",
     "mujoco_quat",
+    "ego_path_in_range",
     "sample_ego_head",
     "sample_third_person",
 ]
@@ -122,6 +123,21 @@ class EgoHead:
             [0.6 * self.sway * s[1], 0.0, -self.pitch_bias + 0.8 * self.sway * s[0]]
         )
         return look_at(pos, target, self.roll + 0.01 * s[2])
+
+
+def ego_path_in_range(
+    head: EgoHead,
+    times: np.ndarray,
+    foci: np.ndarray,
+    front_y: float,
+    counter_h: float,
+    centres: list[np.ndarray],
+) -> bool:
+    """Whether any pose of ``head`` along ``(times (N,), foci (N, 3))`` falls in the robot camera's range."""
+    return any(
+        in_robot_range(head.pose(float(t), f, front_y, counter_h), centres)
+        for t, f in zip(times, foci, strict=True)
+    )
 
 
 def sample_ego_head(rng: np.random.Generator) -> EgoHead:

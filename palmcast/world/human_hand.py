@@ -180,6 +180,13 @@ def hand_spec(
             g.group = HAND_GEOM_GROUP
     for p in list(spec.pairs):
         spec.delete(p)
+    # the Adroit asset file brings scene textures (wood, marble, ...) the hand never uses:
+    # drop them, they cost time in every renderer's context upload
+    for m in list(spec.materials):
+        if m.name not in ("MatViz", "MatColl"):
+            spec.delete(m)
+    for t in list(spec.textures):
+        spec.delete(t)
     if skin_rgba is not None:
         spec.material("MatViz").rgba = list(skin_rgba)
     spec.material("MatViz").reflectance = 0.0

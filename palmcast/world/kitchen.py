@@ -126,10 +126,12 @@ def sample_layout(rng: np.random.Generator) -> KitchenLayout:
         placements[kind] = ob.Placement(
             x, float(0.14 + rng.uniform(-0.02, 0.02)), h, float(rng.uniform(-0.15, 0.15))
         )
+    # the bowl and the board stand in front of the outer tall objects (not between them): seen
+    # from an egocentric head, nothing then sits near the line of sight at a robot-camera angle
     for k, kind in enumerate(small):
-        x = (-0.28 + 0.56 * k) + rng.uniform(-0.05, 0.05)
+        x = (-0.55 + 1.1 * k) + rng.uniform(-0.04, 0.04)
         placements[kind] = ob.Placement(
-            float(x), float(-0.14 + rng.uniform(-0.03, 0.03)), h, float(rng.uniform(-0.3, 0.3))
+            float(x), float(-0.19 + rng.uniform(-0.015, 0.015)), h, float(rng.uniform(-0.3, 0.3))
         )
     sz = lambda lo=0.9, hi=1.1: float(rng.uniform(lo, hi))  # noqa: E731
     handle = lambda: "bar" if rng.random() < 0.7 else "knob"  # noqa: E731
