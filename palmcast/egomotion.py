@@ -1,7 +1,9 @@
 """Ego-motion compensation: homographies from each frame of a clip to its first frame.
 
-Consecutive frames are matched with ORB features (brute-force Hamming, Lowe
-ratio test) and a homography H_{t-1←t} is fitted with RANSAC; the chain
+Consecutive frames are matched — Shi-Tomasi corners tracked with pyramidal
+Lucas-Kanade (forward-backward checked, sub-pixel), or ORB features
+(brute-force Hamming, Lowe ratio test) where tracking fails — and a homography
+H_{t-1←t} is fitted with RANSAC; the chain
 
 .. math:: H_{1\\leftarrow t} = H_{1\\leftarrow 2} H_{2\\leftarrow 3} \\cdots H_{t-1\\leftarrow t}
 
@@ -28,7 +30,7 @@ class EgoMotionConfig:
 
     features: int = 1000
     ratio: float = 0.75
-    ransac_px: float = 3.0
+    ransac_px: float = 1.5
     min_inliers: int = 15
 
 
@@ -36,8 +38,43 @@ def _gray(img: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
 
 
+def _fit(src: np.ndarray, dst: np.ndarray, cfg: EgoMotionConfig) -> np.ndarray | None:
+    if len(src) < cfg.min_inliers:
+        return None
+    h, inliers = cv2.findHomography(src, dst, cv2.RANSAC, cfg.ransac_px, maxIters=2000, confidence=0.999)
+    if h is None or inliers is None or int(inliers.sum()) < cfg.min_inliers:
+        return None
+    return h / h[2, 2]
+
+
+def tracked_homography(img_a: np.ndarray, img_b: np.ndarray, cfg: EgoMotionConfig = EgoMotionConfig(),
+                       mask_a: np.ndarray | None = None, mask_b: np.ndarray | None = None) -> np.ndarray | None:
+    """H (3, 3) with p_a ~ H p_b from Shi-Tomasi corners of b tracked into a (pyramidal LK, forward-backward checked)."""
+    ga, gb = _gray(img_a), _gray(img_b)
+    pts = cv2.goodFeaturesToTrack(gb, maxCorners=cfg.features, qualityLevel=0.01, minDistance=4, mask=mask_b)
+    if pts is None or len(pts) < cfg.min_inliers:
+        return None
+    lk = {"winSize": (15, 15), "maxLevel": 3, "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)}
+    fwd, st1, _ = cv2.calcOpticalFlowPyrLK(gb, ga, pts, None, **lk)  # (M, 1, 2) in a
+    back, st2, _ = cv2.calcOpticalFlowPyrLK(ga, gb, fwd, None, **lk)
+    good = (st1[:, 0] == 1) & (st2[:, 0] == 1) & (np.linalg.norm(back - pts, axis=2)[:, 0] < 0.5)
+    if mask_a is not None:
+        xy = np.round(fwd[:, 0]).astype(int)
+        inside = (xy[:, 0] >= 0) & (xy[:, 0] < mask_a.shape[1]) & (xy[:, 1] >= 0) & (xy[:, 1] < mask_a.shape[0])
+        good &= inside
+        good[inside] &= mask_a[xy[inside, 1], xy[inside, 0]] > 0
+    return _fit(pts[good, 0], fwd[good, 0], cfg)
+
+
 def pair_homography(img_a: np.ndarray, img_b: np.ndarray, cfg: EgoMotionConfig = EgoMotionConfig(),
                     mask_a: np.ndarray | None = None, mask_b: np.ndarray | None = None) -> np.ndarray | None:
+    """H (3, 3) with p_a ~ H p_b: tracked corners first (sub-pixel), ORB matches if tracking fails; None if neither fits."""
+    h = tracked_homography(img_a, img_b, cfg, mask_a, mask_b)
+    return h if h is not None else orb_homography(img_a, img_b, cfg, mask_a, mask_b)
+
+
+def orb_homography(img_a: np.ndarray, img_b: np.ndarray, cfg: EgoMotionConfig = EgoMotionConfig(),
+                   mask_a: np.ndarray | None = None, mask_b: np.ndarray | None = None) -> np.ndarray | None:
     """H (3, 3) with p_a ~ H p_b from ORB + RANSAC; None if too few inliers."""
     orb = cv2.ORB_create(nfeatures=cfg.features)
     ka, da = orb.detectAndCompute(_gray(img_a), mask_a)
@@ -46,14 +83,9 @@ def pair_homography(img_a: np.ndarray, img_b: np.ndarray, cfg: EgoMotionConfig =
         return None
     matches = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(db, da, k=2)
     good = [m[0] for m in matches if len(m) == 2 and m[0].distance < cfg.ratio * m[1].distance]
-    if len(good) < cfg.min_inliers:
-        return None
-    src = np.float32([kb[m.queryIdx].pt for m in good])  # (M, 2) in image b
-    dst = np.float32([ka[m.trainIdx].pt for m in good])  # (M, 2) in image a
-    h, inliers = cv2.findHomography(src, dst, cv2.RANSAC, cfg.ransac_px)
-    if h is None or inliers is None or int(inliers.sum()) < cfg.min_inliers:
-        return None
-    return h / h[2, 2]
+    src = np.float32([kb[m.queryIdx].pt for m in good]).reshape(-1, 2)  # (M, 2) in image b
+    dst = np.float32([ka[m.trainIdx].pt for m in good]).reshape(-1, 2)  # (M, 2) in image a
+    return _fit(src, dst, cfg)
 
 
 def chain_to_first(images: Sequence[np.ndarray], cfg: EgoMotionConfig = EgoMotionConfig(),

@@ -18,6 +18,7 @@ import numpy as np
 
 from palmcast.engine import StageContext
 from palmcast.hands import LabelConfig, LabelError, label_clips, quality, read_index
+from palmcast.hands.truth_errors import truth_errors
 
 REJECTION_COLUMNS = ("reason", "clip_id", "video_id", "detail")
 
@@ -41,6 +42,8 @@ def run(ctx: StageContext) -> None:
         raise LabelError(f"labels: no clip kept a trajectory ({summary['rejections']}); first: {first}")
     trajectories = np.stack(labels.trajectories).astype(np.float32)  # (N, T, 8)
     valid = np.stack(labels.detected)  # (N, T)
+    if "truth" in ctx.inputs:
+        summary["truth"] = truth_errors(trajectories, valid, labels.rows, Path(ctx.inputs["truth"]))
     out = Path(ctx.outputs["labels"])
     out.mkdir(parents=True, exist_ok=True)
     np.save(out / "trajectories.npy", trajectories)
