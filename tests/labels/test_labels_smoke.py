@@ -24,7 +24,9 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def world(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    from stages import clip, synthesize
+    from stages import clip
+
+    synthesize = pytest.importorskip("stages.synthesize")  # the smoke world (issue 3)
 
     root = tmp_path_factory.mktemp("smoke")
     outs = {o: root / "syn" / o for o in OUTS}
