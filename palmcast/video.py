@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from fractions import Fraction
 from pathlib import Path, PurePosixPath
 from types import TracebackType
-from typing import Protocol
+from typing import Protocol, Self
 
 import av
 import cv2
@@ -53,7 +53,7 @@ class FrameReader(Protocol):
 
 
 class _Closing:
-    def __enter__(self):  # noqa: ANN204 - returns the subclass
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, et: type | None, ev: BaseException | None, tb: TracebackType | None) -> None:

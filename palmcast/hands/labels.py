@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import math
 from collections import Counter
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -139,7 +140,7 @@ def _choose(frames: list[FrameHands], which: str) -> str:
     return "left" if left > right else "right"
 
 
-def _egomotion(row: dict[str, str], clips_dir: Path, frames: list[FrameHands], hand: str, size: tuple[int, int],
+def _egomotion(row: dict[str, str], clips_dir: Path, frames: list[FrameHands], size: tuple[int, int],
                cfg: LabelConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Homographies (T, 3, 3) into frame 1 at label resolution, success mask, optional rotations."""
     images = []
@@ -194,7 +195,7 @@ def label_clip(row: dict[str, str], hands_root: Path, clips_dir: Path, naming: s
     hs: np.ndarray | None = None
     rots = None
     if cfg.egomotion:
-        hs, ok, rots = _egomotion(row, clips_dir, frames, hand, size, cfg)
+        hs, ok, rots = _egomotion(row, clips_dir, frames, size, cfg)
         if not ok.all():
             t = int(np.argmin(ok))
             return ClipLabel(cid, vid, None, hand, naming, "egomotion_failed",
@@ -214,7 +215,7 @@ def label_clip(row: dict[str, str], hands_root: Path, clips_dir: Path, naming: s
 
 
 def label_clips(rows: list[dict[str, str]], hands_root: Path, clips_dir: Path, cfg: LabelConfig,
-                progress=None) -> LabelSet:  # noqa: ANN001 - progress is StageContext.progress-like
+                progress: Callable[[Iterable, int, str], Iterable] | None = None) -> LabelSet:
     """Label every clip in index order; the kept rows keep their order."""
     out = LabelSet()
     it = progress(rows, len(rows), "labels") if progress else rows
