@@ -22,12 +22,12 @@ cannot be followed: they are an error unless the stage declares the modules in
 
 from __future__ import annotations
 
-import ast
 import json
 import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from palmcast.engine.errors import CodeAnalysisError
 from palmcast.engine.hashing import RACY_NS, digest_bytes
@@ -38,7 +38,9 @@ DYNAMIC_CALLS = frozenset(
 STDLIB = frozenset(sys.stdlib_module_names) | frozenset(sys.builtin_module_names)
 
 
-def _strip_docstrings(tree: ast.AST) -> None:
+def _strip_docstrings(tree: Any) -> None:
+    import ast
+
     for node in ast.walk(tree):
         if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
             body = node.body
@@ -49,6 +51,8 @@ def _strip_docstrings(tree: ast.AST) -> None:
 
 def analyse_source(source: bytes, filename: str, module: str, is_package: bool) -> tuple[str, list[str], list[str]]:
     """(digest of the normalised AST, absolute imported module names, dynamic-import sites)."""
+    import ast
+
     try:
         tree = ast.parse(source, filename=filename)
     except SyntaxError as e:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import uuid
 from pathlib import Path
 
 from palmcast.engine.hashing import StatCache
@@ -23,13 +22,13 @@ def publish_output(src: Path, dest: Path, stat: StatCache) -> bool:
         if stat.path_digest(dest) == stat.path_digest(src):
             return False
     dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dest.with_name(f".{dest.name}.{uuid.uuid4().hex[:8]}.tmp")
+    tmp = dest.with_name(f".{dest.name}.{os.urandom(4).hex()}.tmp")
     if src.is_dir():
         shutil.copytree(src, tmp, copy_function=shutil.copyfile)
     else:
         shutil.copyfile(src, tmp)
     if os.path.lexists(dest):
-        old = dest.with_name(f".{dest.name}.{uuid.uuid4().hex[:8]}.old")
+        old = dest.with_name(f".{dest.name}.{os.urandom(4).hex()}.old")
         os.rename(dest, old)
         os.rename(tmp, dest)
         rmtree(old) if old.is_dir() and not old.is_symlink() else os.unlink(old)

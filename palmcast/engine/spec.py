@@ -13,7 +13,6 @@ topologically; every problem is a ``SpecError`` of one line:
 from __future__ import annotations
 
 import copy
-import difflib
 import json
 import os
 import re
@@ -31,6 +30,8 @@ BIND_RE = re.compile(r"^(?P<stage>[a-z][a-z0-9_-]*)(\[(?P<var>[^\]]+)\])?\.(?P<i
 
 def suggest(word: str, options: list[str] | set[str]) -> str:
     """' (did you mean 'x'?)' or the list of valid options."""
+    import difflib
+
     opts = sorted(options)
     near = difflib.get_close_matches(word, opts, n=3, cutoff=0.5)
     if near:

@@ -19,9 +19,7 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import stat
-import uuid
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +63,7 @@ def rmtree(p: Path) -> None:
     """Remove a tree even when its files are read-only (only dirs need write bits)."""
     if not os.path.lexists(p):
         return
+    import shutil
 
     def onerror(func, path, exc_info):  # type: ignore[no-untyped-def]
         try:
@@ -106,7 +105,7 @@ class Store:
         return FileLock(os.fspath(d / f"{key}.lock"))
 
     def new_tmp(self, key: str) -> Path:
-        d = self.base / ".tmp" / f"{key}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
+        d = self.base / ".tmp" / f"{key}.{os.getpid()}.{os.urandom(4).hex()}"
         d.mkdir(parents=True)
         return d
 
@@ -147,7 +146,7 @@ class Store:
         final.parent.mkdir(parents=True, exist_ok=True)
         fsync_tree(tmp)
         if replace and final.exists():
-            trash = self.base / ".tmp" / f"{key}.{os.getpid()}.{uuid.uuid4().hex[:8]}.old"
+            trash = self.base / ".tmp" / f"{key}.{os.getpid()}.{os.urandom(4).hex()}.old"
             os.rename(final, trash)
             os.rename(tmp, final)
             rmtree(trash)
@@ -183,13 +182,14 @@ class Store:
 
     def update_latest(self, profile: str, entries: dict[str, dict[str, Any]]) -> None:
         """Merge ``{stage: {key, components, shards}}`` into the profile's index and refresh its links."""
-        from filelock import FileLock
-
         f = self.latest_file(profile)
         cur = self.latest(profile)
         links = f.parent / profile
-        if all(cur.get(s) == e and os.path.lexists(links / s) for s, e in entries.items()):
+        same = lambda a, b: a is not None and a["key"] == b["key"] and a["components"] == b["components"]  # noqa: E731
+        if all(same(cur.get(s), e) and os.path.lexists(links / s) for s, e in entries.items()):
             return  # nothing new (a no-op run writes nothing here)
+        from filelock import FileLock
+
         f.parent.mkdir(parents=True, exist_ok=True)
         with FileLock(os.fspath(f) + ".lock"):
             cur = self.latest(profile)

@@ -1,0 +1,381 @@
+"""Benchmark the engine against DVC and Snakemake on the same 7-stage pipeline.
+
+    .venv/bin/python benchmarks/engine.py [--repeat 5] [--dir /tmp/palmcast-bench] [--big-mib 200]
+
+Builds a linear pipeline s1 -> ... -> s7 of 1 MiB artifacts whose first stage
+reads a 200 MiB external input, and prints medians over ``--repeat`` runs of:
+first run, no-op rerun, status, one-parameter change of the last stage, code
+change of the last stage, status after touching the 200 MiB input (same
+content); hashing MB/s on the 200 MiB file and on 10,000 small files; warm
+status over a 10,000-file input; engine overhead per stage. When ``dvc`` and
+``snakemake`` are found (``PALMCAST_BENCH_DVC`` / ``PALMCAST_BENCH_SNAKEMAKE``,
+else ``PATH``) the same scenarios run with them in the same process and the
+ratios are printed; otherwise it says they were skipped. Not part of the tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+STAGES = 7
+
+# One stage's work, the same for all three tools: read (at most 1 MiB of) the input,
+# write 1 MiB derived from it and from the parameter (SHAKE-256 as a deterministic XOF).
+WORK = '''
+import hashlib, sys
+def work(src, dst, param, salt):
+    with open(src, "rb") as f:
+        data = f.read(1 << 20)
+    out = hashlib.shake_256(data + repr((param, salt)).encode()).digest(1 << 20)
+    with open(dst, "wb") as f:
+        f.write(out)
+'''
+
+SALT = 0  # edited by the code-change scenario (the line below is rewritten)
+
+
+def timed(cmd: list[str], cwd: Path, env: dict[str, str] | None = None, check: bool = True) -> float:
+    t = time.perf_counter()
+    p = subprocess.run(cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    dt = time.perf_counter() - t
+    if check and p.returncode != 0:
+        raise SystemExit(f"benchmark: {' '.join(cmd)} failed in {cwd}:\n{p.stderr[-2000:]}")
+    return dt
+
+
+def median(fn: Callable[[int], float], repeat: int) -> float:
+    return statistics.median(fn(i) for i in range(repeat))
+
+
+def make_big(path: Path, mib: int) -> None:
+    if path.exists() and path.stat().st_size == mib << 20:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    import hashlib
+
+    with open(path, "wb") as f:
+        for i in range(mib):
+            f.write(hashlib.shake_256(i.to_bytes(8, "little")).digest(1 << 20))
+
+
+def set_salt(stage_file: Path, salt: int) -> None:
+    lines = stage_file.read_text().splitlines()
+    lines = [f"SALT = {salt}" if ln.startswith("SALT = ") else ln for ln in lines]
+    stage_file.write_text("\n".join(lines) + "\n")
+
+
+# ---------------------------------------------------------------- palmcast
+
+
+def palmcast_project(d: Path, big: Path) -> None:
+    shutil.rmtree(d, ignore_errors=True)
+    (d / "stages").mkdir(parents=True)
+    (d / "data").mkdir()
+    os.link(big, d / "data" / "big.bin") if big.stat().st_dev == (d / "data").stat().st_dev else shutil.copy(big, d / "data" / "big.bin")
+    params = {f"s{i}": {"v": 1} for i in range(1, STAGES + 1)}
+    stages = {}
+    for i in range(1, STAGES + 1):
+        stages[f"s{i}"] = {
+            "entry": f"stages/s{i}.py",
+            "params": f"s{i}",
+            "inputs": {"x": "data/big.bin" if i == 1 else f"s{i - 1}.out"},
+            "outputs": ["out"],
+        }
+        (d / "stages" / f"s{i}.py").write_text(
+            "from stages.work import work\n\nSALT = 0\n\n\ndef run(ctx):\n"
+            "    work(ctx.inputs['x'], ctx.outputs['out'], ctx.params['v'], SALT)\n"
+        )
+    (d / "stages" / "work.py").write_text(WORK)
+    write_yaml(d / "pipeline.yaml", {"profiles": {"smoke": {"params": params}}, "stages": stages})
+
+
+def write_yaml(p: Path, obj: object) -> None:
+    import yaml
+
+    p.write_text(yaml.safe_dump(obj, sort_keys=False))
+
+
+def palmcast_cmd(d: Path, *args: str) -> list[str]:
+    return [sys.executable, "-m", "palmcast.engine", "-C", str(d), *args]
+
+
+def bench_palmcast(d: Path, big: Path, repeat: int) -> dict[str, float]:
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
+    r: dict[str, float] = {}
+    palmcast_project(d, big)
+
+    def first(i: int) -> float:
+        for sub in ("artifacts", "runs", ".palmcast"):
+            shutil.rmtree(d / sub, ignore_errors=True)
+        return timed(palmcast_cmd(d, "run", "-q"), d, env)
+
+    r["first run"] = median(first, repeat)
+    r["no-op rerun"] = median(lambda i: timed(palmcast_cmd(d, "run", "-q"), d, env), repeat)
+    r["status"] = median(lambda i: timed(palmcast_cmd(d, "status"), d, env), repeat)
+
+    import yaml
+
+    spec = yaml.safe_load((d / "pipeline.yaml").read_text())
+
+    def param(i: int) -> float:
+        spec["profiles"]["smoke"]["params"][f"s{STAGES}"]["v"] = 100 + i
+        write_yaml(d / "pipeline.yaml", spec)
+        return timed(palmcast_cmd(d, "run", "-q"), d, env)
+
+    r["param change (last stage)"] = median(param, repeat)
+
+    def code(i: int) -> float:
+        set_salt(d / "stages" / f"s{STAGES}.py", 1000 + i)
+        return timed(palmcast_cmd(d, "run", "-q"), d, env)
+
+    r["code change (last stage)"] = median(code, repeat)
+
+    def touch(i: int) -> float:
+        os.utime(d / "data" / "big.bin")
+        time.sleep(0.15)  # past the stat cache's racy window, as in real use
+        return timed(palmcast_cmd(d, "status"), d, env)
+
+    r["status after touch (200 MiB)"] = median(touch, repeat)
+
+    # engine overhead per stage: first-run wall time minus the stage functions' own time
+    for sub in ("artifacts", "runs", ".palmcast"):
+        shutil.rmtree(d / sub, ignore_errors=True)
+    timed(palmcast_cmd(d, "run", "-q"), d, env)
+    rec = json.loads(sorted((d / "runs").glob("*.json"))[-1].read_text())
+    stage_time = sum(json.loads((d / "artifacts" / s["key"][:2] / s["key"] / "manifest.json").read_text())["duration_s"] for s in rec["stages"].values())
+    from palmcast.engine.hashing import hash_file
+
+    t = time.perf_counter()
+    hash_file(d / "data" / "big.bin")
+    big_hash = time.perf_counter() - t
+    r["_overhead_per_stage"] = (rec["duration_s"] - stage_time - big_hash) / STAGES
+    return r
+
+
+def bench_hashing(d: Path, big: Path, repeat: int) -> dict[str, float]:
+    from palmcast.engine.hashing import StatCache, hash_file
+
+    out: dict[str, float] = {}
+    size = big.stat().st_size
+    hash_file(big)  # warm the page cache
+    out["hash 200 MiB file (GB/s)"] = size / median(lambda i: _t(lambda: hash_file(big)), repeat) / 1e9
+    many = d / "many"
+    if not many.exists():
+        many.mkdir(parents=True)
+        for i in range(10_000):
+            (many / f"{i // 100:03d}").mkdir(exist_ok=True)
+            (many / f"{i // 100:03d}" / f"{i:05d}.bin").write_bytes(os.urandom(4096))
+    total = 10_000 * 4096
+    out["hash 10,000 small files (MB/s)"] = total / median(lambda i: _t(lambda: StatCache(None).tree(many)), repeat) / 1e6
+    return out
+
+
+def bench_many_status(d: Path, repeat: int) -> float:
+    """Warm `palmcast status` of a stage whose input is a directory of 10,000 files."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
+    p = d / "many-project"
+    shutil.rmtree(p, ignore_errors=True)
+    (p / "stages").mkdir(parents=True)
+    (p / "data").mkdir()
+    os.symlink(d / "many", p / "data" / "many")
+    (p / "stages" / "count.py").write_text("import os\n\ndef run(ctx):\n    ctx.outputs['out'].write_text(str(sum(len(f) for _, _, f in os.walk(ctx.inputs['x']))))\n")
+    write_yaml(p / "pipeline.yaml", {"profiles": {"smoke": {"params": {}}}, "stages": {"count": {"inputs": {"x": "data/many"}, "outputs": ["out"]}}})
+    timed(palmcast_cmd(p, "run", "-q"), p, env)
+    time.sleep(0.2)
+    timed(palmcast_cmd(p, "status"), p, env)
+    return median(lambda i: timed(palmcast_cmd(p, "status"), p, env), repeat)
+
+
+def _t(fn: Callable[[], object]) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
+# ---------------------------------------------------------------- DVC
+
+
+def bench_dvc(dvc: str, d: Path, big: Path, repeat: int) -> dict[str, float]:
+    shutil.rmtree(d, ignore_errors=True)
+    d.mkdir(parents=True)
+    env = dict(os.environ, DVC_NO_ANALYTICS="1")
+    subprocess.run(["git", "init", "-q"], cwd=d, check=True)
+    subprocess.run([dvc, "init", "-q"], cwd=d, check=True, env=env)
+    subprocess.run([dvc, "config", "core.autostage", "false"], cwd=d, check=True, env=env)
+    (d / "data").mkdir()
+    shutil.copy(big, d / "data" / "big.bin")
+    (d / "work.py").write_text(WORK)
+    stages: dict[str, object] = {}
+    for i in range(1, STAGES + 1):
+        src = "data/big.bin" if i == 1 else f"out/s{i - 1}.bin"
+        (d / f"s{i}.py").write_text(
+            "import sys\nfrom work import work\n\nSALT = 0\n\nwork(sys.argv[1], sys.argv[2], float(sys.argv[3]), SALT)\n"
+        )
+        stages[f"s{i}"] = {"cmd": f"mkdir -p out && {sys.executable} s{i}.py {src} out/s{i}.bin ${{s{i}.v}}",
+                           "deps": [f"s{i}.py", "work.py", src], "params": [f"s{i}.v"], "outs": [f"out/s{i}.bin"]}
+    params = {f"s{i}": {"v": 1} for i in range(1, STAGES + 1)}
+    write_yaml(d / "params.yaml", params)
+    write_yaml(d / "dvc.yaml", {"stages": stages})
+    r: dict[str, float] = {}
+
+    def first(i: int) -> float:
+        shutil.rmtree(d / "out", ignore_errors=True)
+        shutil.rmtree(d / ".dvc" / "cache", ignore_errors=True)
+        shutil.rmtree(d / ".dvc" / "tmp", ignore_errors=True)
+        (d / "dvc.lock").unlink(missing_ok=True)
+        return timed([dvc, "repro", "-q"], d, env)
+
+    r["first run"] = median(first, repeat)
+    r["no-op rerun"] = median(lambda i: timed([dvc, "repro", "-q"], d, env), repeat)
+    r["status"] = median(lambda i: timed([dvc, "status", "-q"], d, env, check=False), repeat)
+
+    def param(i: int) -> float:
+        params[f"s{STAGES}"]["v"] = 100 + i
+        write_yaml(d / "params.yaml", params)
+        return timed([dvc, "repro", "-q"], d, env)
+
+    r["param change (last stage)"] = median(param, repeat)
+
+    def code(i: int) -> float:
+        set_salt(d / f"s{STAGES}.py", 1000 + i)
+        return timed([dvc, "repro", "-q"], d, env)
+
+    r["code change (last stage)"] = median(code, repeat)
+
+    def touch(i: int) -> float:
+        os.utime(d / "data" / "big.bin")
+        return timed([dvc, "status", "-q"], d, env, check=False)
+
+    r["status after touch (200 MiB)"] = median(touch, repeat)
+    return r
+
+
+# ---------------------------------------------------------------- Snakemake
+
+
+def bench_snakemake(smk: str, d: Path, big: Path, repeat: int) -> dict[str, float]:
+    shutil.rmtree(d, ignore_errors=True)
+    d.mkdir(parents=True)
+    (d / "data").mkdir()
+    shutil.copy(big, d / "data" / "big.bin")
+    (d / "work.py").write_text(WORK)
+    rules = ['configfile: "config.yaml"\n', f'rule all:\n    input: "out/s{STAGES}.bin"\n']
+    for i in range(1, STAGES + 1):
+        src = "data/big.bin" if i == 1 else f"out/s{i - 1}.bin"
+        (d / f"s{i}.py").write_text(
+            "import sys\nfrom work import work\n\nSALT = 0\n\nwork(sys.argv[1], sys.argv[2], float(sys.argv[3]), SALT)\n"
+        )
+        rules.append(
+            f'rule s{i}:\n    input: "{src}", "s{i}.py"\n    output: "out/s{i}.bin"\n'
+            f'    params: v=lambda w: config["s{i}"]["v"]\n'
+            f'    shell: "{sys.executable} s{i}.py {{input[0]}} {{output}} {{params.v}}"\n'
+        )
+    (d / "Snakefile").write_text("\n".join(rules))
+    config = {f"s{i}": {"v": 1} for i in range(1, STAGES + 1)}
+    write_yaml(d / "config.yaml", config)
+    base = [smk, "-c1", "--quiet", "all"]
+    r: dict[str, float] = {}
+
+    def first(i: int) -> float:
+        shutil.rmtree(d / "out", ignore_errors=True)
+        shutil.rmtree(d / ".snakemake", ignore_errors=True)
+        return timed(base, d)
+
+    r["first run"] = median(first, repeat)
+    r["no-op rerun"] = median(lambda i: timed(base, d), repeat)
+    r["status"] = median(lambda i: timed([smk, "-c1", "-n", "--quiet", "all"], d), repeat)
+
+    def param(i: int) -> float:
+        config[f"s{STAGES}"]["v"] = 100 + i
+        write_yaml(d / "config.yaml", config)
+        return timed(base, d)
+
+    r["param change (last stage)"] = median(param, repeat)
+
+    def code(i: int) -> float:
+        set_salt(d / f"s{STAGES}.py", 1000 + i)
+        return timed(base, d)
+
+    r["code change (last stage)"] = median(code, repeat)
+
+    def touch(i: int) -> float:
+        os.utime(d / "data" / "big.bin")
+        return timed([smk, "-c1", "-n", "--quiet", "all"], d)
+
+    r["status after touch (200 MiB)"] = median(touch, repeat)
+    return r
+
+
+def find_tool(env_var: str, name: str) -> str | None:
+    p = os.environ.get(env_var)
+    if p:
+        return p if os.access(p, os.X_OK) else None
+    return shutil.which(name)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--dir", type=Path, default=Path("/tmp/palmcast-bench"))
+    ap.add_argument("--big-mib", type=int, default=200)
+    ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    args = ap.parse_args()
+    d: Path = args.dir
+    d.mkdir(parents=True, exist_ok=True)
+    big = d / "big.bin"
+    make_big(big, args.big_mib)
+    results: dict[str, dict[str, float]] = {}
+    print(f"benchmark: 7-stage linear pipeline, 1 MiB artifacts, {args.big_mib} MiB external input, median of {args.repeat}", flush=True)
+    results["palmcast"] = bench_palmcast(d / "palmcast", big, args.repeat)
+    hashing = bench_hashing(d, big, args.repeat)
+    many_status = bench_many_status(d, args.repeat)
+    for tool, env_var, fn in (("dvc", "PALMCAST_BENCH_DVC", bench_dvc), ("snakemake", "PALMCAST_BENCH_SNAKEMAKE", bench_snakemake)):
+        exe = find_tool(env_var, tool)
+        if exe is None:
+            print(f"{tool}: not found (set {env_var} or put it on PATH); skipped")
+            continue
+        try:
+            results[tool] = fn(exe, d / tool, big, args.repeat)
+        except (SystemExit, OSError, subprocess.SubprocessError) as e:
+            print(f"{tool}: failed, skipped ({str(e).splitlines()[0] if str(e) else type(e).__name__})")
+    tools = list(results)
+    scen = [k for k in results["palmcast"] if not k.startswith("_")]
+    print()
+    print(f"{'scenario (median s)':<32}" + "".join(f"{t:>12}" for t in tools) + "".join(f"{t + '/palmcast':>20}" for t in tools[1:]))
+    for s in scen:
+        row = f"{s:<32}" + "".join(f"{results[t][s]:>12.3f}" for t in tools)
+        row += "".join(f"{results[t][s] / results['palmcast'][s]:>19.1f}x" for t in tools[1:])
+        print(row)
+    print()
+    for k, v in hashing.items():
+        print(f"{k:<40} {v:,.1f}")
+    print(f"{'warm status, 10,000-file input (s)':<40} {many_status:.3f}")
+    print(f"{'engine overhead per stage (ms)':<40} {results['palmcast']['_overhead_per_stage'] * 1000:.1f}")
+    targets = [
+        ("hash 200 MiB >= 3 GB/s", hashing["hash 200 MiB file (GB/s)"] >= 3.0),
+        ("warm status 10,000 files <= 0.2 s", many_status <= 0.2),
+        ("overhead per stage <= 20 ms", results["palmcast"]["_overhead_per_stage"] <= 0.020),
+    ]
+    if "dvc" in results:
+        for s in ("no-op rerun", "status"):
+            targets.append((f"{s} >= 8x faster than DVC", results["dvc"][s] / results["palmcast"][s] >= 8))
+    print()
+    for name, ok in targets:
+        print(f"target {'met' if ok else 'MISSED'}: {name}")
+    if args.json:
+        args.json.write_text(json.dumps({"results": results, "hashing": hashing, "many_status_s": many_status}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
