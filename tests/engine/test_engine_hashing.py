@@ -1,0 +1,107 @@
+"""Unit tests: digests, the stat cache, and static import analysis."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import blake3
+import pytest
+from engine_helpers import write
+
+from palmcast.engine.codehash import CodeAnalyser, analyse_source
+from palmcast.engine.errors import CodeAnalysisError
+from palmcast.engine.hashing import (
+    MMAP_THRESHOLD,
+    StatCache,
+    canonical_json,
+    digest_json,
+    hash_file,
+)
+
+
+def old(p):
+    t = time.time_ns() - 5_000_000_000
+    os.utime(p, ns=(t, t))
+
+
+def test_file_digest_is_blake3_small_and_mmap(tmp_path):
+    small = tmp_path / "s"
+    small.write_bytes(b"abc")
+    big = tmp_path / "b"
+    big.write_bytes(os.urandom(MMAP_THRESHOLD + 123))
+    assert hash_file(small) == blake3.blake3(b"abc").hexdigest()
+    assert hash_file(big) == blake3.blake3(big.read_bytes()).hexdigest()
+
+
+def test_canonical_json_ignores_key_order():
+    assert canonical_json({"b": 1, "a": [1, {"y": 2, "x": 1}]}) == b'{"a":[1,{"x":1,"y":2}],"b":1}'
+    assert digest_json({"a": 1, "b": 2}) == digest_json({"b": 2, "a": 1})
+
+
+def test_stat_cache_skips_unchanged_and_rehashes_touched(tmp_path):
+    f = tmp_path / "x"
+    f.write_bytes(b"hello" * 1000)
+    old(f)
+    cache = StatCache(tmp_path / "cache.json")
+    d1 = cache.digest(str(f))
+    cache.save()
+    c2 = StatCache(tmp_path / "cache.json")
+    assert c2.digest(str(f)) == d1 and c2.hashed_bytes == 0
+    os.utime(f)  # touched: re-hashed once, same digest
+    c3 = StatCache(tmp_path / "cache.json")
+    assert c3.digest(str(f)) == d1 and c3.hashed_bytes == 5000
+
+
+def test_racy_entries_are_not_cached(tmp_path):
+    f = tmp_path / "x"
+    f.write_bytes(b"new")
+    cache = StatCache(None)
+    cache.digest(str(f))
+    assert str(f) not in cache.entries
+
+
+def test_tree_digest_depends_on_names_and_contents_only(tmp_path):
+    for root in (tmp_path / "a", tmp_path / "b"):
+        write(root, "x/1.txt", "one")
+        write(root, "2.txt", "two")
+    os.utime(tmp_path / "b" / "2.txt", ns=(1, 1))
+    c = StatCache(None)
+    assert c.path_digest(tmp_path / "a") == c.path_digest(tmp_path / "b")
+    (tmp_path / "b" / "2.txt").rename(tmp_path / "b" / "3.txt")
+    assert c.path_digest(tmp_path / "a") != c.path_digest(tmp_path / "b")
+
+
+def test_ast_digest_ignores_comments_formatting_docstrings():
+    a = b'"""Doc."""\nimport os\n\ndef f(x):\n    "doc"\n    return x + 1  # c\n'
+    b = b'import os\ndef f(x):\n    return (x +\n            1)\n'
+    c = b'import os\ndef f(x):\n    return x + 2\n'
+    da, db, dc = (analyse_source(s, "m.py", "m", False)[0] for s in (a, b, c))
+    assert da == db != dc
+
+
+def test_relative_and_nested_imports_are_found():
+    src = b"from . import sib\nfrom ..up import thing\nimport json\n\ndef f():\n    import numpy.linalg\n"
+    _, imports, dynamic = analyse_source(src, "pkg/sub/m.py", "pkg.sub.m", False)
+    assert {"pkg.sub.sib", "pkg.up", "pkg.up.thing", "json", "numpy.linalg"} <= set(imports)
+    assert dynamic == []
+
+
+def test_dynamic_import_sites_are_reported():
+    _, _, dynamic = analyse_source(b"import importlib\nm = importlib.import_module('x')\ny = __import__('z')\n", "a.py", "a", False)
+    assert dynamic == ["a.py:2: import_module()", "a.py:3: __import__()"]
+
+
+def test_closure_follows_project_modules_and_names_third_party(tmp_path):
+    write(tmp_path, "stages/s.py", "from lib import helper\nimport numpy\n")
+    write(tmp_path, "lib/__init__.py", "")
+    write(tmp_path, "lib/helper.py", "from .deep import x\nimport yaml\n")
+    write(tmp_path, "lib/deep.py", "x = 1\nimport os\n")
+    c = CodeAnalyser(tmp_path, None).closure("stages/s.py")
+    assert set(c.files) == {"stages/s.py", "lib/__init__.py", "lib/helper.py", "lib/deep.py"}
+    assert c.third_party == {"numpy", "yaml"}
+
+
+def test_syntax_error_names_file_and_line():
+    with pytest.raises(CodeAnalysisError, match=r"bad.py:2: syntax error"):
+        analyse_source(b"x = 1\ndef (:\n", "bad.py", "bad", False)
