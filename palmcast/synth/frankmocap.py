@@ -11,7 +11,7 @@ plays FrankMocap's part (FORMATS.md):
   ``Z0 = P_z``, ``s = 2 fx / (Z0 · crop)``, ``tx = P_x − (c_x − cx)·Z0/fx``,
   ``ty = P_y − (c_y − cy)·Z0/fy`` (crop centre ``c``), so the format's inverse
   ``Tx = tx + (c_x − cx)·Z0/fx`` gives ``P`` back;
-- ``pred_joints_smpl = J̃ − P`` (metres, camera axes, origin at joint 5);
+- ``pred_joints_smpl = J̃ − J̃_5`` (metres, camera axes, origin at joint 5);
 - ``pred_joints_img``: ``u = tl_x + crop/2 · (1 + s·(X + tx))`` (and v), the
   weak-perspective projection FrankMocap itself uses; ``z = s · crop/2 · Z``;
 - ``pred_hand_pose[:, :3] = log(R · exp(ε))``, ``ε ~ N(0, σ_rot²)``; the finger
@@ -129,7 +129,9 @@ def hand_prediction(
     c = tl + crop / 2
     tx = p[0] - (c[0] - cx) * z0 / fx
     ty = p[1] - (c[1] - cy) * z0 / fy
-    local = jn - p  # (21, 3) origin at joint 5
+    local = (
+        jn - jn[5]
+    )  # (21, 3) origin at joint 5; the depth error moves the whole hand along the ray
     u = tl[0] + crop / 2 * (1 + s * (local[:, 0] + tx))
     v = tl[1] + crop / 2 * (1 + s * (local[:, 1] + ty))
     zimg = s * crop / 2 * local[:, 2]
