@@ -107,9 +107,31 @@ class StatCache:
         return d
 
     def tree(self, root: Path) -> list[list[Any]]:
-        """``[[relpath, size, digest], ...]`` for every file under directory ``root``."""
-        base = os.fspath(root)
-        return [[rel, st.st_size, self.digest(os.path.join(base, rel), st)] for rel, st in walk_files(root)]
+        """``[[relpath, size, digest], ...]`` for every file under directory ``root``, sorted by relpath.
+
+        One pass of ``scandir`` with the cache lookup inline: a warm tree of
+        10,000 files costs one ``stat`` per file and no reads.
+        """
+        entries = self.entries
+        out: list[list[Any]] = []
+        stack = [("", os.fspath(root))]
+        while stack:
+            rel, full = stack.pop()
+            with os.scandir(full) as it:
+                for e in it:
+                    if e.is_dir():
+                        stack.append((f"{rel}{e.name}/", e.path))
+                        continue
+                    if not e.is_file():
+                        continue
+                    st = e.stat()
+                    c = entries.get(e.path)
+                    if c is not None and c[0] == st.st_size and c[1] == st.st_mtime_ns and c[2] == st.st_ino:
+                        out.append([rel + e.name, st.st_size, c[3]])
+                    else:
+                        out.append([rel + e.name, st.st_size, self.digest(e.path, st)])
+        out.sort(key=lambda t: t[0])
+        return out
 
     def path_digest(self, p: Path) -> str:
         """Digest of a file, or of a directory tree (see module docstring)."""
