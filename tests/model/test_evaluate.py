@@ -61,7 +61,7 @@ def test_baselines_shapes_and_behaviour():
 def _fit_and_compare(train, val, k=20, epochs=40):
     ds = make_dataset(train.first, None, train.traj, train.valid, np.arange(len(train.traj)))
     mc = ModelConfig(token_dim=train.first.shape[2], num_tokens=train.first.shape[1], d_model=64, n_heads=4,
-                     n_enc_layers=2, n_dec_layers=2, latent_dim=8, cvae_hidden=128, beta=0.3, dropout=0.1)
+                     n_enc_layers=2, n_dec_layers=2, latent_dim=8, cvae_hidden=128, beta=0.1, dropout=0.1)
     model, _ = train_model(mc, TrainConfig(epochs=epochs, batch_size=64, lr=2e-3), ds)
     samples = model.sample_batch(val.first, None, k, 0)
     methods = {
@@ -81,20 +81,13 @@ def verdict_table(forecast_study):
 
 
 @pytest.mark.slow
-def test_model_beats_baselines_on_mean_ade_and_start(verdict_table):
+def test_model_beats_all_baselines_on_best_of_k_ade_mean_ade_and_start(verdict_table):
     v = ev.beats(verdict_table, "model", BASELINES)
-    assert v["ade_mean"] and v["start_mean"], ev.markdown(verdict_table, 20)
+    assert all(v.values()), f"{v}\n" + ev.markdown(verdict_table, 20)
     assert "| open_door |" in ev.markdown(verdict_table, 20)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="measured on the synthetic study: model best-of-20 ADE 0.095 vs "
-                   "nearest neighbours 0.087 (the CVAE's samples do not yet cover both start modes)")
-def test_model_beats_baselines_on_best_of_k_ade(verdict_table):
-    assert ev.beats(verdict_table, "model", BASELINES)["ade_best"], ev.markdown(verdict_table, 20)
-
-
-@pytest.mark.slow
 def test_noise_with_the_models_spread_fails_the_verdict(verdict_table):
-    assert not all(ev.beats(verdict_table, "noise", BASELINES).values())
+    assert not all(ev.beats(verdict_table, "noise", BASELINES).values()), ev.markdown(verdict_table, 20)
     assert verdict_table["noise"]["overall"]["ade_best"] > verdict_table["model"]["overall"]["ade_best"]
