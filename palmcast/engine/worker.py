@@ -171,11 +171,7 @@ def run_stage(job: dict[str, Any], tmp: Path, work: Path) -> dict[str, Any]:
     root = Path(job["root"])
     log_path = Path(job["log"])
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):
-            pass
+    # No flush of the inherited streams: in a forked worker their buffers hold the runner's output.
     logf = open(log_path, "ab", buffering=0)  # noqa: SIM115 - lives as long as the stage
     os.dup2(logf.fileno(), 1)
     os.dup2(logf.fileno(), 2)
