@@ -65,6 +65,8 @@ class ExecuteParams:
     grasp_distance: float = 0.03
     max_step: float = 0.05  # m between IK sub-targets along a segment
     max_turn: float = 0.25  # rad between IK sub-targets
+    substep_iters: int = 15  # IK iterations per intermediate sub-target (the waypoint gets all)
+    max_substeps: int = 12
     veggies_clearance: float = 0.006
     control_every: int = 10  # physics steps per control update
     ik: IKParams = field(default_factory=IKParams)
@@ -217,22 +219,17 @@ def _plan_segment(
     params: ExecuteParams,
 ) -> tuple[list[np.ndarray], IKResult]:
     """Joint values along the straight line (and slerp) from pose 0 to pose 1; the last one is the waypoint's IK."""
-    n = int(
-        np.ceil(
-            max(
-                np.linalg.norm(p1 - p0) / params.max_step,
-                rotation_angle(r0, r1) / params.max_turn,
-                1.0,
-            )
-        )
-    )
+    dist, turn = float(np.linalg.norm(p1 - p0)), rotation_angle(r0, r1)
+    n = int(np.ceil(max(dist / params.max_step, turn / params.max_turn, 1.0)))
+    n = min(n, params.max_substeps)  # far-off (unreachable) targets must not cost more
     key = Rotation.from_matrix(np.stack([r0, r1]))
     slerp = Slerp([0.0, 1.0], key)
     qs: list[np.ndarray] = []
     res: IKResult | None = None
     for k in range(1, n + 1):
         a = k / n
-        res = ik.solve(q, (1 - a) * p0 + a * p1, slerp([a]).as_matrix()[0], p0, r0)
+        iters = None if k == n else params.substep_iters
+        res = ik.solve(q, (1 - a) * p0 + a * p1, slerp([a]).as_matrix()[0], p0, r0, iters)
         q = res.q
         qs.append(q)
     assert res is not None

@@ -124,11 +124,13 @@ class PandaIK:
         rotation: np.ndarray,
         prev_position: np.ndarray,
         prev_rotation: np.ndarray,
+        max_iters: int | None = None,
     ) -> IKResult:
         """Joint values (7,) that bring the TCP to ``(position, rotation)`` from ``q_start``.
 
         ``prev_*`` is the previous target (or the start pose): it sets the step's
-        tolerance (module docstring).
+        tolerance (module docstring). ``max_iters`` overrides the parameter (e.g. for
+        intermediate sub-targets, which need not converge).
         """
         p = self.params
         position = np.asarray(position, float)
@@ -149,7 +151,7 @@ class PandaIK:
         best_q, best_cost = self.configuration.q[:7].copy(), np.inf
         best = (np.inf, np.inf)
         iterations = 0
-        for _ in range(p.max_iters):
+        for _ in range(p.max_iters if max_iters is None else max(1, max_iters)):
             iterations += 1
             vel = mink.solve_ik(
                 self.configuration,
