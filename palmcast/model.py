@@ -329,14 +329,19 @@ class TrajectoryModel(nn.Module):
         self._check_tokens(f, g)
         N, K, T, P = f.shape[0], num_samples, self.cfg.horizon, self.cfg.pose_dim
         gen = torch.Generator().manual_seed(int(seed))
-        ze = self.encoder(f, g if self.cfg.goal else None)  # (N, S, D)
-        ze = ze.repeat_interleave(K, dim=0)  # (N*K, S, D)
-        u = torch.zeros(N * K, 0, P)
-        for _t in range(T):
-            zd = self.decoder(u, ze)[:, -1]  # (N*K, D): z^d_t
-            z = torch.randn(N * K, self.cfg.latent_dim, generator=gen)  # prior N(0, I)
-            u = torch.cat([u, self.head.decode(z, zd)[:, None]], dim=1)  # (N*K, t+1, P)
-        h1, deltas = self.unstandardise(u)
+        chunk = max(1, 1024 // K)  # images per pass: bounded memory, the same draws for the same call
+        parts = []
+        for s in range(0, N, chunk):
+            fs = f[s : s + chunk]
+            gs = g[s : s + chunk] if (g is not None and self.cfg.goal) else None
+            ze = self.encoder(fs, gs).repeat_interleave(K, dim=0)  # (n*K, S, D)
+            u = torch.zeros(ze.shape[0], 0, P)
+            for _t in range(T):
+                zd = self.decoder(u, ze)[:, -1]  # (n*K, D): z^d_t
+                z = torch.randn(ze.shape[0], self.cfg.latent_dim, generator=gen)  # prior N(0, I)
+                u = torch.cat([u, self.head.decode(z, zd)[:, None]], dim=1)  # (n*K, t+1, P)
+            parts.append(u)
+        h1, deltas = self.unstandardise(torch.cat(parts, 0))
         self.train(was_training)
         traj = from_deltas(h1.double().numpy(), deltas.double().numpy())  # (N*K, T, P)
         return traj.reshape(N, K, T, P)
