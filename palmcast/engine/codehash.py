@@ -14,10 +14,11 @@ functions and ``try`` blocks) is followed:
 
 A file's digest is BLAKE3 over ``ast.dump`` of its syntax tree with docstrings
 removed: comment-only, formatting-only and docstring-only edits do not
-invalidate; any other change does. Calls that import by name at run time
-(``importlib.import_module``, ``__import__``, ``spec_from_file_location``, ...)
-cannot be followed: they are an error unless the stage declares the modules in
-``imports:``.
+invalidate; any other change does. Calls that import by a computed name at run
+time (``importlib.import_module(name)``, ``__import__(name)``,
+``spec_from_file_location``, ...) cannot be followed: they are an error unless
+the stage declares the modules in ``imports:``; with a string literal
+(``__import__("_codecs")``) they count as a plain import.
 """
 
 from __future__ import annotations
@@ -80,7 +81,12 @@ def analyse_source(source: bytes, filename: str, module: str, is_package: bool) 
             f = node.func
             name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else None
             if name in DYNAMIC_CALLS:
-                dynamic.append(f"{filename}:{node.lineno}: {name}()")
+                arg = node.args[0] if node.args else None
+                literal = isinstance(arg, ast.Constant) and isinstance(arg.value, str) and not arg.value.startswith(".")
+                if name in ("__import__", "import_module") and literal and len(node.args) == 1:
+                    imports.append(arg.value)  # a literal name is as visible as an import statement
+                else:
+                    dynamic.append(f"{filename}:{node.lineno}: {name}()")
     _strip_docstrings(tree)
     digest = digest_bytes(ast.dump(tree).encode())
     return digest, sorted(set(imports)), dynamic

@@ -88,8 +88,10 @@ def test_relative_and_nested_imports_are_found():
 
 
 def test_dynamic_import_sites_are_reported():
-    _, _, dynamic = analyse_source(b"import importlib\nm = importlib.import_module('x')\ny = __import__('z')\n", "a.py", "a", False)
+    src = b"import importlib\nm = importlib.import_module(n)\ny = __import__(n)\nz = __import__('zz')\n"
+    _, imports, dynamic = analyse_source(src, "a.py", "a", False)
     assert dynamic == ["a.py:2: import_module()", "a.py:3: __import__()"]
+    assert "zz" in imports  # a literal name is a plain import
 
 
 def test_closure_follows_project_modules_and_names_third_party(tmp_path):

@@ -116,7 +116,7 @@ def test_no_pipeline_file(tmp_path):
 
 def test_dynamic_import_must_be_declared(tmp_path):
     root = _project(tmp_path, BASE)
-    write(root, "stages/a.py", "import importlib\n\ndef run(ctx):\n    importlib.import_module('json')\n    ctx.outputs['out'].write_text('x')\n")
+    write(root, "stages/a.py", "import importlib\n\ndef run(ctx):\n    importlib.import_module('js' + 'on')\n    ctx.outputs['out'].write_text('x')\n")
     code, out, err = cli(root, "status")
     assert code == 2 and "stages/a.py:4: import_module()" in err and "imports:" in err
     assert len(err.strip().splitlines()) == 1
