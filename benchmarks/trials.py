@@ -4,7 +4,8 @@ Run: ``MUJOCO_GL=egl .venv/bin/python benchmarks/trials.py [--per-cell 2] [--met
 One process (one core). Uses the true camera as the calibration; the model
 methods use a freshly initialised small model (its compute, not its skill) on the
 packaged MobileNetV2 features; ``random`` draws from synthetic trajectories.
-Prints each method's median seconds per trial and trials/s/core.
+Prints each method's median wall and CPU seconds per trial and trials per CPU
+second (= trials/s/core on an idle core; CPU time is robust to other load).
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ import argparse
 import os
 import statistics
 import sys
-import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -62,7 +62,7 @@ def main() -> None:
     scene = RobotScene.make("open_door", 0, SceneParams(randomize_camera=False))
     calib = CameraCalibration(scene.camera_intrinsics(), scene.image_size, scene.camera_to_base())
     cfg = TrialsConfig(trials_per_cell=args.per_cell, table3_trials=1)
-    print(f"{'method':<11} {'trials':>6} {'median s/trial':>15} {'trials/s/core':>14}")
+    print(f"{'method':<11} {'trials':>6} {'median wall s':>14} {'median CPU s':>13} {'trials/CPU-s':>13}")
     for m in args.methods.split(","):
         if m == "random":
             pol = RandomPolicy(synthetic_pool(), np.ones((64, 7), bool), cfg.table_xy)
@@ -77,10 +77,9 @@ def main() -> None:
         else:
             pol = model_policy(m)
         specs = cfg.specs(m)
-        t0 = time.perf_counter()
-        _, secs = run_trials(m, specs, pol, calib, cfg)
-        wall = time.perf_counter() - t0
-        print(f"{m:<11} {len(secs):>6} {statistics.median(secs):>15.3f} {len(secs) / wall:>14.2f}")
+        _, t = run_trials(m, specs, pol, calib, cfg)
+        wall, cpu = [w for w, _ in t], [c for _, c in t]
+        print(f"{m:<11} {len(t):>6} {statistics.median(wall):>14.3f} {statistics.median(cpu):>13.3f} {len(t) / sum(cpu):>13.2f}")
 
 
 if __name__ == "__main__":

@@ -103,7 +103,7 @@ def run(ctx: StageContext) -> None:
             (out / "recordings").mkdir(exist_ok=True)
             write_recording(rec, out / "recordings" / f"{r.table}_{r.cell}_{r.index}.rrd")
 
-    results, seconds = run_trials(
+    results, timings = run_trials(
         method, specs, policy, calib, cfg,
         progress=lambda it: ctx.progress(it, total=len(specs), desc=f"trials[{method}]"),
         on_record=keep_example,
@@ -112,8 +112,10 @@ def run(ctx: StageContext) -> None:
     ctx.log_metrics(
         trials=len(results),
         successes=sum(r.success for r in results),
-        seconds_per_trial_median=statistics.median(seconds) if seconds else 0.0,
-        trials_per_second=len(seconds) / sum(seconds) if seconds else 0.0,
+        seconds_per_trial_median=statistics.median(w for w, _ in timings) if timings else 0.0,
+        cpu_seconds_per_trial_median=statistics.median(c for _, c in timings) if timings else 0.0,
+        trials_per_second=len(timings) / sum(w for w, _ in timings) if timings else 0.0,
+        trials_per_cpu_second=len(timings) / max(1e-9, sum(c for _, c in timings)) if timings else 0.0,
         undeployable=len(undeployable),
         first_undeployable=undeployable[0] if undeployable else "",
     )

@@ -170,8 +170,9 @@ class TrialRecord:
     observation: Observation
     trajectory: np.ndarray  # (T, 8)
     execution: ExecutionResult | None  # None: the trajectory could not be deployed
-    seconds: float
+    seconds: float  # wall
     invalid: str = ""  # why the trajectory could not be deployed
+    cpu_seconds: float = 0.0  # this process's CPU time (all threads), robust to other load
 
 
 def run_trial(
@@ -183,7 +184,7 @@ def run_trial(
     ik: PandaIK | None = None,
 ) -> TrialRecord:
     """One trial from scene build to score."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     scene = RobotScene.make(spec.task, spec.seed, cfg.scene_params(), preset=spec.cell.scene)
     check_calibration(scene, calib)
     obs = observe(scene, spec, calib, policy.needs_goal)
@@ -199,7 +200,7 @@ def run_trial(
         # the robot does not move, so the trial fails without contact.
         still = state_scalars(scene.info, scene.object_state())
         result = TrialResult(**base, success=False, failure_mode="no_contact", initial_state=still, final_state=still)
-        return TrialRecord(result, obs, h, None, time.perf_counter() - t0, str(e))
+        return TrialRecord(result, obs, h, None, time.perf_counter() - t0, str(e), time.process_time() - c0)
     mode = ex.failure_mode
     if not ex.success and spec.cell.criterion == "change" and mode == "wrong_goal":
         mode = "stuck"  # Table 1 has no goal: an implausible change counts as stuck (paper: two modes)
@@ -211,7 +212,7 @@ def run_trial(
         initial_state=state_scalars(scene.info, ex.initial_state),
         final_state=state_scalars(scene.info, ex.final_state),
     )
-    return TrialRecord(result, obs, h, ex, time.perf_counter() - t0)
+    return TrialRecord(result, obs, h, ex, time.perf_counter() - t0, "", time.process_time() - c0)
 
 
 def run_trials(
@@ -222,15 +223,15 @@ def run_trials(
     cfg: TrialsConfig,
     progress: Callable[[Iterable[TrialSpec]], Iterator[TrialSpec]] | None = None,
     on_record: Callable[[TrialRecord], None] | None = None,
-) -> tuple[list[TrialResult], list[float]]:
-    """Run ``specs`` in order; returns the results and each trial's wall time (s)."""
+) -> tuple[list[TrialResult], list[tuple[float, float]]]:
+    """Run ``specs`` in order; returns the results and each trial's (wall, CPU) seconds."""
     ik = PandaIK(cfg.execute_params().ik)
     results, seconds = [], []
     items = progress(specs) if progress else specs
     for spec in items:
         rec = run_trial(method, spec, policy, calib, cfg, ik)
         results.append(rec.result)
-        seconds.append(rec.seconds)
+        seconds.append((rec.seconds, rec.cpu_seconds))
         if on_record is not None:
             on_record(rec)
     return results, seconds
