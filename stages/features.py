@@ -3,7 +3,8 @@
 Inputs: ``clips`` (frames), ``labels`` (its ``clips.csv`` fixes the row order).
 Output ``features``: ``first.npy`` / ``goal.npy`` float16 (N, L, C), ``index.csv``
 (clip_id, in labels' order), ``backbone.json``. Params: ``palmcast.features.BackboneConfig``
-(arch, weights: packaged | none | path, input_size [H, W], grid, seed, batch_size).
+(arch, weights: packaged | none | path, input_size [H, W], grid, seed, batch_size),
+plus ``shards`` (read by the engine).
 Sharded: each shard encodes a round-robin slice of the rows; ``merge`` restores the order.
 """
 
@@ -35,7 +36,8 @@ def _frame_paths(clips_dir: Path, labels_dir: Path) -> tuple[list[str], list[Pat
 
 
 def _config(ctx: StageContext) -> BackboneConfig:
-    return BackboneConfig.from_dict(dict(ctx.params))
+    params = {k: v for k, v in ctx.params.items() if k != "shards"}  # shards is the engine's
+    return BackboneConfig.from_dict(params)
 
 
 def run(ctx: StageContext) -> None:

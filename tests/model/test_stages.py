@@ -64,7 +64,7 @@ def tiny_study(tmp_path_factory) -> tuple[Path, Path]:
     return clips, labels
 
 
-FEAT_PARAMS = {"arch": "resnet18", "weights": "none", "input_size": [64, 64], "batch_size": 8}
+FEAT_PARAMS = {"arch": "resnet18", "weights": "none", "input_size": [64, 64], "batch_size": 8, "shards": 2}
 
 
 def test_features_stage_and_shards_merge_byte_identical(tmp_path, tiny_study):
