@@ -51,4 +51,20 @@ def collect(project, keep_last: int = 1, dry_run: bool = False) -> tuple[list[st
                 rmtree(store.path(k))
         store.sweep_tmp()
         rmtree(store.base / ".verify")
+        prune_stat_cache(project)
     return dead, len(all_keys) - len(dead)
+
+
+def prune_stat_cache(project) -> int:  # type: ignore[no-untyped-def]
+    """Drop stat-cache entries of files that no longer exist; returns how many."""
+    import os
+
+    from palmcast.engine.hashing import StatCache
+
+    cache = StatCache(project.cache_dir / "statcache.json")
+    gone = [p for p in cache.entries if not os.path.exists(p)]
+    for p in gone:
+        del cache.entries[p]
+    cache.dirty = bool(gone)
+    cache.save()
+    return len(gone)

@@ -196,3 +196,24 @@ def test_docs_study_example_resolves_in_both_profiles(tmp_path):
     assert "trials[goal]" in smoke.instances["report"].inputs and "metrics[uncond]" in smoke.instances["report"].inputs
     assert smoke.instances["report"].publish == {"report": "reports/smoke"}
     assert paper.instances["train[goal]"].params["d_model"] == 512
+
+
+def test_independent_stages_run_in_parallel_with_j2(tmp_path):
+    stage = "import time\n\ndef run(ctx):\n    time.sleep(0.6)\n    ctx.outputs['out'].write_text(ctx.name)\n"
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}},
+                          "stages": {"a": {"entry": "stages/s.py", "outputs": ["out"]},
+                                     "b": {"entry": "stages/s.py", "outputs": ["out"]}}})
+    write(tmp_path, "stages/s.py", stage)
+    rec = run(tmp_path, "-j", "2")
+    assert rec["_code"] == 0
+    st = Store(tmp_path)
+    m = {n: st.manifest(s["key"]) for n, s in rec["stages"].items()}
+    assert m["a"]["started"] < m["b"]["ended"] and m["b"]["started"] < m["a"]["ended"]  # overlapping
+    assert rec["duration_s"] < 1.15
+
+
+def test_dry_run_says_what_and_why_and_builds_nothing(tmp_path):
+    root = make(tmp_path)
+    code, out, _ = cli(root, "run", "--dry-run")
+    assert code == 0 and "run      rep  (never built in profile 'smoke')" in out
+    assert not Store(root).keys()
