@@ -1,7 +1,10 @@
 """Execute a palm trajectory on the simulated Panda: waypoints → IK → physics.
 
 1. Rows ``h`` (T, 8) → palm poses in the base frame (``inverse_projection``,
-   with the trial's depth rule) → TCP targets (``gripper``).
+   with the trial's depth rule) → TCP targets (``gripper``). Orientation
+   ``absolute`` uses the predicted hand rotation as it is; ``relative`` applies
+   the hand's rotation since the first row, ``R_t R_1ᵀ``, to the object's
+   default grasp (:func:`default_grasp`).
 2. A pre-grasp waypoint ``approach_distance`` back along the first target's
    approach axis, then the T targets. Each is solved by IK from the previous
    solution (``ik``) through sub-targets on the straight line (and slerp)
@@ -33,7 +36,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from palmcast.deploy.errors import DeployInputError
-from palmcast.deploy.gripper import PALM_TO_TCP, nearest_grasp, tcp_from_palm
+from palmcast.deploy.gripper import PALM_TO_TCP, R_HAND_TCP, nearest_grasp, tcp_from_palm
 from palmcast.deploy.ik import IKParams, IKResult, PandaIK, rotation_angle
 from palmcast.deploy.inverse_projection import (
     DEPTH_RULES,
@@ -45,9 +48,18 @@ from palmcast.world import success as crit
 from palmcast.world.objects import ObjectState
 from palmcast.world.robot import FINGER_OPEN, SPATULA_REACH, RobotScene
 
-__all__ = ["CRITERIA", "ExecuteParams", "ExecutionResult", "execute_trajectory", "tcp_targets"]
+__all__ = [
+    "CRITERIA",
+    "ORIENTATIONS",
+    "ExecuteParams",
+    "ExecutionResult",
+    "default_grasp",
+    "execute_trajectory",
+    "tcp_targets",
+]
 
 CRITERIA: tuple[str, ...] = ("task", "change", "goal")
+ORIENTATIONS: tuple[str, ...] = ("absolute", "relative")
 
 
 @dataclass(frozen=True)
@@ -55,6 +67,9 @@ class ExecuteParams:
     """Execution knobs (seconds of simulated time, metres)."""
 
     depth_rule: str = "depth"
+    orientation: str = (
+        "absolute"  # or "relative": hand rotation since row 1 applied to default_grasp
+    )
     segment_time: float = 0.35
     settle_time: float = 0.15
     close_time: float = 0.3
@@ -75,6 +90,10 @@ class ExecuteParams:
         if self.depth_rule not in DEPTH_RULES:
             raise DeployInputError(
                 f"execute.py: depth_rule={self.depth_rule!r}; valid: {', '.join(DEPTH_RULES)}"
+            )
+        if self.orientation not in ORIENTATIONS:
+            raise DeployInputError(
+                f"execute.py: orientation={self.orientation!r}; valid: {', '.join(ORIENTATIONS)}"
             )
         if not 0 < self.veggies_clearance <= 0.01:
             raise DeployInputError(
@@ -128,8 +147,13 @@ def tcp_targets(
         path = inverse_project(h, calib, "table")  # only the rotations are used
     else:
         path = inverse_project(h, calib, params.depth_rule, depth_image)
+    hands = path.rotations_base  # (T, 3, 3)
+    if params.orientation == "relative":
+        # the hand's rotation since the first row, applied to the object's default grasp
+        delta = np.einsum("tij,kj->tik", hands, hands[0])  # R_t R_1ᵀ (base frame)
+        hands = np.einsum("tij,jk->tik", delta, default_grasp(scene.layout.kind) @ R_HAND_TCP.T)
     pts, rots = [], []
-    for p, r in zip(path.points_base, path.rotations_base, strict=True):
+    for p, r in zip(path.points_base, hands, strict=True):
         pt, rt = tcp_from_palm(p, r)
         pts.append(pt)
         rots.append(rt)
@@ -143,6 +167,26 @@ def tcp_targets(
         r = _down_rotation(pos[-1] - pos[0])
         rot = np.repeat(r[None], len(pos), axis=0)
     return pos, rot
+
+
+def default_grasp(kind: str) -> np.ndarray:
+    """The TCP rotation (3, 3) of the default grasp per object kind (``orientation='relative'``).
+
+    Fronts face ``−y`` in the robot world: drawers and toaster — approach tilted 45° down
+    into ``+y``, closing across a horizontal bar; door — approach along ``+y``, closing
+    across a vertical bar; bowl and veggies — pointing down.
+    """
+    c = np.sqrt(0.5)
+    if kind in ("drawers", "toaster"):
+        z = np.array([0.0, c, -c])
+        y = np.cross(z, [1.0, 0.0, 0.0])
+    elif kind == "door":
+        z = np.array([0.0, 1.0, 0.0])
+        y = np.cross(z, [0.0, 0.0, 1.0])
+    else:
+        z = np.array([0.0, 0.0, -1.0])
+        y = np.array([0.0, 1.0, 0.0])
+    return np.stack([np.cross(y, z), y, z], axis=1)
 
 
 class _Runner:

@@ -645,8 +645,8 @@ class RobotScene:
             obj.apply_state(self.model, self.data, self.info, self.layout.goal_state)
         dx, dy = self.layout.goal_offset
         for role in self.info.free_bodies:
-            jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, self.info.joints[role])
-            adr = self.model.jnt_qposadr[jid]
+            bid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, self.info.bodies[role])
+            adr = self.model.jnt_qposadr[self.model.body_jntadr[bid]]
             self.data.qpos[adr : adr + 2] += (dx, dy)
         if self.spatula_body_id >= 0:
             jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, "spatula/free")

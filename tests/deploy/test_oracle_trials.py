@@ -82,3 +82,16 @@ def test_oracle_at_least_90_percent_per_task_fixed_camera(ik: PandaIK) -> None:
     fixed = SceneParams(width=160, height=120, randomize_camera=False)
     rates = {t: np.mean([_oracle_trial(t, 1000 + s, fixed, ik) for s in range(20)]) for t in TASKS}
     assert min(rates.values()) >= 0.9, rates
+
+
+def test_relative_orientation_starts_at_the_default_grasp() -> None:
+    from palmcast.deploy.execute import ExecuteParams, default_grasp, tcp_targets
+
+    scene = RobotScene.make("open_top_drawer", 0, SMALL)
+    _, depth = scene.render_rgbd()
+    calib = true_calibration(scene)
+    h = oracle_trajectory(scene, calib)
+    _, rot = tcp_targets(scene, h, calib, ExecuteParams(orientation="relative"), depth)
+    np.testing.assert_allclose(rot[0], default_grasp("drawers"), atol=1e-9)
+    for r in rot:
+        np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-9)

@@ -102,3 +102,17 @@ def test_spatula_held_by_friction() -> None:
     scene.step(250)  # one second
     assert np.linalg.norm(scene.data.xpos[sid] - start) < 0.01
     assert scene.model.neq == 0  # no welds
+
+
+@pytest.mark.parametrize("task", ["move_bowl", "move_veggies", "open_door"])
+def test_goal_render_moves_the_object_and_restores(task: str) -> None:
+    scene = RobotScene.make(task, 1, SMALL)
+    before = scene.object_state().as_vector()
+    rgb0, _ = scene.render_rgbd()
+    scene.set_goal_state()
+    goal = scene.object_state().as_vector()
+    assert np.abs(goal - before).max() > 0.05
+    scene.reset()
+    rgb1, _ = scene.render_goal_rgbd()
+    np.testing.assert_array_equal(scene.object_state().as_vector(), before)
+    assert np.abs(rgb1.astype(int) - rgb0.astype(int)).mean() > 1.0
