@@ -111,32 +111,19 @@ def loss_figure(curves: Mapping[str, tuple[Sequence[float], Sequence[float]]], y
     return fig
 
 
-def bars_figure(values: Mapping[str, float], title: str, ylabel: str) -> Figure:
-    """One bar per named scalar (label quality, calibration errors)."""
+def bars_figure(
+    values: Mapping[str, float], title: str, ylabel: str, limits: Mapping[str, float] | None = None
+) -> Figure:
+    """One bar per named scalar (label quality, calibration figures), with its limit as a tick when given."""
     with plt.rc_context(STYLE):
         fig, ax = plt.subplots(figsize=(5.5, 3.0))
         names = sorted(values)
         ax.bar(range(len(names)), [values[n] for n in names], color=COLORS[0])
+        for i, n in enumerate(names):
+            if limits and n in limits:
+                ax.plot([i - 0.4, i + 0.4], [limits[n]] * 2, color=COLORS[2], linewidth=2)
         ax.set_xticks(range(len(names)), names, rotation=30, ha="right", fontsize=7)
         ax.set_ylabel(ylabel)
         ax.set_title(title)
-        fig.tight_layout()
-    return fig
-
-
-def trajectory_figure(image: np.ndarray, predicted: np.ndarray, true: np.ndarray | None, title: str) -> Figure:
-    """An image (H, W, 3) uint8 with a predicted (T, 2) and optionally a true (T, 2) pixel path."""
-    with plt.rc_context(STYLE):
-        h, w = image.shape[:2]
-        fig, ax = plt.subplots(figsize=(4.0, 4.0 * h / w))
-        ax.imshow(image)
-        ax.plot(predicted[:, 0], predicted[:, 1], "-o", color="#e74c3c", markersize=3, linewidth=1.5, label="predicted")
-        if true is not None:
-            ax.plot(true[:, 0], true[:, 1], "-o", color="#2ecc71", markersize=3, linewidth=1.5, label="true")
-        ax.set_xlim(0, w)
-        ax.set_ylim(h, 0)
-        ax.axis("off")
-        ax.set_title(title, fontsize=8)
-        ax.legend(fontsize=6, loc="lower right")
         fig.tight_layout()
     return fig

@@ -263,6 +263,16 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         scal = {k: float(v) for k, v in flatten(inp.label_quality).items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
         if scal:
             figures.save_png(figures.bars_figure(scal, "Label quality", "value"), out_dir / "label_quality.png")
+    calib_fig = ""
+    if inp.calibration and inp.calibration.get("figures"):
+        figs = {k: float(v) for k, v in inp.calibration["figures"].items()}
+        lim = {k: float(v) for k, v in (inp.calibration.get("limits") or {}).items()}
+        # each figure as a fraction of its limit, so one axis fits them all
+        rel = {k: v / lim[k] for k, v in figs.items() if lim.get(k)}
+        if rel:
+            figures.save_png(figures.bars_figure(rel, "Calibration figures / their gate limits", "fraction of limit",
+                                                 {k: 1.0 for k in rel}), out_dir / "calibration.png")
+            calib_fig = "\n\n![calibration figures](calibration.png)"
     criteria = "\n".join(f"- {c}" for c in inp.criteria)
     text = Template(Path(template).read_text(encoding="utf-8")).substitute(
         profile=inp.profile,
@@ -279,7 +289,7 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         examples=examples_section(inp.examples, out_dir, inp.examples_per_method),
         quality=scalars_section("Label quality (labels stage, against synthetic ground truth)", inp.label_quality)
         + ("\n\n![label quality](label_quality.png)" if (out_dir / "label_quality.png").exists() else ""),
-        calibration=scalars_section("Calibration (calibrate stage)", inp.calibration),
+        calibration=scalars_section("Calibration (calibrate stage)", inp.calibration) + calib_fig,
         training=training,
         differences="\n".join(f"- {d}" for d in DIFFERENCES) + _gaps_text(paper_gaps(rows, paper)),
         provenance=provenance_section(inp),

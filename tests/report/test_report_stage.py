@@ -47,6 +47,7 @@ def test_report_stage_builds_a_byte_stable_report(trials_dirs, tmp_path):
         assert (tmp_path / "b" / p.name).read_bytes() == p.read_bytes(), p.name
     assert "Profile `smoke`" in text and "#### Forecasting" in text and "![training loss](loss_curves.png)" in text
     assert "reprojection_rms_px | 0.12" in text and "open_min = 0.35" in text
+    assert "![calibration figures](calibration.png)" in text
     assert "numpy" in text and not re.search(r"\d\d:\d\d:\d\d", text)  # versions, no clock times
     # The door analysis recounts the open-door rows of Table 1.
     rows = read_csv(trials_dirs["uncond"] / "trials.csv")
