@@ -232,13 +232,53 @@ def load_spec(path: Path, cache_dir: Path | None) -> Spec:
     except UnicodeDecodeError as e:
         raise SpecError(f"{path.name}:1: not UTF-8 text ({e.reason})") from None
     data, lines = _yaml_tree(text, path.name)
-    validated = _validate(data, lines, path)
+    shape = _shape_digest(data)
+    shape_file = cache_dir / f"shape-{shape}.json" if cache_dir is not None and shape is not None else None
+    validated = None
+    if shape_file is not None:
+        try:
+            c = json.loads(shape_file.read_bytes())
+            if c.get("v") == SPEC_CACHE_VERSION:
+                validated = c["data"]
+                for name, prof in validated["profiles"].items():
+                    prof["params"] = data["profiles"][name].get("params", {})
+        except (OSError, ValueError, KeyError, AttributeError):
+            validated = None
+    if validated is None:
+        validated = _validate(data, lines, path)
+        if shape_file is not None:
+            _write_json(shape_file, {"v": SPEC_CACHE_VERSION, "data": validated})
     if cache_file is not None:
-        cache_file.parent.mkdir(parents=True, exist_ok=True)
-        tmp = cache_file.with_name(f"{cache_file.name}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps({"v": SPEC_CACHE_VERSION, "data": validated, "lines": [[list(k), v] for k, v in lines.items()]}))
-        os.replace(tmp, cache_file)
+        _write_json(cache_file, {"v": SPEC_CACHE_VERSION, "data": validated, "lines": [[list(k), v] for k, v in lines.items()]})
     return Spec(path, validated, lines, digest)
+
+
+def _write_json(p: Path, obj: Any) -> None:
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(f"{p.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(obj))
+    os.replace(tmp, p)
+
+
+def _shape_digest(data: Any) -> str | None:
+    """Digest of the file with every profile's ``params`` masked, or None if not applicable.
+
+    Profile params are free-form (any mapping with string keys), so a file that
+    differs from an already validated one only in param values needs no new
+    schema validation: editing a parameter does not pay for importing pydantic.
+    """
+    try:
+        profiles = data["profiles"]
+        masked = dict(data, profiles={})
+        for name, prof in profiles.items():
+            params = prof.get("params", {})
+            if not isinstance(params, dict) or not all(isinstance(k, str) for k in params):
+                return None
+            json.dumps(params)  # plain JSON values only (no YAML timestamps etc.)
+            masked["profiles"][name] = dict(prof, params=None)
+        return digest_bytes(json.dumps(masked, sort_keys=True).encode())
+    except (TypeError, AttributeError, KeyError, ValueError):
+        return None
 
 
 # ---------------------------------------------------------------- resolution

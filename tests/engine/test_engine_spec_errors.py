@@ -130,3 +130,27 @@ def test_syntax_error_in_stage_module(tmp_path):
     write(root, "stages/b.py", "def run(ctx)\n    pass\n")
     code, out, err = cli(root, "status")
     assert code == 2 and "stages/b.py:1: syntax error" in err
+
+
+def test_param_only_edit_skips_schema_validation(tmp_path):
+    import subprocess
+    import sys
+
+    from engine_helpers import REPO, env
+
+    root = _project(tmp_path, BASE)
+    assert cli(root, "status")[0] == 0
+    (root / "pipeline.yaml").write_text(textwrap.dedent(BASE).replace("{n: 1}", "{n: 5, extra: [1, 2]}"))
+    probe = ("import sys\nfrom palmcast.engine.cli import entry\nentry(['-C', sys.argv[1], 'show', 'a', '--json'])\n"
+             "print('PYDANTIC', 'pydantic' in sys.modules)\n")
+    p = subprocess.run([sys.executable, "-c", probe, str(root)], capture_output=True, text=True, env=env(), cwd=REPO)
+    assert "PYDANTIC False" in p.stdout, p.stdout + p.stderr
+    assert '"extra": [' in p.stdout and '"n": 5' in p.stdout
+    # a structural edit is validated again (and still reported)
+    (root / "pipeline.yaml").write_text(textwrap.dedent(BASE).replace("outputs: [out]\n  b:", "outputz: [out]\n  b:"))
+    code, out, err = cli(root, "status")
+    assert code == 2 and "unknown key 'outputz'" in err
+    # a non-mapping params value is still caught by the schema
+    (root / "pipeline.yaml").write_text(textwrap.dedent(BASE).replace("params: {a: {n: 1}, b: {n: 2}}", "params: [1, 2]"))
+    code, out, err = cli(root, "status")
+    assert code == 2 and "profiles.smoke.params" in err
