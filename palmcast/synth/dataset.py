@@ -33,7 +33,7 @@ from palmcast.synth import cameras as cm
 from palmcast.synth import epic
 from palmcast.synth.errors import SynthError
 from palmcast.synth.frankmocap import MocapNoise
-from palmcast.synth.record import RecordSettings, record_video
+from palmcast.synth.record import RecordSettings, frame_times, record_video
 from palmcast.synth.timeline import build_timeline
 from palmcast.synth.vocabulary import TASK_IDS, task
 from palmcast.world import kitchen as kt
@@ -59,6 +59,7 @@ class SynthParams:
     pickle_margin: int = 2
     min_visible: float = 0.5
     noise: MocapNoise = field(default_factory=MocapNoise)
+    shards: int = 2  # how many shards the stage runs in (read by the engine through a param path)
 
     def __post_init__(self) -> None:
         lo, hi = self.actions_per_video
@@ -308,7 +309,7 @@ def _camera(
                 f"synthesize: {plan.video_id}: third-person view falls in the robot camera's range"
             )
         return third
-    times = np.arange(0.0, timeline.duration, 1.0 / plan.fps)
+    times = frame_times(timeline.duration, plan.fps)
     foci = np.array([timeline.at(float(t)).focus for t in times])
     for _ in range(50):
         head = cm.sample_ego_head(rng)

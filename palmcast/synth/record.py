@@ -33,7 +33,14 @@ from palmcast.world import objects as ob
 from palmcast.world.human_hand import FINGER_JOINTS, HAND_GEOM_GROUP, HandPoser, finger_pose_mano
 from palmcast.world.kitchen import Kitchen, render_flags
 
-__all__ = ["ActionRecord", "RecordSettings", "VideoRecord", "record_video", "state_names"]
+__all__ = [
+    "ActionRecord",
+    "RecordSettings",
+    "VideoRecord",
+    "frame_times",
+    "record_video",
+    "state_names",
+]
 
 
 @dataclass(frozen=True)
@@ -98,6 +105,11 @@ def _state_vector(kit: Kitchen, data: mujoco.MjData) -> np.ndarray:
     return np.array(vals)
 
 
+def frame_times(duration: float, fps: float) -> np.ndarray:
+    """Times (s) of a video's frames: ``k / fps`` for ``k = 0 .. floor(duration · fps)``."""
+    return np.arange(int(np.floor(duration * fps)) + 1) / fps
+
+
 def _frame_of(t: float, fps: float) -> int:
     """EPIC's rounding of a time to a 1-based frame: max(1, floor(t · fps))."""
     return max(1, int(np.floor(t * fps + 1e-9)))
@@ -122,7 +134,7 @@ def record_video(
     data = kit.new_data()
     poser = HandPoser(model, kit.hand)
     w, h, fps = settings.width, settings.height, settings.fps
-    n = int(np.floor(timeline.duration * fps)) + 1
+    n = len(frame_times(timeline.duration, fps))
     fovy = head.fovy
     k_mat = cm.intrinsics(w, h, fovy)
     model.cam_fovy[kit.camera_id] = fovy

@@ -215,6 +215,9 @@ def build_action(
         c_end_p + 0.12 * TOWARD_PERSON + 0.05 * UP + np.array([rng.uniform(-0.04, 0.04), 0.0, 0.0])
     )
     tilt = _small_rotation(rng, 0.25)
+    # curved approach and withdrawal: a bump of a few cm, peaking mid-way (path variation)
+    arc_in = rng.normal(0.0, 0.015, 3) + 0.02 * UP
+    arc_out = rng.normal(0.0, 0.015, 3) + 0.015 * UP
     ready_q, contact_q, end_q = _quat(tilt @ pose0[1]), _quat(pose0[1]), _quat(c_end_r)
     done_q = _quat(_small_rotation(rng, 0.25) @ c_end_r)
     relaxed, open_, closed = _fingers("relaxed"), _fingers("open"), _fingers(grip)
@@ -226,7 +229,7 @@ def build_action(
         tau = t / duration
         if tau < a1:
             w = float(min_jerk(tau / a1))
-            pos[k] = ready_p + w * (pre_p - ready_p)
+            pos[k] = ready_p + w * (pre_p - ready_p) + np.sin(np.pi * w) * arc_in
             quat[k] = slerp(ready_q, contact_q, w)
             fingers[k] = relaxed + w * (open_ - relaxed)
             states.append(st)
@@ -252,7 +255,7 @@ def build_action(
                 fingers[k] = closed + v * (open_ - closed)
             else:
                 v = float(min_jerk((w - 0.35) / 0.65))
-                pos[k] = post_p + v * (done_p - post_p)
+                pos[k] = post_p + v * (done_p - post_p) + np.sin(np.pi * v) * arc_out
                 quat[k] = slerp(end_q, done_q, v)
                 fingers[k] = open_ + v * (relaxed - open_)
             states.append(final)
