@@ -12,9 +12,13 @@ import sys
 import time
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from palmcast.engine.errors import EngineError, SpecError, UsageError
+
+if TYPE_CHECKING:
+    from palmcast.engine.project import Project
+    from palmcast.engine.spec import Plan
 
 
 class _Parser(argparse.ArgumentParser):
@@ -69,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _project(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+def _project(args: argparse.Namespace) -> Project:
     from palmcast.engine.project import Project
 
     root = Path(args.root)
@@ -80,8 +84,8 @@ def _project(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 
 def cmd_run(args: argparse.Namespace) -> int:
     from palmcast.engine.reporter import PlainReporter
+    from palmcast.engine.resolve import select
     from palmcast.engine.runner import Runner, RunOptions, write_record
-    from palmcast.engine.spec import select
 
     if args.jobs < 1:
         raise UsageError(f"palmcast run: -j must be >= 1, got {args.jobs}")
@@ -137,7 +141,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     return record["exit_code"]
 
 
-def _match(plan, pattern: str) -> list[str]:  # type: ignore[no-untyped-def]
+def _match(plan: Plan, pattern: str) -> list[str]:
     import fnmatch
 
     from palmcast.engine.spec import suggest
@@ -151,7 +155,7 @@ def _match(plan, pattern: str) -> list[str]:  # type: ignore[no-untyped-def]
 
 def cmd_status(args: argparse.Namespace) -> int:
     from palmcast.engine.explain import chain, explain_all
-    from palmcast.engine.spec import select
+    from palmcast.engine.resolve import select
 
     project = _project(args)
     plan = project.plan(args.profile, args.sets)

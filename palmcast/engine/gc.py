@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import json
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from palmcast.engine.keys import shard_key
 from palmcast.engine.store import rmtree
+
+if TYPE_CHECKING:
+    from palmcast.engine.project import Project
 
 
 def _with_shards(key: str, comp: dict[str, Any]) -> set[str]:
@@ -14,7 +17,7 @@ def _with_shards(key: str, comp: dict[str, Any]) -> set[str]:
     return {key} | ({shard_key(key, i, n) for i in range(n)} if n else set())
 
 
-def live_keys(project, keep_last: int) -> set[str]:  # type: ignore[no-untyped-def]
+def live_keys(project: Project, keep_last: int) -> set[str]:
     """Keys used by the latest-index of every profile and by the last ``keep_last`` runs of each profile."""
     store = project.store
     keep: set[str] = set()
@@ -39,7 +42,7 @@ def live_keys(project, keep_last: int) -> set[str]:  # type: ignore[no-untyped-d
     return keep
 
 
-def collect(project, keep_last: int = 1, dry_run: bool = False) -> tuple[list[str], int]:  # type: ignore[no-untyped-def]
+def collect(project: Project, keep_last: int = 1, dry_run: bool = False) -> tuple[list[str], int]:
     """Remove (or list, with ``dry_run``) every unreferenced artifact; returns (removed keys, kept count)."""
     store = project.store
     keep = live_keys(project, keep_last)
@@ -55,7 +58,7 @@ def collect(project, keep_last: int = 1, dry_run: bool = False) -> tuple[list[st
     return dead, len(all_keys) - len(dead)
 
 
-def prune_stat_cache(project) -> int:  # type: ignore[no-untyped-def]
+def prune_stat_cache(project: Project) -> int:
     """Drop stat-cache entries of files that no longer exist; returns how many."""
     import os
 

@@ -8,7 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from palmcast.engine.keys import KeyMaker
-from palmcast.engine.spec import Plan, Spec, load_spec, resolve
+from palmcast.engine.resolve import resolve
+from palmcast.engine.spec import Plan, Spec, load_spec
 from palmcast.engine.store import Store
 
 SPEC_FILE = "pipeline.yaml"

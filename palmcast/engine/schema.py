@@ -1,7 +1,7 @@
 """The pydantic schema of pipeline.yaml (see docs/engine.md for the reference).
 
 Only the shape is checked here; cross-references (stage names, outputs,
-cycles, profile bindings) are checked by ``spec.resolve`` for the active profile.
+cycles, profile bindings) are checked by ``resolve.resolve`` for the active profile.
 """
 
 from __future__ import annotations

@@ -96,7 +96,7 @@ class Store:
         except ValueError as e:
             raise StoreError(f"{p}: corrupt manifest ({e}); run `palmcast verify` and rerun the stage with --force") from None
 
-    def lock(self, key: str):  # type: ignore[no-untyped-def]
+    def lock(self, key: str) -> Any:
         """A per-key inter-process lock (filelock over flock; released by the kernel if the holder dies)."""
         from filelock import FileLock
 

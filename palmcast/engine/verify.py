@@ -6,11 +6,15 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 from palmcast.engine.errors import EngineError
 from palmcast.engine.hashing import hash_file, walk_files
 from palmcast.engine.store import Store, rmtree
+
+if TYPE_CHECKING:
+    from palmcast.engine.project import Project
+    from palmcast.engine.spec import Plan
 
 
 def verify_artifact(store: Store, key: str) -> list[str]:
@@ -57,7 +61,7 @@ def verify_store(store: Store) -> list[str]:
     return out
 
 
-def recompute(project, plan, name: str) -> list[str]:  # type: ignore[no-untyped-def]
+def recompute(project: Project, plan: Plan, name: str) -> list[str]:
     """Build ``name`` again into a scratch store and compare output digests with the stored artifact.
 
     Returns the differing files (empty: byte-identical). The stored artifact and
@@ -111,5 +115,3 @@ def recompute(project, plan, name: str) -> list[str]:  # type: ignore[no-untyped
         rmtree(scratch)
     return diffs
 
-
-__all__ = ["verify_artifact", "verify_store", "recompute", "Path"]
