@@ -35,7 +35,7 @@ def fsync_tree(root: Path) -> None:
                 continue
             fd = os.open(p, os.O_RDONLY)
             try:
-                os.fsync(fd)
+                (os.fdatasync if hasattr(os, "fdatasync") else os.fsync)(fd)  # data + size; mtime may lag
             finally:
                 os.close(fd)
         fsync_dir(Path(dirpath))
