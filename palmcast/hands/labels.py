@@ -13,7 +13,7 @@ import csv
 import math
 from collections import Counter
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import cv2
@@ -29,6 +29,7 @@ from palmcast.egomotion import (
 from palmcast.hands.frankmocap import (
     FrameHands,
     FrankMocapError,
+    HandObservation,
     UnsafePickleError,
     detect_naming,
     load_prediction,
@@ -36,7 +37,7 @@ from palmcast.hands.frankmocap import (
     pickle_path,
 )
 from palmcast.hands.palm_pose import mirror_pose, palm_pose
-from palmcast.hands.trajectories import Track, TrajectoryConfig, build_track
+from palmcast.hands.trajectories import Track, TrajectoryConfig, build_track, interpolate_poses
 
 HAND_CHOICES = ("right", "left", "auto")
 REQUIRED_INDEX_COLUMNS = ("clip_id", "video_id", "frame_numbers", "frames", "width", "height")
@@ -55,8 +56,10 @@ class LabelConfig:
     egomotion: bool = False  # map later frames into frame 1 with chained homographies
     focal_px: float | None = None  # focal length (native pixels) to also compensate camera rotation
     image_size: tuple[int, int] | None = None  # (W, H) of the images FrankMocap saw; None: the clip's native size
+    search_frames: int = 1  # a sampled frame without a detection takes it from video frames up to this far away
     max_gap: int = 2
     max_missing: int = 3
+    max_end_gap: int = 1
     max_step_xy: float = 0.35
     max_step_log_scale: float = 1.0
     max_step_deg: float = 120.0
@@ -66,13 +69,15 @@ class LabelConfig:
             raise LabelError(f"labels param hand={self.hand!r}; valid: {list(HAND_CHOICES)}")
         if self.focal_px is not None and not (math.isfinite(self.focal_px) and self.focal_px > 0):
             raise LabelError(f"labels param focal_px={self.focal_px!r} must be null or a positive number")
+        if isinstance(self.search_frames, bool) or not isinstance(self.search_frames, int) or self.search_frames < 0:
+            raise LabelError(f"labels param search_frames={self.search_frames!r} must be an integer >= 0")
         if self.image_size is not None and (len(self.image_size) != 2 or min(self.image_size) < 1):
             raise LabelError(f"labels param image_size={self.image_size!r} must be null or [W, H]")
         self.trajectory()  # validates the gap/jump bounds
 
     def trajectory(self) -> TrajectoryConfig:
-        return TrajectoryConfig(self.max_gap, self.max_missing, self.max_step_xy, self.max_step_log_scale,
-                                self.max_step_deg)
+        return TrajectoryConfig(self.max_gap, self.max_missing, self.max_end_gap, self.max_step_xy,
+                                self.max_step_log_scale, self.max_step_deg)
 
     @classmethod
     def from_params(cls, params: dict) -> LabelConfig:
@@ -98,6 +103,7 @@ class ClipLabel:
     reason: str | None = None
     detail: str = ""
     missing_pickles: int = 0
+    from_neighbours: int = 0
 
 
 @dataclass
@@ -110,6 +116,7 @@ class LabelSet:
     rejections: list[ClipLabel] = field(default_factory=list)
     naming: dict[str, str | None] = field(default_factory=dict)  # video_id -> naming
     missing_pickles: int = 0
+    from_neighbours: int = 0
     frames: int = 0
 
 
@@ -168,6 +175,24 @@ def _egomotion(row: dict[str, str], clips_dir: Path, frames: list[FrameHands], s
     return hs, ok, rots
 
 
+def _neighbour(hands_root: Path, vid: str, frame: int, naming: str, hand: str, step: int, reach: int,
+               ) -> tuple[int, HandObservation] | None:
+    """The nearest detection of ``hand`` in video frames frame+step, frame+2·step, ... (up to ``reach``)."""
+    for d in range(1, reach + 1):
+        path = pickle_path(hands_root, vid, frame + step * d, naming)
+        if frame + step * d < 1 or not path.is_file():
+            continue
+        try:
+            obs = load_prediction(path).hand(hand)
+        except UnsafePickleError:
+            raise
+        except FrankMocapError:
+            continue  # a bad neighbour only means no help from it
+        if obs is not None:
+            return d, obs
+    return None
+
+
 def label_clip(row: dict[str, str], hands_root: Path, clips_dir: Path, naming: str | None,
                cfg: LabelConfig) -> ClipLabel:
     """Trajectory (or rejection) of one clip. Unsafe pickles raise; corrupt ones reject the clip."""
@@ -202,16 +227,34 @@ def label_clip(row: dict[str, str], hands_root: Path, clips_dir: Path, naming: s
                              f"no homography between frames {numbers[t - 1]} and {numbers[t]}", missing)
     poses = np.zeros((len(numbers), 8))
     detected = np.zeros(len(numbers), dtype=bool)
+    known = np.zeros(len(numbers), dtype=bool)  # detected, or filled from neighbouring video frames
     for t, f in enumerate(frames):
+        h_t = None if hs is None else hs[t]
+        r_t = None if rots is None else rots[t]
+
+        def pose(o: HandObservation) -> np.ndarray:
+            return palm_pose(o, size[0], size[1], h_t, r_t)  # noqa: B023 - used in this iteration only
+
         obs = f.hand(hand)
-        if obs is None:
+        if obs is not None:
+            poses[t], detected[t], known[t] = pose(obs), True, True
             continue
-        poses[t] = palm_pose(obs, size[0], size[1], None if hs is None else hs[t], None if rots is None else rots[t])
-        detected[t] = True
+        before = _neighbour(hands_root, vid, numbers[t], naming, hand, -1, cfg.search_frames)
+        after = _neighbour(hands_root, vid, numbers[t], naming, hand, +1, cfg.search_frames)
+        if before and after:  # interpolate in time between the two nearest detections
+            lam = np.array([before[0] / (before[0] + after[0])])
+            poses[t] = interpolate_poses(pose(before[1]), pose(after[1]), lam)[0]
+        elif before or after:
+            poses[t] = pose((before or after)[1])  # type: ignore[index]
+        else:
+            continue
+        known[t] = True
     if hand == "left" and cfg.mirror_left:
-        poses[detected] = mirror_pose(poses[detected])
-    track = build_track(poses, detected, cfg.trajectory())
-    return ClipLabel(cid, vid, track, hand, naming, track.reason, track.detail, missing)
+        poses[known] = mirror_pose(poses[known])
+    track = build_track(poses, known, cfg.trajectory())
+    track = replace(track, detected=detected)
+    return ClipLabel(cid, vid, track, hand, naming, track.reason, track.detail, missing,
+                     int((known & ~detected).sum()))
 
 
 def label_clips(rows: list[dict[str, str]], hands_root: Path, clips_dir: Path, cfg: LabelConfig,
@@ -225,6 +268,7 @@ def label_clips(rows: list[dict[str, str]], hands_root: Path, clips_dir: Path, c
             out.naming[vid] = detect_naming(mocap_dir(hands_root, vid))
         lab = label_clip(row, hands_root, clips_dir, out.naming[vid], cfg)
         out.missing_pickles += lab.missing_pickles
+        out.from_neighbours += lab.from_neighbours
         out.frames += len(row["frame_numbers"].split(";"))
         if lab.reason is not None or lab.track is None or lab.track.poses is None:
             out.rejections.append(lab)
@@ -249,4 +293,5 @@ def quality(labels: LabelSet, n_in: int) -> dict:
         "frames_detected_fraction": float(det.mean()) if det.size else 0.0,
         "frames_interpolated": int((~det).sum()) if det.size else 0,
         "missing_pickles": labels.missing_pickles,
+        "frames_from_neighbours": labels.from_neighbours,
     }

@@ -2,10 +2,10 @@
 
 Missing detections inside a clip are filled when the gap is short (≤ ``max_gap``
 frames): positions and translations linearly, the scale log-linearly
-(s = s_a^{1-λ} s_b^{λ}) and rotations by slerp. Gaps at either end hold the
-nearest detection. A clip is rejected when the hand is never visible, more than
-``max_missing`` frames are missing, a gap is too long, or one step jumps more
-than the plausibility bounds.
+(s = s_a^{1-λ} s_b^{λ}) and rotations by slerp. Gaps at either end (at most
+``max_end_gap`` frames) hold the nearest detection. A clip is rejected when the
+hand is never visible, more than ``max_missing`` frames are missing, a gap is
+too long, or one step jumps more than the plausibility bounds.
 """
 
 from __future__ import annotations
@@ -31,12 +31,13 @@ class TrajectoryConfig:
 
     max_gap: int = 2
     max_missing: int = 3
+    max_end_gap: int = 1
     max_step_xy: float = 0.35  # normalised image units
     max_step_log_scale: float = 1.0  # |log s_t - log s_{t-1}|
     max_step_deg: float = 120.0  # rotation between consecutive frames
 
     def __post_init__(self) -> None:
-        for name in ("max_gap", "max_missing"):
+        for name in ("max_gap", "max_missing", "max_end_gap"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise TrajectoryError(f"labels param {name}={v!r} must be an integer >= 0")
@@ -70,7 +71,7 @@ def _runs(missing: np.ndarray) -> list[tuple[int, int]]:
     return runs
 
 
-def _interpolate(a: np.ndarray, b: np.ndarray, lam: np.ndarray) -> np.ndarray:
+def interpolate_poses(a: np.ndarray, b: np.ndarray, lam: np.ndarray) -> np.ndarray:
     """Poses between a and b (8,) at fractions lam (K,) -> (K, 8)."""
     out = np.empty((len(lam), 8))
     for d in (0, 1, 3, 4):
@@ -97,13 +98,16 @@ def build_track(poses: np.ndarray, detected: np.ndarray, cfg: TrajectoryConfig) 
     for s, e in _runs(~det):
         if e - s > cfg.max_gap:
             return Track(None, det, "gap_too_long", f"frames {s + 1}..{e} missing (max_gap={cfg.max_gap})")
+        if (s == 0 or e == n) and e - s > cfg.max_end_gap:
+            return Track(None, det, "gap_too_long",
+                         f"frames {s + 1}..{e} missing at an end (max_end_gap={cfg.max_end_gap})")
         if s == 0:
             out[s:e] = out[e]
         elif e == n:
             out[s:e] = out[s - 1]
         else:
             lam = (np.arange(s, e) - (s - 1)) / (e - (s - 1))
-            out[s:e] = _interpolate(out[s - 1], out[e], lam)
+            out[s:e] = interpolate_poses(out[s - 1], out[e], lam)
     steps = delta(out[:-1], out[1:])  # (T-1, 8)
     xy = np.linalg.norm(steps[:, :2], axis=1)
     ls = np.abs(steps[:, 2])

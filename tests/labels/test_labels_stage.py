@@ -149,3 +149,18 @@ def test_nothing_kept_and_bad_params(tmp_path: Path) -> None:
         run(tmp_path / "x", {"hand": "both"})
     with pytest.raises(LabelError, match=r"unknown labels params \['T'\]"):
         run(tmp_path / "y", {"T": 7})
+
+
+def test_missing_sampled_frame_is_taken_from_a_neighbouring_video_frame(tmp_path: Path) -> None:
+    clips, hands = build(tmp_path)
+    palm1, s, tr, rv = truth_pose(2)
+    near = hand_prediction(tuple(palm1 + SHIFT * 2), s, tuple(tr), rv, crop=100.0)
+    write_mocap(hands, "P01_01", FRAMES[2] + 1, "video", mocap_dict("x.jpg", near, None))
+    out = tmp_path / "out" / "labels"
+    ctx = StageContext("labels", {"hand": "auto", "search_frames": 1}, {"clips": clips, "hands": hands},
+                       {"labels": out}, tmp_path, show_progress=False)
+    labels_stage.run(ctx)
+    traj, valid = np.load(out / "trajectories.npy"), np.load(out / "valid.npy")
+    assert not valid[0, 2]  # not detected at the sampled frame itself ...
+    assert np.allclose(traj[0, 2, :5], expected(2, False)[:5], atol=1e-5)  # ... but taken from frame + 1
+    assert json.loads((out / "quality.json").read_text())["frames_from_neighbours"] == 1
