@@ -3,8 +3,9 @@
 :func:`plan_dataset` is pure and cheap (no rendering): from :class:`SynthParams`
 it draws, per video, the participant and video id, the split (by video), the
 camera (egocentric, or third-person for ``third_person_fraction`` of the
-videos), the hand side, FrankMocap's frame naming (``video`` and ``epic``
-alternate, so readers must handle both), the kitchen layout, the initial
+videos), the hand side, FrankMocap's frame naming (``video`` and ``epic``,
+half each, shuffled, so readers must handle both), the fps (cycled from
+``fps``, shuffled), the kitchen layout, the initial
 object states and a task list. Tasks are dealt from a pool holding
 ``clips_per_task`` of each task, only where feasible (open only what is closed),
 so every task gets its clips. Every shard computes the same plan and records
@@ -200,6 +201,9 @@ def plan_dataset(params: SynthParams) -> list[VideoPlan]:
     third = set(rng.permutation(n)[:n_third].tolist())
     n_left = int(round(params.left_hand_fraction * n))
     left = set(rng.permutation(n)[:n_left].tolist())
+    # balanced, shuffled (so neither correlates with the other nor with the shards' round-robin)
+    namings = [("video", "epic")[i % 2] for i in rng.permutation(n)]
+    rates = [params.fps[i % len(params.fps)] for i in rng.permutation(n)]
     plans: list[VideoPlan] = []
     per_participant: dict[str, int] = {}
     for k, (tasks, initial, layout, seed_index) in enumerate(drafts):
@@ -215,8 +219,8 @@ def plan_dataset(params: SynthParams) -> list[VideoPlan]:
                 split="validation" if k in val else "train",
                 camera="third" if k in third else "ego",
                 side="left" if k in left else "right",
-                naming="video" if k % 2 == 0 else "epic",
-                fps=params.fps[k % len(params.fps)],
+                naming=namings[k],
+                fps=rates[k],
                 tasks=tasks,
                 initial=initial,
                 layout=layout,
