@@ -35,7 +35,7 @@ def make(root):
     return root
 
 
-@pytest.mark.parametrize("n", [2, 8])
+@pytest.mark.parametrize("n", [2, pytest.param(8, marks=pytest.mark.slow)])
 def test_simultaneous_runs_build_each_stage_once(tmp_path, n):
     root = make(tmp_path)
     procs = [subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(root), "run", "--json", "-q", "-j", "2"],

@@ -131,6 +131,7 @@ def test_random_sigkill_of_the_whole_run(tmp_path, reference, seed):
     assert_store_consistent(root)
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_cleanly(tmp_path):
     root = make(tmp_path, sleep=0.3)
     proc = subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(root), "run", "-j", "2"],
