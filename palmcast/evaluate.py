@@ -13,6 +13,7 @@ image coordinates (x/W, y/H) and valid steps V of a clip:
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -70,6 +71,12 @@ def spread(samples: np.ndarray) -> np.ndarray:
 
 def summarize(samples: np.ndarray, truth: np.ndarray, valid: np.ndarray) -> dict[str, float]:
     """The METRICS averaged over clips (each metric over the clips where it is defined)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: clips where a metric is undefined
+        return _summarize(samples, truth, valid)
+
+
+def _summarize(samples: np.ndarray, truth: np.ndarray, valid: np.ndarray) -> dict[str, float]:
     e = sample_errors(samples, truth, valid)
     best = np.nanargmin(np.where(np.isnan(e["ade"]), np.inf, e["ade"]), axis=1)  # (N,)
     rows = np.arange(len(best))

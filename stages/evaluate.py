@@ -42,9 +42,12 @@ def hand_free_frames(truth: Path, clips: list[dict[str, str]]) -> dict[int, Path
 
 
 def task_id(row: dict[str, str]) -> str:
-    """The task of a clip: its narration in the task vocabulary's spelling ("open top drawer" -> open_top_drawer)."""
-    narration = "_".join(row.get("narration", "").lower().split())
-    return narration or f"{row.get('verb', '')}_{row.get('noun', '')}"
+    """The task of a clip: the task id whose EPIC narration it carries, else its narration in snake case."""
+    from palmcast.synth.vocabulary import TASKS
+
+    narration = " ".join(row.get("narration", "").lower().split())
+    by_narration = {t.narration: t.id for t in TASKS}
+    return by_narration.get(narration) or "_".join(narration.split()) or f"{row.get('verb', '')}_{row.get('noun', '')}"
 
 
 def run(ctx: StageContext) -> None:

@@ -49,7 +49,7 @@ def tiny_study(tmp_path_factory) -> tuple[Path, Path]:
         free = root / "truth" / "P01_01" / "frames"
         free.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(free / f"{i:03d}_first.png"), np.full((64, 64, 3), 200, np.uint8))  # no hand, no square
-        rows.append({"clip_id": cid, "narration_id": f"P01_01_{i}", "video_id": "P01_01", "split": "train" if i < 30 else "validation", "narration": "open door",
+        rows.append({"clip_id": cid, "narration_id": f"P01_01_{i}", "video_id": "P01_01", "split": "train" if i < 30 else "validation", "narration": "open cupboard door",
                      "verb": "open", "noun": "cupboard", "frames": ";".join(f"frames/{cid}/{k}.png" for k in range(7))})
     with open(clips / "index.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=["clip_id", "split", "frames"], extrasaction="ignore")
