@@ -363,7 +363,29 @@ def _add_spatula(spec: mujoco.MjSpec) -> None:
     """A spatula (free body): handle along its z (held between the pads), blade at z ∈ [0.10, 0.14]."""
     body = spec.worldbody.add_body(name="spatula", pos=[0.0, 0.0, 1.0])
     body.add_freejoint(name="spatula/free")
-    common = dict(rgba=[0.15, 0.15, 0.18, 1.0], friction=[1.2, 0.01, 0.001], condim=4)
+    # The handle touches only one flat pad per finger (collision bit 2), not the fingers'
+    # 14 capsules each: 8 contacts instead of 16-30, half the cost of a veggies step.
+    common = dict(
+        rgba=[0.15, 0.15, 0.18, 1.0],
+        friction=[1.2, 0.01, 0.001],
+        condim=4,
+        contype=2,
+        conaffinity=2,
+    )
+    for finger, sign in (("panda0_leftfinger", 1.0), ("panda0_rightfinger", -1.0)):
+        spec.body(finger).add_geom(
+            name=f"{finger}/spatula_pad",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[0.009, 0.005, 0.0275],
+            pos=[0.0, sign * 0.004, 0.0625],
+            contype=2,
+            conaffinity=2,
+            condim=4,
+            friction=[1.2, 0.01, 0.001],
+            mass=0.0,
+            group=3,
+            rgba=[0.5, 0.6, 0.7, 0.0],
+        )
     body.add_geom(
         name="spatula/handle",
         type=mujoco.mjtGeom.mjGEOM_BOX,
