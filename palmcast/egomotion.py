@@ -31,7 +31,7 @@ class EgoMotionConfig:
     features: int = 1000
     ratio: float = 0.75
     ransac_px: float = 1.5
-    min_inliers: int = 15
+    min_inliers: int = 12
 
 
 def _gray(img: np.ndarray) -> np.ndarray:
@@ -123,7 +123,7 @@ def rotation_from_homography(h: np.ndarray, k: np.ndarray) -> np.ndarray:
     return project_to_so3(m)
 
 
-def hand_mask(shape: tuple[int, int], boxes: Sequence[np.ndarray], pad: float = 0.2) -> np.ndarray:
+def hand_mask(shape: tuple[int, int], boxes: Sequence[np.ndarray], pad: float = 0.0) -> np.ndarray:
     """uint8 mask (H, W): 255 everywhere except the padded xywh boxes (hands)."""
     mask = np.full(shape, 255, np.uint8)
     for x, y, w, h in boxes:
