@@ -75,6 +75,7 @@ class ClipConfig:
     def from_params(cls, params: dict) -> ClipConfig:
         """Build from a stage's params dict; unknown keys are an error naming the valid ones."""
         valid = set(cls.__dataclass_fields__)
+        params = {k: v for k, v in params.items() if k != "shards"}  # the engine's shard count
         unknown = sorted(set(params) - valid)
         if unknown:
             raise ClipError(f"unknown clip params {unknown}; valid params: {sorted(valid)}")

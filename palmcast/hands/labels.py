@@ -82,6 +82,7 @@ class LabelConfig:
     @classmethod
     def from_params(cls, params: dict) -> LabelConfig:
         valid = {f.name for f in fields(cls)}
+        params = {k: v for k, v in params.items() if k != "shards"}  # the engine's shard count
         unknown = sorted(set(params) - valid)
         if unknown:
             raise LabelError(f"unknown labels params {unknown}; valid params: {sorted(valid)}")

@@ -137,3 +137,7 @@ def test_bad_params_name_the_valid_ones() -> None:
         ClipConfig.from_params({"source": "frames"})
     with pytest.raises(ClipError, match="T=1"):
         ClipConfig.from_params({"T": 1})
+
+
+def test_engine_shard_count_in_params_is_accepted() -> None:
+    assert ClipConfig.from_params({"shards": 2, "T": 5}).T == 5
