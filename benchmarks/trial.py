@@ -58,10 +58,12 @@ def main() -> None:
         "trial": [],
     }
     per_task: dict[str, list[float]] = {t: [] for t in TASKS}
+    cpu: list[float] = []  # process CPU seconds per trial: robust to a loaded machine
     ik_ms: list[float] = []
     wins = 0
     for task in TASKS:
         for seed in range(args.per_task):
+            c0 = time.process_time()
             t0 = time.perf_counter()
             scene = RobotScene.make(task, 100 + seed, params)
             t1 = time.perf_counter()
@@ -73,6 +75,7 @@ def main() -> None:
             t3 = time.perf_counter()
             r = execute_trajectory(scene, h, calib, depth_image=depth, ik=ik)
             t4 = time.perf_counter()
+            cpu.append(time.process_time() - c0)
             wins += r.success
             ik_ms += [float(v) for v in r.ik_ms]
             for k, v in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0), strict=True):
@@ -94,6 +97,12 @@ def main() -> None:
         f"IK per waypoint (incl. sub-targets): median {np.median(waypoints):.2f} ms, "
         f"p90 {np.percentile(waypoints, 90):.2f} ms"
     )
+    print(
+        f"  median CPU time per trial {1000 * statistics.median(cpu):.1f} ms (process time; wall "
+        "time above includes waiting when the machine is loaded)"
+    )
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"  load average during the run: {load:.1f} on {os.cpu_count()} cores")
     med = statistics.median(parts["trial"])
     print(
         f"oracle success {wins}/{n}; median trial {med:.3f} s (target <= 0.3 s): "
