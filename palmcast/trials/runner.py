@@ -49,6 +49,8 @@ DEFAULT_TABLE_XY: tuple[tuple[float, float], tuple[float, float]] = ((-0.25, 1.1
 class TrialsConfig:
     """The trials stage's parameters (validated; unknown keys are an error).
 
+    ``suites``: which suites to run (default: `design.DEFAULT_METHOD_SUITES`), one
+    list for every method or ``{method: [suite, ...]}`` for some;
     ``scene``: `SceneParams` fields (the camera is fixed — ``randomize_camera``
     false — because one calibration serves every trial, as in the paper);
     ``execute``: `ExecuteParams` fields (``ik``: `IKParams` fields);
@@ -60,7 +62,7 @@ class TrialsConfig:
     trials_per_cell: int = 20
     table3_trials: int = 10
     seed: int = 0
-    suites: tuple[str, ...] | None = None
+    suites: tuple[str, ...] | dict[str, tuple[str, ...]] | None = None
     scene: dict[str, Any] = field(default_factory=dict)
     execute: dict[str, Any] = field(default_factory=dict)
     scene_flow: dict[str, Any] = field(default_factory=dict)
@@ -88,7 +90,9 @@ class TrialsConfig:
         if unknown:
             raise TrialsError(f"trials params: unknown keys {unknown}; valid: {sorted(known)}")
         p = dict(params)
-        if p.get("suites") is not None:
+        if isinstance(p.get("suites"), dict):
+            p["suites"] = {str(m): tuple(v) for m, v in p["suites"].items()}
+        elif p.get("suites") is not None:
             p["suites"] = tuple(p["suites"])
         if "table_xy" in p:
             (a, b), (c, d) = p["table_xy"]
@@ -106,8 +110,9 @@ class TrialsConfig:
         return ExecuteParams(ik=ik, **p)
 
     def specs(self, method: str) -> list[TrialSpec]:
-        """The method's trial plan."""
-        return plan(method, self.trials_per_cell, self.table3_trials, self.seed, self.suites)
+        """The method's trial plan (``suites``: one list for every method, or a per-method mapping)."""
+        suites = self.suites.get(method) if isinstance(self.suites, dict) else self.suites
+        return plan(method, self.trials_per_cell, self.table3_trials, self.seed, suites)
 
 
 def shard_specs(specs: Sequence[TrialSpec], index: int, count: int) -> list[TrialSpec]:

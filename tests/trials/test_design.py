@@ -83,3 +83,13 @@ def test_read_csv_names_the_file(tmp_path):
     p.write_text("method,task\nx,y\n")
     with pytest.raises(TrialsError, match="bad.csv: header"):
         read_csv(p)
+
+
+def test_config_suites_per_method():
+    from palmcast.trials.runner import TrialsConfig
+
+    cfg = TrialsConfig.from_params({"trials_per_cell": 2, "table3_trials": 1, "suites": {"oracle": ["table2"]}})
+    assert {s.cell.table for s in cfg.specs("oracle")} == {"table2"}
+    assert {s.cell.table for s in cfg.specs("random")} == {"table1", "table2"}  # default
+    same = TrialsConfig.from_params({"suites": ["table1"]})
+    assert {s.cell.table for s in same.specs("goal")} == {"table1"}
