@@ -46,6 +46,10 @@ SALT = 0  # edited by the code-change scenario (the line below is rewritten)
 
 
 def timed(cmd: list[str], cwd: Path, env: dict[str, str] | None = None, check: bool = True) -> float:
+    # As installed software runs: byte-code caches written and used (pip compiles DVC's and
+    # Snakemake's at install time; an editable palmcast writes its own on first use).
+    env = dict(env if env is not None else os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     t = time.perf_counter()
     p = subprocess.run(cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     dt = time.perf_counter() - t
