@@ -152,18 +152,22 @@ def bench_palmcast(d: Path, big: Path, repeat: int) -> dict[str, float]:
 
     r["status after touch (200 MiB)"] = median(touch, repeat)
 
-    # engine overhead per stage: first-run wall time minus the stage functions' own time
-    for sub in ("artifacts", "runs", ".palmcast"):
-        shutil.rmtree(d / sub, ignore_errors=True)
-    timed(palmcast_cmd(d, "run", "-q"), d, env)
-    rec = json.loads(sorted((d / "runs").glob("*.json"))[-1].read_text())
-    stage_time = sum(json.loads((d / "artifacts" / s["key"][:2] / s["key"] / "manifest.json").read_text())["duration_s"] for s in rec["stages"].values())
-    from palmcast.engine.hashing import hash_file
+    # Engine overhead per stage: a run that rebuilds all 7 stages with warm caches (spec,
+    # code, packages, stat cache kept; artifacts removed), minus the stage functions' own
+    # time, minus a no-op run (process start, imports, keys), divided by 7.
+    def overhead(i: int) -> float:
+        for sub in ("artifacts", "runs"):
+            shutil.rmtree(d / sub, ignore_errors=True)
+        wall = timed(palmcast_cmd(d, "run", "-q"), d, env)
+        rec = json.loads(sorted((d / "runs").glob("*.json"))[-1].read_text())
+        stage_time = sum(
+            json.loads((d / "artifacts" / s["key"][:2] / s["key"] / "manifest.json").read_text())["duration_s"]
+            for s in rec["stages"].values()
+        )
+        noop = timed(palmcast_cmd(d, "run", "-q"), d, env)
+        return (wall - stage_time - noop) / STAGES
 
-    t = time.perf_counter()
-    hash_file(d / "data" / "big.bin")
-    big_hash = time.perf_counter() - t
-    r["_overhead_per_stage"] = (rec["duration_s"] - stage_time - big_hash) / STAGES
+    r["_overhead_per_stage"] = median(overhead, repeat)
     return r
 
 
