@@ -212,7 +212,7 @@ def build_action(
     pre_p = pose0[0] + 0.06 * back
     post_p = c_end_p + 0.06 * back
     done_p = (
-        c_end_p + 0.12 * TOWARD_PERSON + 0.05 * UP + np.array([rng.uniform(-0.04, 0.04), 0.0, 0.0])
+        c_end_p + 0.08 * TOWARD_PERSON + 0.04 * UP + np.array([rng.uniform(-0.04, 0.04), 0.0, 0.0])
     )
     tilt = _small_rotation(rng, 0.25)
     # curved approach and withdrawal: a bump of a few cm, peaking mid-way (path variation)

@@ -74,20 +74,26 @@ class Timeline:
 
 
 def _gap_at(g: _Gap, t: float) -> FrameSpec:
+    """Hand path in a gap: out to the rest pose and back (long gaps) or straight across, then a hold.
+
+    The hand arrives at the next action's ready pose at 80% of the gap and holds still,
+    so the labelled segment (whose first EPIC frame may show a time up to 2 frames
+    early) starts on a settled hand, as annotators mark real actions.
+    """
     tau = (t - g.t0) / max(g.t1 - g.t0, 1e-9)
-    focus = g.focus0 + float(min_jerk((tau - 0.2) / 0.6)) * (g.focus1 - g.focus0)
+    focus = g.focus0 + float(min_jerk((tau - 0.15) / 0.6)) * (g.focus1 - g.focus0)
     if g.rest is None:
-        w = float(min_jerk(tau))
+        w = float(min_jerk(tau / 0.8))
         pos = g.start[0] + w * (g.end[0] - g.start[0])
         quat = slerp(g.start[1], g.end[1], w)
-    elif tau < 0.45:
-        w = float(min_jerk(tau / 0.45))
+    elif tau < 0.35:
+        w = float(min_jerk(tau / 0.35))
         pos = g.start[0] + w * (g.rest[0] - g.start[0])
         quat = slerp(g.start[1], g.rest[1], w)
-    elif tau < 0.55:
+    elif tau < 0.42:
         pos, quat = g.rest
     else:
-        w = float(min_jerk((tau - 0.55) / 0.45))
+        w = float(min_jerk((tau - 0.42) / 0.38))
         pos = g.rest[0] + w * (g.end[0] - g.rest[0])
         quat = slerp(g.rest[1], g.end[1], w)
     return FrameSpec(
@@ -113,7 +119,7 @@ def build_timeline(
     tasks: list[str],
     side: str,
     rng: np.random.Generator,
-    lead_in: tuple[float, float] = (0.6, 1.1),
+    lead_in: tuple[float, float] = (1.1, 1.6),
     gap: tuple[float, float] = (0.7, 1.9),
     tail: float = 0.8,
 ) -> Timeline:

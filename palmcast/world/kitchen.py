@@ -3,8 +3,9 @@
 World frame: ``+z`` up, the counter top at ``z = counter_height``; the person
 stands on the ``−y`` side and faces ``+y``; the back wall is at ``y = wall_y``.
 The three tall objects (drawers, door cabinet, toaster) stand along the back
-of the counter, the bowl and the chopping board in front, all facing ``−y``
-(yaw jitter only), in a random order per scene. :func:`sample_layout` draws a
+of the counter, the bowl and the chopping board at its ends, all facing ``−y``
+(yaw jitter only); the tall ones in a random order at x ≈ −0.5, 0, 0.5, the
+bowl and the board at the two ends (x ≈ ±0.93), clear of everything that opens. :func:`sample_layout` draws a
 :class:`KitchenLayout` from a seeded generator; :func:`build_kitchen` turns it
 (plus a hand) into a compiled model. Same layout => same model.
 
@@ -60,10 +61,8 @@ class KitchenLayout:
     """Everything that makes one kitchen scene (all drawn by :func:`sample_layout`)."""
 
     counter_height: float = 0.90
-    counter_half: tuple[float, float] = (
-        1.0,
-        0.33,
-    )  # half extents in x and y; front edge at y = −half_y
+    # half extents in x and y; front edge at y = −half_y
+    counter_half: tuple[float, float] = (1.2, 0.33)
     wall_y: float = 0.36
     placements: dict[str, ob.Placement] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
@@ -122,16 +121,16 @@ def sample_layout(rng: np.random.Generator) -> KitchenLayout:
     rng.shuffle(small)
     placements: dict[str, ob.Placement] = {}
     for k, kind in enumerate(tall):
-        x = (-0.55 + 0.55 * k) + rng.uniform(-0.04, 0.04)
+        x = (-0.5 + 0.5 * k) + rng.uniform(-0.03, 0.03)
         placements[kind] = ob.Placement(
             x, float(0.14 + rng.uniform(-0.02, 0.02)), h, float(rng.uniform(-0.15, 0.15))
         )
-    # the bowl and the board stand in front of the outer tall objects (not between them): seen
-    # from an egocentric head, nothing then sits near the line of sight at a robot-camera angle
+    # the bowl and the board stand at the two ends, clear of where drawers, door and toaster
+    # open, and never between the head and a tall object at a robot-camera angle
     for k, kind in enumerate(small):
-        x = (-0.55 + 1.1 * k) + rng.uniform(-0.04, 0.04)
+        x = (-0.93 + 1.86 * k) + rng.uniform(-0.03, 0.03)
         placements[kind] = ob.Placement(
-            float(x), float(-0.19 + rng.uniform(-0.015, 0.015)), h, float(rng.uniform(-0.3, 0.3))
+            float(x), float(-0.14 + rng.uniform(-0.02, 0.02)), h, float(rng.uniform(-0.3, 0.3))
         )
     sz = lambda lo=0.9, hi=1.1: float(rng.uniform(lo, hi))  # noqa: E731
     handle = lambda: "bar" if rng.random() < 0.7 else "knob"  # noqa: E731
@@ -169,7 +168,7 @@ def sample_layout(rng: np.random.Generator) -> KitchenLayout:
             float(rng.uniform(0.04, 0.12)),
         )
         side = -1 if rng.random() < 0.5 else 1
-        xy = (float(side * rng.uniform(0.78, 0.95)), float(rng.uniform(-0.2, 0.25)))
+        xy = (float(side * rng.uniform(0.95, 1.12)), float(rng.uniform(0.12, 0.27)))
         clutter.append(
             Clutter(
                 shape,
