@@ -36,7 +36,11 @@ def test_every_kind_builds_with_named_elements(kind: str) -> None:
 
 @pytest.mark.parametrize(
     ("kind", "state"),
-    [("drawers", {"top": 0.12, "bottom": 0.05}), ("door", {"hinge": 1.1}), ("toaster", {"hinge": 0.9})],
+    [
+        ("drawers", {"top": 0.12, "bottom": 0.05}),
+        ("door", {"hinge": 1.1}),
+        ("toaster", {"hinge": 0.9}),
+    ],
 )
 def test_articulations_hold_their_state_under_physics(kind: str, state: dict[str, float]) -> None:
     model, data, info = _scene(kind, state)
