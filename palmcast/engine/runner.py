@@ -64,24 +64,46 @@ class Proc:
     def __init__(self, pid: int, fd: int, popen: Any = None) -> None:
         self.pid, self.fd, self.popen, self.rc = pid, fd, popen, None
 
+    def poll(self) -> bool:
+        """Whether the process has exited (reaps it)."""
+        if self.rc is None:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid:
+                self.rc = os.waitstatus_to_exitcode(status)
+                if self.popen is not None:
+                    self.popen.returncode = self.rc
+        return self.rc is not None
+
+    def drain(self, buf: bytearray) -> bool:
+        """Read what the pipe holds into ``buf``; True at end of file."""
+        while True:
+            try:
+                chunk = os.read(self.fd, 65536)
+            except BlockingIOError:
+                return False
+            if not chunk:
+                return True
+            buf.extend(chunk)
+
     def wait(self) -> int:
         if self.rc is None:
-            os.close(self.fd)
             if self.popen is not None:
                 self.rc = self.popen.wait()
             else:
                 _, status = os.waitpid(self.pid, 0)
                 self.rc = os.waitstatus_to_exitcode(status)
+        self.close()
         return self.rc
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
 
     def wait_until(self, deadline: float) -> bool:
         while time.monotonic() < deadline:
-            pid, status = os.waitpid(self.pid, os.WNOHANG)
-            if pid:
-                self.rc = os.waitstatus_to_exitcode(status)
-                os.close(self.fd)
-                if self.popen is not None:
-                    self.popen.returncode = self.rc
+            if self.poll():
+                self.close()
                 return True
             time.sleep(0.02)
         return False
@@ -108,6 +130,7 @@ def spawn(job: dict[str, Any], env: dict[str, str]) -> Proc:
         p.stdin.close()
         fd = os.dup(p.stdout.fileno())
         p.stdout.close()
+        os.set_blocking(fd, False)
         return Proc(p.pid, fd, p)
     from palmcast.engine import worker
 
@@ -123,6 +146,7 @@ def spawn(job: dict[str, Any], env: dict[str, str]) -> Proc:
         finally:
             os._exit(code)
     os.close(w)
+    os.set_blocking(r, False)
     return Proc(pid, r)
 
 
@@ -251,16 +275,20 @@ class Runner:
                             self.rep.start(u, self.actions[u.instance]["reason"])
                 if not running:
                     break
-                for sk, _ in sel.select(timeout=1.0):
-                    uid = sk.data
-                    proc, buf, t0 = running[uid]
-                    chunk = os.read(sk.fd, 65536)
-                    if chunk:
-                        buf.extend(chunk)
-                        continue
-                    sel.unregister(sk.fileobj)
+                done: list[str] = []
+                for sk, _ in sel.select(timeout=0.5):
+                    proc, buf, _ = running[sk.data]
+                    if proc.drain(buf):
+                        done.append(sk.data)
+                # A worker whose stage left a child holding the pipe open is done when it exits.
+                for uid, (proc, buf, _) in running.items():
+                    if uid not in done and proc.poll():
+                        proc.drain(buf)
+                        done.append(uid)
+                for uid in done:
+                    proc, buf, t0 = running.pop(uid)
+                    sel.unregister(proc.fd)
                     rc = proc.wait()
-                    del running[uid]
                     u = self.units[uid]
                     u.duration = time.monotonic() - t0
                     self._finish(u, rc, bytes(buf))

@@ -217,3 +217,16 @@ def test_dry_run_says_what_and_why_and_builds_nothing(tmp_path):
     code, out, _ = cli(root, "run", "--dry-run")
     assert code == 0 and "run      rep  (never built in profile 'smoke')" in out
     assert not Store(root).keys()
+
+
+def test_stage_leaving_a_child_behind_does_not_hang_the_run(tmp_path):
+    stage = ("import os, time\n\ndef run(ctx):\n    if os.fork() == 0:\n        time.sleep(6)\n        os._exit(0)\n"
+             "    ctx.outputs['out'].write_text('x')\n")
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}}, "stages": {"a": {"entry": "stages/s.py", "outputs": ["out"]}}})
+    write(tmp_path, "stages/s.py", stage)
+    import time
+
+    t = time.monotonic()
+    rec = run(tmp_path)
+    assert rec["_code"] == 0 and rec["stages"]["a"]["action"] == "built"
+    assert time.monotonic() - t < 4
