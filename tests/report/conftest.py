@@ -32,12 +32,13 @@ def make_results(trials_per_cell: int = 20, table3: int = 10, seed: int = 3) -> 
     return out
 
 
-@pytest.fixture
-def trials_dirs(tmp_path: Path) -> dict[str, Path]:
-    """method -> a trials output directory holding trials.csv."""
+@pytest.fixture(scope="package")
+def trials_dirs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """method -> a trials output directory holding trials.csv (read-only for the tests)."""
+    root = tmp_path_factory.mktemp("trials")
     dirs = {}
     for m, res in make_results().items():
-        d = tmp_path / "trials" / m
+        d = root / m
         d.mkdir(parents=True)
         write_csv(d / "trials.csv", res)
         dirs[m] = d

@@ -41,8 +41,13 @@ def _build(trials_dirs, out):
                               stage_keys={"trials[uncond]": "abc123"}, packages={"numpy": "2"}), out)
 
 
-def test_report_numbers_equal_a_recount(trials_dirs, tmp_path):
-    text = _build(trials_dirs, tmp_path / "r").read_text()
+@pytest.fixture(scope="module")
+def report_text(trials_dirs, tmp_path_factory):
+    return _build(trials_dirs, tmp_path_factory.mktemp("report")).read_text()
+
+
+def test_report_numbers_equal_a_recount(trials_dirs, report_text):
+    text = report_text
     # Recount straight from the CSV files, independently of the library.
     raw = []
     for d in trials_dirs.values():
@@ -99,8 +104,8 @@ def test_report_is_byte_stable(trials_dirs, tmp_path):
     assert b"Software" not in (a / "door_histogram.png").read_bytes()
 
 
-def test_paired_summary_reports_the_learned_policies(trials_dirs, tmp_path):
-    text = _build(trials_dirs, tmp_path / "r").read_text()
+def test_paired_summary_reports_the_learned_policies(report_text):
+    text = report_text
     assert re.search(r"- uncond: \d+/100 vs random \d+/100 on the same seeds; exact McNemar p = \S+: better than random", text)
     assert "Oracle (scripted" in text
 
