@@ -109,6 +109,13 @@ class Store:
         d.mkdir(parents=True)
         return d
 
+    def scratch(self, key: str) -> Path:
+        """The stage's scratch directory for ``key``: kept across failed or interrupted builds
+        of that key (so a stage can resume), removed once the key is published."""
+        d = self.base / ".scratch" / key
+        d.mkdir(parents=True, exist_ok=True)
+        return d
+
     def clean_tmp(self, key: str) -> int:
         """Remove leftovers of earlier builds of ``key`` (call only while holding its lock)."""
         d = self.base / ".tmp"

@@ -103,12 +103,12 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
         store.clean_tmp(key)
         tmp = store.new_tmp(key)
         _hook("tmp")
-        work = tmp / ".work"
-        work.mkdir()
+        # Scratch survives a failed or killed build of this key, so a stage can resume
+        # (training checkpoints each epoch there); it goes once the key is published.
+        work = store.scratch(key)
         started, t0 = _now(), time.monotonic()
         metrics = run_stage(job, tmp, work)
         _hook("outputs")
-        rmtree(work)
         outputs = hash_outputs(tmp, job["outputs"], job["unit"])
         _hook("hashed")
         manifest = dict(job["manifest"])
@@ -130,6 +130,7 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
         store.publish(tmp, key, replace=bool(job.get("force")))
         tmp = None
         _hook("published")
+        rmtree(work)
         return {"status": "built", "key": key, "duration_s": manifest["duration_s"], "waited_s": round(waited, 3)}
     finally:
         # a second Ctrl-C / SIGTERM must not interrupt the cleanup

@@ -1,0 +1,31 @@
+"""A stage's scratch directory survives a failed build of its key (so training can resume)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from engine_helpers import cli, write, write_spec
+
+
+def test_scratch_survives_failure_and_goes_after_success(tmp_path: Path) -> None:
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {"s": {"fail": 1}}}},
+                          "stages": {"s": {"params": "s", "outputs": ["out"]}}})
+    write(tmp_path, "stages/s.py", """
+        import os
+
+        def run(ctx):
+            seen = sorted(os.listdir(ctx.workdir))
+            (ctx.workdir / f"attempt{len(seen)}").write_text("x")
+            if not seen:
+                raise RuntimeError("first attempt fails after writing its scratch")
+            ctx.outputs["out"].write_text(",".join(seen))
+        """)
+    code, _, _ = cli(tmp_path, "run", "-q")
+    assert code == 1
+    scratch = list((tmp_path / "artifacts" / ".scratch").iterdir())
+    assert len(scratch) == 1 and (scratch[0] / "attempt0").is_file()
+    code, _, err = cli(tmp_path, "run", "-q")
+    assert code == 0, err
+    code, out, _ = cli(tmp_path, "show", "s", "--path")
+    assert Path(out.strip()).read_text() == "attempt0"  # the second attempt saw the first's scratch
+    assert not scratch[0].exists()
