@@ -27,5 +27,5 @@ def test_scratch_survives_failure_and_goes_after_success(tmp_path: Path) -> None
     code, _, err = cli(tmp_path, "run", "-q")
     assert code == 0, err
     code, out, _ = cli(tmp_path, "show", "s", "--path")
-    assert Path(out.strip()).read_text() == "attempt0"  # the second attempt saw the first's scratch
+    assert (Path(out.strip()) / "out").read_text() == "attempt0"  # the retry saw the first scratch
     assert not scratch[0].exists()
