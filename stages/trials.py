@@ -77,10 +77,20 @@ def build_policy(ctx: StageContext, method: str, cfg: TrialsConfig) -> Policy:
     return OraclePolicy()
 
 
+def _limit_threads(n: int) -> None:
+    """Trials parallelise over shards (processes): more threads per process only spin (measured 2x CPU)."""
+    import cv2
+    import torch
+
+    torch.set_num_threads(n)
+    cv2.setNumThreads(n)
+
+
 def run(ctx: StageContext) -> None:
     """Run this shard's slice of the method's trial plan; write ``trials/trials.csv``."""
     method = check_method(str(ctx.variant if ctx.variant is not None else ctx.params.get("method")))
     cfg = TrialsConfig.from_params({k: v for k, v in ctx.params.items() if k != "method"})
+    _limit_threads(cfg.threads)
     calib = CameraCalibration.from_json(_file(_input(ctx, "calibration", method), "calibration.json"))
     specs = cfg.specs(method)
     if ctx.shard is not None:

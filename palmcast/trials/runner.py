@@ -69,6 +69,7 @@ class TrialsConfig:
     table_xy: tuple[tuple[float, float], tuple[float, float]] = DEFAULT_TABLE_XY
     examples: int = 1
     record: int = 0  # trials per cell to save as rerun recordings (.rrd; not byte-stable)
+    threads: int = 1  # torch and OpenCV threads per process (trials scale by shards, not threads)
     shards: int = 1  # read by the engine (``shards: trials.shards``); the runner ignores it
 
     def __post_init__(self) -> None:
@@ -77,6 +78,8 @@ class TrialsConfig:
                 f"trials params: trials_per_cell={self.trials_per_cell} and table3_trials="
                 f"{self.table3_trials} must be >= 1"
             )
+        if self.threads < 1:
+            raise TrialsError(f"trials params: threads={self.threads} must be >= 1")
         if self.scene.get("randomize_camera", False):
             raise TrialsError(
                 "trials params: scene.randomize_camera must be false: the trials use the one calibrated camera"
