@@ -1,0 +1,86 @@
+"""End to end: the whole study (profile `tiny`, a reduced smoke study) from an empty store,
+then a no-op rerun and a one-parameter rerun, through the real CLI in a copy of the repo."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from filelock import FileLock
+
+REPO = Path(__file__).resolve().parents[2]
+IGNORE = shutil.ignore_patterns(".venv", ".git", "artifacts", "runs", "reports", ".palmcast",
+                                "__pycache__", ".pytest_cache", ".ruff_cache", ".hypothesis")
+MODEL_VARIANTS = ("uncond", "goal", "uncond-30", "goal-30")
+
+pytestmark = pytest.mark.slow
+
+
+def palmcast(root: Path, *args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(root), MUJOCO_GL="egl")
+    return subprocess.run([sys.executable, "-m", "palmcast.engine", "-C", str(root), *args],
+                          capture_output=True, text=True, env=env, timeout=1200)
+
+
+def run_json(root: Path, *args: str) -> dict:
+    proc = palmcast(root, "run", "--profile", "tiny", "-j", "2", "--json", "-q", *args)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout)
+
+
+def built(record: dict) -> set[str]:
+    return {name for name, st in record["stages"].items() if st["action"] == "built"}
+
+
+@pytest.fixture(scope="session")
+def study(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    """A copy of the repository with the tiny study built once (shared by xdist workers)."""
+    base = tmp_path_factory.getbasetemp().parent
+    root, done = base / "e2e-study", base / "e2e-study.json"
+    with FileLock(str(base / "e2e-study.lock")):
+        if not done.is_file():
+            if root.exists():
+                shutil.rmtree(root)
+            shutil.copytree(REPO, root, ignore=IGNORE)
+            done.write_text(json.dumps(run_json(root)))
+    return root, json.loads(done.read_text())
+
+
+def test_first_run_builds_every_stage_and_publishes_the_report(study: tuple[Path, dict]) -> None:
+    root, first = study
+    assert first["status"] == "ok"
+    stages = set(first["stages"])
+    assert {"synthesize", "clip", "labels", "features", "calibrate", "report"} <= stages
+    assert {f"train[{v}]" for v in MODEL_VARIANTS} <= stages
+    assert built(first) == stages  # an empty store: everything is built
+    report = (root / "reports" / "tiny" / "report.md").read_text()
+    for heading in ("Table 1", "Table 2", "Table 3"):
+        assert heading in report
+    proc = palmcast(root, "verify")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_second_run_is_a_no_op(study: tuple[Path, dict]) -> None:
+    root, _ = study
+    with FileLock(str(root) + ".rerun.lock"):  # never beside the one-parameter rerun
+        again = run_json(root)
+    assert built(again) == set()
+    assert all(st["action"] == "reused" for st in again["stages"].values())
+
+
+def test_one_training_parameter_reruns_exactly_its_dependants(study: tuple[Path, dict]) -> None:
+    root, first = study
+    with FileLock(str(root) + ".rerun.lock"):
+        dry = palmcast(root, "run", "--profile", "tiny", "--set", "train.train.epochs=2", "--dry-run", "--json")
+        assert dry.returncode == 0, dry.stderr
+        changed = run_json(root, "--set", "train.train.epochs=2")
+        run_json(root)  # leave the store as the other tests expect
+    expected = ({f"train[{v}]" for v in MODEL_VARIANTS} | {f"evaluate[{v}]" for v in MODEL_VARIANTS}
+                | {f"trials[{v}]" for v in MODEL_VARIANTS} | {"report"})
+    assert built(changed) == expected
+    assert {n for n, st in json.loads(dry.stdout)["stages"].items() if st["action"] != "reused"} == expected
