@@ -34,3 +34,6 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   .venv/bin/python -m pip install -q --no-deps --no-build-isolation -e .
   echo "$want" > "$stamp"
 fi
+# Byte-compile once: this environment may set PYTHONDONTWRITEBYTECODE, and every
+# palmcast command would otherwise recompile the engine (about 40 ms a call).
+.venv/bin/python -m compileall -q -j 0 palmcast stages >/dev/null || true
