@@ -14,24 +14,8 @@ import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+from palmcast.tasks import OBJECTS, TASK_OBJECT, TASKS  # noqa: F401 (part of the plan's public names)
 from palmcast.trials.errors import TrialsError
-
-TASKS: tuple[str, ...] = (
-    "open_top_drawer",
-    "close_top_drawer",
-    "open_bottom_drawer",
-    "close_bottom_drawer",
-    "open_door",
-    "close_door",
-    "open_toaster",
-    "close_toaster",
-    "move_bowl",
-    "move_veggies",
-)
-OBJECTS: tuple[str, ...] = ("drawers", "door", "toaster", "bowl", "veggies")
-TASK_OBJECT: dict[str, str] = {
-    t: ("drawers" if "drawer" in t else t.rsplit("_", 1)[1]) for t in TASKS
-}
 
 # Model variants (train[v]) and the baselines.
 MODEL_METHODS: tuple[str, ...] = ("uncond", "goal", "uncond-30", "goal-30")

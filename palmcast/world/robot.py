@@ -39,6 +39,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from palmcast.tasks import TASK_OBJECT, TASKS
 from palmcast.world import objects as obj
 from palmcast.world import robot_camera as rc
 
@@ -58,21 +59,7 @@ __all__ = [
     "sample_layout",
 ]
 
-TASKS: tuple[str, ...] = (
-    "open_top_drawer",
-    "close_top_drawer",
-    "open_bottom_drawer",
-    "close_bottom_drawer",
-    "open_door",
-    "close_door",
-    "open_toaster",
-    "close_toaster",
-    "move_bowl",
-    "move_veggies",
-)
-TASK_OBJECT: dict[str, str] = {
-    t: ("drawers" if "drawer" in t else t.rsplit("_", 1)[1]) for t in TASKS
-}
+
 PRESETS: tuple[str, ...] = ("task", "drawers_half")
 
 ARM_JOINTS: tuple[str, ...] = tuple(f"panda/joint{i}" for i in range(1, 8))
