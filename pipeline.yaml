@@ -44,7 +44,7 @@ profiles:
         model: {d_model: 128, n_heads: 4, n_enc_layers: 2, n_dec_layers: 2, dropout: 0.1,
                 latent_dim: 16, cvae_hidden: 128, beta: 0.01}
         train: {epochs: 80, batch_size: 64, lr: 0.002, weight_decay: 0.01, seed: 0, subset_seed: 0}
-      evaluate: {num_samples: 20, seed: 0}
+      evaluate: {num_samples: 20, seed: 0, figures: 4}
       calibrate:
         source: robot
         task: open_top_drawer
@@ -176,6 +176,7 @@ stages:
       model: "train[{variant}].model"
       features: features.features
       labels: labels.labels
+      clips: clip.clips        # frames for the sampled-vs-labelled trajectory figures
       truth: null
     outputs: [metrics]
 

@@ -3,7 +3,9 @@
 Inputs: ``model`` (train[variant]), ``features``, ``labels``. Output ``metrics``:
 ``metrics.json`` (overall and per-task numbers of every method) and ``metrics.md``.
 Optional input ``truth`` (smoke world): start-point error on hand-free renders of the
-validation clips' first frames too. Params: ``num_samples`` (K, 20 in the paper), ``seed``. Every method gets K samples per
+validation clips' first frames too. Optional input ``clips``: ``metrics/trajectories/<clip_id>.png``,
+the K samples drawn over the first frame beside the labelled path, for ``figures`` validation clips.
+Params: ``num_samples`` (K, 20 in the paper), ``seed``, ``figures`` (default 4). Every method gets K samples per
 validation clip: the model (prior samples), ``zero_motion`` (K training starts held
 still), ``random_train`` (K random training trajectories), ``nearest_neighbours``
 (the K training clips nearest in feature space), and ``noise`` (a decoder that
@@ -12,12 +14,16 @@ outputs noise with the model's spread; a sanity check that must not look skilful
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
+
+import cv2
 
 from palmcast import evaluate as ev
 from palmcast.engine import StageContext
 from palmcast.features import encode_paths, load_backbone
+from palmcast.forecast_figures import draw_forecast
 from palmcast.model import load_checkpoint
 from palmcast.train import VAL_SPLITS, load_study
 
@@ -54,8 +60,10 @@ def run(ctx: StageContext) -> None:
     p = dict(ctx.params)
     k = int(p.pop("num_samples", 20))
     seed = int(p.pop("seed", 0))
+    figures = int(p.pop("figures", 4))
     if p:
-        raise ev.EvaluationError(f"evaluate[{ctx.variant}]: unknown params {sorted(p)}; valid: num_samples, seed")
+        raise ev.EvaluationError(
+            f"evaluate[{ctx.variant}]: unknown params {sorted(p)}; valid: num_samples, seed, figures")
     model = load_checkpoint(Path(ctx.inputs["model"]) / "checkpoint.pt")
     study = load_study(Path(ctx.inputs["features"]), Path(ctx.inputs["labels"]))
     tr, va = study.rows(("train",)), study.rows(VAL_SPLITS)
@@ -95,9 +103,31 @@ def run(ctx: StageContext) -> None:
                f"- hand visible: {hand_free['with_hand']['start_mean']:.4f} ({hand_free['with_hand']['start_best']:.4f})\n"
                f"- hand-free: {hand_free['hand_free']['start_mean']:.4f} ({hand_free['hand_free']['start_best']:.4f})\n")
     (out / "metrics.md").write_text(md)
+    if "clips" in ctx.inputs and figures > 0:
+        _draw_forecasts(Path(ctx.inputs["clips"]), study, va, samples, out / "trajectories", figures)
     o = table["model"]["overall"]
     ctx.log_metrics(**{m: round(float(o[m]), 5) for m in ("ade_best", "ade_mean", "start_mean", "spread")},
                     beats_baselines=bool(all(verdict["model"].values())), clips=int(n))
+
+
+def _draw_forecasts(clips_dir: Path, study, va, samples, out: Path, count: int) -> None:
+    """The first ``count`` validation clips with a labelled start: samples vs labels on frame 1."""
+    frames = {r["clip_id"]: r["frames"].split(";") for r in _read_csv(clips_dir / "index.csv")}
+    out.mkdir(parents=True, exist_ok=True)
+    chosen = [j for j, i in enumerate(va) if study.valid[i, 0] and study.clips[i]["clip_id"] in frames][:count]
+    for j in chosen:
+        i = va[j]
+        clip_id = study.clips[i]["clip_id"]
+        bgr = cv2.imread(str(clips_dir / frames[clip_id][0]), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise ev.EvaluationError(f"{clips_dir / frames[clip_id][0]}: unreadable clip frame")
+        draw_forecast(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), samples[j], study.traj[i], study.valid[i],
+                      out / f"{clip_id}.png", f"{clip_id} {task_id(study.clips[i])}")
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
 
 
 def _hand_free(ctx: StageContext, model, study, va, k: int, seed: int) -> dict | None:

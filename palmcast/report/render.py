@@ -64,6 +64,7 @@ class ReportInputs:
     metrics: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     metrics_md: Mapping[str, str] = field(default_factory=dict)
     examples: Mapping[str, Sequence[Path]] = field(default_factory=dict)
+    forecasts: Mapping[str, Sequence[Path]] = field(default_factory=dict)  # variant -> evaluate's figures
     losses: Mapping[str, tuple[Sequence[float], Sequence[float]]] = field(default_factory=dict)
     label_quality: Mapping[str, Any] | None = None
     calibration: Mapping[str, Any] | None = None
@@ -183,25 +184,40 @@ def summary_lines(inp: ReportInputs) -> list[str]:
     return out or ["_No trials in this run._"]
 
 
-def examples_section(examples: Mapping[str, Sequence[Path]], out_dir: Path, per_method: int = 3) -> str:
-    """Copy up to ``per_method`` example images of each method next to the report; Markdown links."""
+def _image_lines(images: Mapping[str, Sequence[Path]], names: Sequence[str], out_dir: Path, prefix: str,
+                 per_name: int) -> list[str]:
+    """Copy up to ``per_name`` images of each name next to the report; one Markdown line per name."""
     import shutil
 
     lines = []
-    for m in [m for m in METHODS if m in examples]:
-        chosen = sorted(examples[m], key=lambda p: p.name)[:per_method]
-        if not chosen:
-            continue
+    for m in [m for m in names if m in images]:
+        chosen = sorted(images[m], key=lambda p: p.name)[:per_name]
         links = []
         for p in chosen:
-            name = f"example_{m}_{p.name}"
+            name = f"{prefix}_{m}_{p.name}"
             shutil.copyfile(p, out_dir / name)
             links.append(f"![{m} {p.stem}]({name})")
-        lines.append(f"**{m}**: " + " ".join(links))
+        if links:
+            lines.append(f"**{m}**: " + " ".join(links))
+    return lines
+
+
+def examples_section(examples: Mapping[str, Sequence[Path]], out_dir: Path, per_method: int = 3) -> str:
+    """Copy up to ``per_method`` example images of each method next to the report; Markdown links."""
+    lines = _image_lines(examples, METHODS, out_dir, "example", per_method)
     if not lines:
         return "_No example images in the trials artifacts._"
     return ("Initial image of a trial with the executed trajectory's pixel path (red; green dot: start).\n\n"
             + "\n\n".join(lines))
+
+
+def forecasts_section(forecasts: Mapping[str, Sequence[Path]], out_dir: Path, per_variant: int = 3) -> str:
+    """Evaluate's figures: the model's K samples over validation clips' first frames, with the labels."""
+    lines = _image_lines(forecasts, sorted(forecasts), out_dir, "forecast", per_variant)
+    if not lines:
+        return "_No forecast figures in the evaluate artifacts._"
+    return ("First frame of a validation clip: the labelled palm path (green, dot at h_1) and the model's "
+            "K prior samples (red).\n\n" + "\n\n".join(lines))
 
 
 def paper_gaps(rows: Sequence[Row], paper: Mapping[str, Any]) -> list[str]:
@@ -287,6 +303,7 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         comparisons=markdown_table(comparison_table(rows)),
         metrics=metrics_section(inp.metrics, inp.metrics_md),
         examples=examples_section(inp.examples, out_dir, inp.examples_per_method),
+        forecasts=forecasts_section(inp.forecasts, out_dir, inp.examples_per_method),
         quality=scalars_section("Label quality (labels stage, against synthetic ground truth)", inp.label_quality)
         + ("\n\n![label quality](label_quality.png)" if (out_dir / "label_quality.png").exists() else ""),
         calibration=scalars_section("Calibration (calibrate stage)", inp.calibration) + calib_fig,

@@ -61,6 +61,7 @@ def test_first_run_builds_every_stage_and_publishes_the_report(study: tuple[Path
     report = (root / "reports" / "tiny" / "report.md").read_text()
     for heading in ("Table 1", "Table 2", "Table 3"):
         assert heading in report
+    assert list((root / "reports" / "tiny").glob("forecast_*.png"))  # evaluate drew samples over frames
     proc = palmcast(root, "verify")
     assert proc.returncode == 0, proc.stdout + proc.stderr
 

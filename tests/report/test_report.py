@@ -133,3 +133,18 @@ def test_paper_gaps_name_cells_outside_our_interval(trials_dirs):
     gaps = paper_gaps(rows, load_paper(PAPER))
     assert "table1 uncond drawer: 20/20 · 100% [84–100] is above the paper's 50%" in gaps
     assert not any(g.startswith("table1 oracle") for g in gaps)  # not in the paper
+
+
+def test_forecast_figures_are_copied_and_linked(trials_dirs, tmp_path):
+    figs = tmp_path / "metrics_uncond" / "trajectories"
+    figs.mkdir(parents=True)
+    for name in ("P01_01_3.png", "P01_01_7.png"):
+        (figs / name).write_bytes(b"\x89PNG fake " + name.encode())
+    out = tmp_path / "out"
+    inp = ReportInputs("smoke", _rows(trials_dirs), load_paper(PAPER), 20,
+                       forecasts={"uncond": sorted(figs.glob("*.png"))}, examples_per_method=1)
+    text = build(inp, out).read_text()
+    assert "![uncond P01_01_3](forecast_uncond_P01_01_3.png)" in text
+    assert "P01_01_7" not in text  # one per variant, as asked
+    assert (out / "forecast_uncond_P01_01_3.png").read_bytes() == (figs / "P01_01_3.png").read_bytes()
+    assert "_No forecast figures" in _build(trials_dirs, tmp_path / "none").read_text()
