@@ -16,7 +16,8 @@ Scripts (waypoint 1 is the grasp, 2..T the motion, evenly spaced):
   follow the arc about the hinge to 80% open, or back to closed;
 - bowl: grasp the front rim from above, lift 2 cm, carry it by the goal offset,
   put it down;
-- veggies: sweep the spatula through the pieces' cluster along the goal offset.
+- veggies: sweep the spatula through the pieces' cluster along the goal offset, stopping
+  short of the goal by the pile's lead, so that the pieces' centroid lands on it.
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ HORIZON = 7
 _TARGET_OPEN = 0.8  # fraction of the range the oracle opens to
 _OVERSHOOT = 0.1  # closing aims this far past closed (the joint limit stops the part)
 _TILT = np.deg2rad(45.0)
+# how far the pushed pile's centroid leads the blade beyond one piece's half-size (m)
+_VEGGIE_PILE = 0.01
 
 
 def true_calibration(scene: RobotScene) -> CameraCalibration:
@@ -105,7 +108,12 @@ def _veggies(scene: RobotScene, horizon: int, table_height: float) -> tuple[np.n
     off = np.array([*scene.layout.goal_offset, 0.0])
     u = off / np.linalg.norm(off)
     spread = float(np.max(np.abs((pieces - centre)[:, :2] @ u[:2]))) + 0.035
-    start, end = centre - spread * u, centre + off + 0.02 * u
+    # The pushed pieces come to rest in front of the blade, not under the TCP: one piece's
+    # half-size ahead at least, more where they pile up two deep (measured: the pile's
+    # centroid leads the TCP by 0.8-4.8 cm, mean 2.8 cm). Stop the blade that much short of
+    # the goal, so that the pieces' centroid — not the blade — lands on it.
+    lead = scene.info.params.piece_size + _VEGGIE_PILE
+    start, end = centre - spread * u, centre + off - lead * u
     z = table_height + scene.info.params.board_thickness + 0.006 + SPATULA_REACH
     ks = np.linspace(0.0, 1.0, horizon)
     pos = start[None] + ks[:, None] * (end - start)[None]
