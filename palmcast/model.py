@@ -60,6 +60,13 @@ class ModelConfig:
     latent_dim: int = 16  # z of the CVAE head
     cvae_hidden: int = 256  # width of its 2-layer MLPs
     beta: float = 0.1  # KL weight
+    free_bits: float = 0.0  # nats per latent dim and step below which the KL is not penalised (0: off)
+    # weight of each pose dim in the reconstruction (None: all 1); e.g. 1 for (x, y) and less for the
+    # noisy scale/translation/rotation labels so that they do not take the latent's capacity
+    recon_weights: list[float] | None = None
+    # the posterior at step t sees u_t .. u_T (the rest of the trajectory), not only u_t, so z_t can
+    # carry where the motion is going and samples stay coherent over steps
+    posterior_future: bool = False
     goal: bool = False  # goal-conditioned: the encoder also sees f_g
 
     def __post_init__(self) -> None:
@@ -77,6 +84,14 @@ class ModelConfig:
             raise ModelError(f"ModelConfig.dropout={self.dropout!r}: must be in [0, 1)")
         if float(self.beta) < 0:
             raise ModelError(f"ModelConfig.beta={self.beta!r}: must be >= 0")
+        if float(self.free_bits) < 0:
+            raise ModelError(f"ModelConfig.free_bits={self.free_bits!r}: must be >= 0")
+        if self.recon_weights is not None:
+            w = list(self.recon_weights)
+            if len(w) != self.pose_dim or not all(isinstance(x, (int, float)) and x >= 0 for x in w) or not any(w):
+                raise ModelError(f"ModelConfig.recon_weights={self.recon_weights!r}: must be {self.pose_dim} "
+                                 "non-negative numbers, not all 0 (or null)")
+            self.recon_weights = [float(x) for x in w]
         if not isinstance(self.goal, bool):
             raise ModelError(f"ModelConfig.goal={self.goal!r}: must be true or false")
 
@@ -219,11 +234,12 @@ class CVAEHead(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         self.latent_dim = cfg.latent_dim
-        self.enc = _mlp2(cfg.d_model + cfg.pose_dim, cfg.cvae_hidden, 2 * cfg.latent_dim)
+        q_in = cfg.pose_dim * (cfg.horizon if cfg.posterior_future else 1)
+        self.enc = _mlp2(cfg.d_model + q_in, cfg.cvae_hidden, 2 * cfg.latent_dim)
         self.dec = _mlp2(cfg.d_model + cfg.latent_dim, cfg.cvae_hidden, cfg.pose_dim)
 
     def posterior(self, zd: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(…, D), (…, P) -> μ, log σ²: (…, Z) each."""
+        """(…, D), (…, P) (or (…, T·P) with posterior_future) -> μ, log σ²: (…, Z) each."""
         mu, logvar = self.enc(torch.cat([zd, u], dim=-1)).chunk(2, dim=-1)
         return mu, logvar.clamp(-12.0, 8.0)
 
@@ -292,6 +308,15 @@ class TrajectoryModel(nn.Module):
         if self.cfg.goal and (goal is None or tuple(goal.shape) != tuple(first.shape)):
             raise ModelError(f"goal-conditioned model needs goal tokens shaped like first {tuple(first.shape)}")
 
+    def posterior_input(self, u: torch.Tensor) -> torch.Tensor:
+        """What q(z_t | z^d_t, ·) reads of u (B, T, P): u_t, or with posterior_future u_t .. u_T
+        zero-padded to (B, T, T·P)."""
+        if not self.cfg.posterior_future:
+            return u
+        T = u.shape[1]
+        padded = torch.cat([u, torch.zeros_like(u)[:, : T - 1]], dim=1)  # (B, 2T-1, P)
+        return torch.stack([padded[:, t : t + T].flatten(1) for t in range(T)], dim=1)
+
     def forward(
         self, first: torch.Tensor, goal: torch.Tensor | None, u: torch.Tensor, mask: torch.Tensor
     ) -> dict[str, torch.Tensor]:
@@ -303,14 +328,27 @@ class TrajectoryModel(nn.Module):
         u = torch.where(mask[..., None], u, torch.zeros_like(u))  # missing labels -> the mean
         ze = self.encoder(first, goal if self.cfg.goal else None)  # (B, S, D)
         zd = self.decoder(u[:, :-1], ze)  # (B, T, D)
-        mu, logvar = self.head.posterior(zd, u)  # (B, T, Z) each
+        mu, logvar = self.head.posterior(zd, self.posterior_input(u))  # (B, T, Z) each
         z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)  # reparameterisation
         u_hat = self.head.decode(z, zd)  # (B, T, P)
         m = mask.float()
-        recon = (((u_hat - u) ** 2).sum(-1) * m).sum(1)  # (B,)
-        kl = (0.5 * (mu**2 + logvar.exp() - 1.0 - logvar).sum(-1) * m).sum(1)  # (B,)
-        loss = recon + self.cfg.beta * kl  # + beta*KL: the CVAE objective (paper prints "-")
-        return {"loss": loss.mean(), "recon": recon.mean(), "kl": kl.mean()}
+        err = (u_hat - u) ** 2  # (B, T, P)
+        if self.cfg.recon_weights is not None:
+            err = err * torch.tensor(self.cfg.recon_weights, dtype=err.dtype)
+        recon = (err.sum(-1) * m).sum(1)  # (B,)
+        kl_elem = 0.5 * (mu**2 + logvar.exp() - 1.0 - logvar)  # (B, T, Z)
+        kl = (kl_elem.sum(-1) * m).sum(1)  # (B,)
+        if self.cfg.free_bits > 0:
+            kl_dim = kl_elem * m[..., None]  # (B, T, Z)
+            # free bits (Kingma et al. 2016): each latent dim's batch-mean KL per step is only
+            # penalised above free_bits nats, so the KL cannot switch the latent off
+            n = m.sum(0)  # (T,) labelled clips per step
+            per = kl_dim.sum(0) / n.clamp_min(1.0)[:, None]  # (T, Z)
+            kl_term = (per.clamp_min(self.cfg.free_bits) * n[:, None]).sum() / len(m)  # = kl.mean() if unclamped
+            loss = recon.mean() + self.cfg.beta * kl_term
+        else:
+            loss = (recon + self.cfg.beta * kl).mean()  # + beta*KL: the CVAE objective (paper prints "-")
+        return {"loss": loss, "recon": recon.mean(), "kl": kl.mean()}
 
     @torch.no_grad()
     def sample_batch(

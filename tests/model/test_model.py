@@ -88,3 +88,61 @@ def test_checkpoint_round_trip_weights_only(tmp_path):
     torch.save({"format": "other"}, tmp_path / "bad.pt")
     with pytest.raises(ModelError, match="bad.pt"):
         load_checkpoint(tmp_path / "bad.pt")
+
+
+def test_free_bits_floor_the_kl_term_but_not_the_reported_kl():
+    """With free_bits, each latent dim's batch-mean KL per step is penalised only above the floor."""
+    torch.manual_seed(0)
+    m = TrajectoryModel(ModelConfig(**{**tiny().__dict__, "free_bits": 1e6}))
+    f, u = torch.randn(3, 4, 12), torch.randn(3, 7, 8)
+    mask = torch.ones(3, 7, dtype=torch.bool)
+    mask[0, 4:] = False
+    torch.manual_seed(1)
+    out = m(f, None, u, mask)
+    # every (step, dim) sits below a huge floor: the KL term is the floor times labelled (clip, step, dim)s
+    floor = 1e6 * float(mask.sum()) * m.cfg.latent_dim / 3
+    assert torch.isclose(out["loss"], out["recon"] + m.cfg.beta * torch.tensor(floor), rtol=1e-5)
+    m0 = TrajectoryModel(tiny())
+    m0.load_state_dict(m.state_dict())
+    torch.manual_seed(1)
+    ref = m0(f, None, u, mask)
+    assert torch.isclose(ref["kl"], out["kl"]) and torch.isclose(ref["recon"], out["recon"])
+    with pytest.raises(ModelError, match="free_bits"):
+        ModelConfig(**{**tiny().__dict__, "free_bits": -0.1})
+
+
+def test_recon_weights_scale_each_pose_dim_and_are_validated():
+    torch.manual_seed(0)
+    f, u = torch.randn(2, 4, 12), torch.randn(2, 7, 8)
+    mask = torch.ones(2, 7, dtype=torch.bool)
+    m1 = TrajectoryModel(tiny())
+    w = [1.0, 1.0] + [0.0] * 6
+    mw = TrajectoryModel(ModelConfig(**{**tiny().__dict__, "recon_weights": w}))
+    mw.load_state_dict(m1.state_dict())
+    torch.manual_seed(1)
+    full = m1(f, None, u, mask)
+    torch.manual_seed(1)
+    xy = mw(f, None, u, mask)
+    assert torch.isclose(full["kl"], xy["kl"]) and 0 < float(xy["recon"].detach()) < float(full["recon"].detach())
+    for bad in ([1.0] * 7, [-1.0] + [1.0] * 7, [0.0] * 8):
+        with pytest.raises(ModelError, match="recon_weights"):
+            ModelConfig(**{**tiny().__dict__, "recon_weights": bad})
+
+
+def test_posterior_future_sees_only_steps_from_t_on():
+    """With posterior_future, q(z_t | .) reads u_t .. u_T: changing u_5 moves q at t <= 5 only."""
+    torch.manual_seed(0)
+    m = TrajectoryModel(ModelConfig(**{**tiny().__dict__, "posterior_future": True})).eval()
+    ze = m.encoder(torch.randn(1, 4, 12), None)
+    u = torch.randn(1, 7, 8)
+    zd = m.decoder(u[:, :-1], ze).detach()
+
+    def q(uu):
+        return m.head.posterior(zd, m.posterior_input(uu))[0]
+
+    u2 = u.clone()
+    u2[:, 5] += 3.0
+    a, b = q(u), q(u2)
+    assert not torch.allclose(a[:, :6], b[:, :6]) and torch.allclose(a[:, 6:], b[:, 6:])
+    s = m.sample(np.zeros((4, 12), np.float32), num_samples=3, seed=0)
+    assert s.shape == (3, 7, 8) and np.all(np.isfinite(s))
