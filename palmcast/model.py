@@ -27,7 +27,7 @@ rewarded for moving the posterior away from the prior that sampling uses.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +36,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from palmcast.config import strict_from_dict
 from palmcast.geometry.deltas import from_deltas
 
 CHECKPOINT_FORMAT = "palmcast.model/1"
@@ -97,11 +98,7 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ModelError(f"unknown model config keys {unknown}; valid: {sorted(names)}")
-        return cls(**d)
+        return strict_from_dict(cls, d, ModelError, "model config keys")
 
 
 # ------------------------------------------------------------------------- building blocks

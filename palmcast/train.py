@@ -16,13 +16,14 @@ import json
 import math
 import os
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from palmcast.config import strict_from_dict
 from palmcast.geometry.deltas import to_deltas
 from palmcast.model import ModelConfig, ModelError, TrajectoryModel
 
@@ -61,11 +62,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise TrainError(f"unknown train keys {unknown}; valid: {sorted(names)}")
-        return cls(**d)
+        return strict_from_dict(cls, d, TrainError, "train keys")
 
 
 @dataclass

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from palmcast.config import strict_from_dict
 from palmcast.features.backbones import ARCHS, build_backbone, load_weights
 from palmcast.features.errors import FeaturesError
 from palmcast.features.weights import resolve_weights
@@ -59,11 +60,7 @@ class BackboneConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> BackboneConfig:
-        known = {f for f in cls.__dataclass_fields__}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise FeaturesError(f"unknown backbone keys {unknown}; valid: {sorted(known)}")
-        return cls(**d)
+        return strict_from_dict(cls, d, FeaturesError, "backbone keys")
 
 
 @dataclass
