@@ -279,6 +279,12 @@ def read_table(path: Path, columns: Sequence[str]) -> list[dict[str, str]]:
         return list(reader)
 
 
+def frame_paths(clips_dir: Path) -> dict[str, list[Path]]:
+    """clip_id -> paths of its T sampled frames, from the clip stage's ``index.csv``."""
+    rows = read_table(clips_dir / "index.csv", ("clip_id", "frames"))
+    return {r["clip_id"]: [clips_dir / f for f in r["frames"].split(";")] for r in rows}
+
+
 def write_rejections(path: Path, rejections: Iterable[Rejection]) -> None:
     write_table(path, REJECTION_COLUMNS, (
         {"reason": r.reason, "narration_id": r.narration_id, "video_id": r.video_id, "detail": r.detail}

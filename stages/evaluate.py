@@ -14,13 +14,13 @@ outputs noise with the model's spread; a sanity check that must not look skilful
 
 from __future__ import annotations
 
-import csv
 import json
 from pathlib import Path
 
 import cv2
 
 from palmcast import evaluate as ev
+from palmcast.clips import frame_paths
 from palmcast.engine import StageContext
 from palmcast.features import encode_paths, load_backbone
 from palmcast.forecast_figures import draw_forecast
@@ -112,22 +112,17 @@ def run(ctx: StageContext) -> None:
 
 def _draw_forecasts(clips_dir: Path, study, va, samples, out: Path, count: int) -> None:
     """The first ``count`` validation clips with a labelled start: samples vs labels on frame 1."""
-    frames = {r["clip_id"]: r["frames"].split(";") for r in _read_csv(clips_dir / "index.csv")}
+    frames = frame_paths(clips_dir)
     out.mkdir(parents=True, exist_ok=True)
     chosen = [j for j, i in enumerate(va) if study.valid[i, 0] and study.clips[i]["clip_id"] in frames][:count]
     for j in chosen:
         i = va[j]
         clip_id = study.clips[i]["clip_id"]
-        bgr = cv2.imread(str(clips_dir / frames[clip_id][0]), cv2.IMREAD_COLOR)
+        bgr = cv2.imread(str(frames[clip_id][0]), cv2.IMREAD_COLOR)
         if bgr is None:
-            raise ev.EvaluationError(f"{clips_dir / frames[clip_id][0]}: unreadable clip frame")
+            raise ev.EvaluationError(f"{frames[clip_id][0]}: unreadable clip frame")
         draw_forecast(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), samples[j], study.traj[i], study.valid[i],
                       out / f"{clip_id}.png", f"{clip_id} {task_id(study.clips[i])}")
-
-
-def _read_csv(path: Path) -> list[dict[str, str]]:
-    with path.open(newline="", encoding="utf-8") as f:
-        return list(csv.DictReader(f))
 
 
 def _hand_free(ctx: StageContext, model, study, va, k: int, seed: int) -> dict | None:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from palmcast.clips import frame_paths
 from palmcast.engine import StageContext
 from palmcast.features import BackboneConfig, FeaturesError, encode_paths, load_backbone
 
@@ -27,12 +28,12 @@ def _read_csv(path: Path) -> list[dict[str, str]]:
 
 def _frame_paths(clips_dir: Path, labels_dir: Path) -> tuple[list[str], list[Path], list[Path]]:
     """Clip ids in labels' order and the paths of their first and last frames."""
-    frames = {r["clip_id"]: r["frames"].split(";") for r in _read_csv(clips_dir / "index.csv")}
+    frames = frame_paths(clips_dir)
     ids = [r["clip_id"] for r in _read_csv(labels_dir / "clips.csv")]
     missing = [c for c in ids if c not in frames]
     if missing:
         raise FeaturesError(f"{labels_dir / 'clips.csv'}: clips {missing[:3]} are not in {clips_dir / 'index.csv'}")
-    return ids, [clips_dir / frames[c][0] for c in ids], [clips_dir / frames[c][-1] for c in ids]
+    return ids, [frames[c][0] for c in ids], [frames[c][-1] for c in ids]
 
 
 def _config(ctx: StageContext) -> BackboneConfig:
