@@ -39,6 +39,8 @@ profiles:
         input_size: [128, 224]
         grid: null
         batch_size: 32
+        remove_hands: true    # inpaint the detected hands first: the robot's images have none
+        hand_pad: 0.25
         shards: 2
       train:
         model: {d_model: 128, n_heads: 4, n_enc_layers: 2, n_dec_layers: 2, dropout: 0.1,

@@ -1,10 +1,13 @@
 """Stage `features`: frozen image tokens of each labelled clip's first frame and goal (last) frame.
 
-Inputs: ``clips`` (frames), ``labels`` (its ``clips.csv`` fixes the row order).
+Inputs: ``clips`` (frames), ``labels`` (its ``clips.csv`` fixes the row order; its
+``hand_boxes.npy`` gives the hands that ``remove_hands`` inpaints before encoding).
 Output ``features``: ``first.npy`` / ``goal.npy`` float16 (N, L, C), ``index.csv``
 (clip_id, in labels' order), ``backbone.json``. Params: ``palmcast.features.BackboneConfig``
 (arch, weights: packaged | none | path, input_size [H, W], grid, seed, batch_size),
-plus ``shards`` (read by the engine).
+plus ``remove_hands`` (bool: inpaint each frame's detected hands first, see
+`palmcast.features.hand_removal`), ``hand_pad`` (box padding, fraction of its size) and
+``shards`` (read by the engine).
 Sharded: each shard encodes a round-robin slice of the rows; ``merge`` restores the order.
 """
 
@@ -18,7 +21,10 @@ import numpy as np
 
 from palmcast.clips import frame_paths
 from palmcast.engine import StageContext
-from palmcast.features import BackboneConfig, FeaturesError, encode_paths, load_backbone
+from palmcast.features import BackboneConfig, FeaturesError, encode_images, load_backbone, read_rgb
+from palmcast.features.hand_removal import remove_hands
+
+STAGE_PARAMS = ("shards", "remove_hands", "hand_pad")  # the rest is BackboneConfig
 
 
 def _read_csv(path: Path) -> list[dict[str, str]]:
@@ -37,8 +43,35 @@ def _frame_paths(clips_dir: Path, labels_dir: Path) -> tuple[list[str], list[Pat
 
 
 def _config(ctx: StageContext) -> BackboneConfig:
-    params = {k: v for k, v in ctx.params.items() if k != "shards"}  # shards is the engine's
+    params = {k: v for k, v in ctx.params.items() if k not in STAGE_PARAMS}
     return BackboneConfig.from_dict(params)
+
+
+def _hand_boxes(labels_dir: Path, n: int, frames: int) -> np.ndarray:
+    """labels' (N, T, 2, 8) hands, checked against the clip count and frames per clip."""
+    path = labels_dir / "hand_boxes.npy"
+    if not path.is_file():
+        raise FeaturesError(f"{path}: missing; remove_hands needs the labels stage's hand boxes "
+                            "(rerun labels, or set features.remove_hands false)")
+    boxes = np.load(path, allow_pickle=False)
+    if boxes.ndim != 4 or boxes.shape[0] != n or boxes.shape[2:] != (2, 8) or boxes.shape[1] != frames:
+        raise FeaturesError(f"{path}: shape {boxes.shape}, expected ({n}, {frames}, 2, 8)")
+    return boxes
+
+
+def _encode(backbone, paths: list[Path], boxes: np.ndarray | None, pad: float, progress) -> np.ndarray:
+    """Encode frames batch by batch, each with its hands inpainted when ``boxes`` (n, 2, 8) is given."""
+    bs = backbone.config.batch_size
+    starts = range(0, len(paths), bs)
+    chunks = []
+    for s in progress(starts, len(starts), "features"):
+        imgs = [read_rgb(p) for p in paths[s : s + bs]]
+        if boxes is not None:
+            imgs = [remove_hands(im, b, pad) for im, b in zip(imgs, boxes[s : s + bs], strict=True)]
+        chunks.append(encode_images(backbone, imgs))
+    if not chunks:
+        raise FeaturesError("no images to encode")
+    return np.concatenate(chunks, 0)
 
 
 def run(ctx: StageContext) -> None:
@@ -48,8 +81,14 @@ def run(ctx: StageContext) -> None:
     if ctx.shard is not None:
         rows = ctx.shard.take(rows)
     backbone = load_backbone(_config(ctx))
-    first = encode_paths(backbone, [first_paths[i] for i in rows], ctx.progress)  # (n, L, C)
-    goal = encode_paths(backbone, [goal_paths[i] for i in rows], ctx.progress)
+    first_boxes = goal_boxes = None
+    if ctx.params.get("remove_hands", False):
+        labels_dir = Path(ctx.inputs["labels"])
+        boxes = _hand_boxes(labels_dir, len(ids), len(np.load(labels_dir / "valid.npy")[0]))
+        first_boxes, goal_boxes = boxes[rows, 0], boxes[rows, -1]  # (n, 2, 8): o_1's and o_T's hands
+    pad = float(ctx.params.get("hand_pad", 0.25))
+    first = _encode(backbone, [first_paths[i] for i in rows], first_boxes, pad, ctx.progress)  # (n, L, C)
+    goal = _encode(backbone, [goal_paths[i] for i in rows], goal_boxes, pad, ctx.progress)
     out = Path(ctx.outputs["features"])
     out.mkdir(parents=True, exist_ok=True)
     if ctx.shard is not None:

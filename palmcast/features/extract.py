@@ -74,6 +74,14 @@ class Backbone:
     weights_sha256: str | None
     channels: int
 
+    @torch.inference_mode()
+    def token_grid(self) -> list[int]:
+        """(rows, cols) of the token grid, row-major over the image: the model's start cells."""
+        if self.config.grid is not None:
+            return [int(self.config.grid)] * 2
+        h, w = self.config.input_size
+        return list(self.model.forward_tokens(torch.zeros(1, 3, h, w)).shape[2:])
+
     def describe(self, num_tokens: int | None = None) -> dict[str, Any]:
         """The backbone.json record: enough to encode new images the same way."""
         cfg = asdict(self.config)
@@ -86,6 +94,7 @@ class Backbone:
             "weights_sha256": self.weights_sha256,
             "channels": self.channels,
             "num_tokens": num_tokens,
+            "grid": self.token_grid(),
             "dtype": "float16",
             "note": "ImageNet-pretrained features" if self.pretrained
             else "features are NOT pretrained: fixed-seed random initialisation",

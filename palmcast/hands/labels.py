@@ -105,6 +105,8 @@ class ClipLabel:
     detail: str = ""
     missing_pickles: int = 0
     from_neighbours: int = 0
+    # (T, 2, 8): each frame's right and left hand box, wrist and knuckle (see hand_boxes); NaN: not detected
+    boxes: np.ndarray | None = None
 
 
 @dataclass
@@ -114,6 +116,7 @@ class LabelSet:
     rows: list[dict[str, str]] = field(default_factory=list)
     trajectories: list[np.ndarray] = field(default_factory=list)  # each (T, 8)
     detected: list[np.ndarray] = field(default_factory=list)  # each (T,)
+    boxes: list[np.ndarray] = field(default_factory=list)  # each (T, 2, 8), see hand_boxes
     rejections: list[ClipLabel] = field(default_factory=list)
     naming: dict[str, str | None] = field(default_factory=dict)  # video_id -> naming
     missing_pickles: int = 0
@@ -255,7 +258,24 @@ def label_clip(row: dict[str, str], hands_root: Path, clips_dir: Path, naming: s
     track = build_track(poses, known, cfg.trajectory())
     track = replace(track, detected=detected)
     return ClipLabel(cid, vid, track, hand, naming, track.reason, track.detail, missing,
-                     int((known & ~detected).sum()))
+                     int((known & ~detected).sum()), hand_boxes(frames, size))
+
+
+def hand_boxes(frames: list[FrameHands], size: tuple[int, int]) -> np.ndarray:
+    """(T, 2, 8) per frame, right then left hand: the crop box [x, y, w, h], the wrist [x, y] and the
+    middle-finger knuckle [x, y], normalised by the image size (NaN where not detected). What the
+    features stage inpaints (the hand and, along knuckle -> wrist, the forearm) so that the model
+    cannot find the start by finding the hand."""
+    out = np.full((len(frames), 2, 8), np.nan)
+    norm = np.array([size[0], size[1]], float)
+    for t, f in enumerate(frames):
+        for k, obs in enumerate((f.right, f.left)):
+            if obs is not None:
+                out[t, k, :2] = obs.bbox_top_left / norm
+                out[t, k, 2:4] = obs.crop / norm
+                out[t, k, 4:6] = obs.joints_img[0, :2] / norm  # OpenPose joint 0: the wrist
+                out[t, k, 6:8] = obs.joints_img[9, :2] / norm  # joint 9: the middle finger's knuckle
+    return out
 
 
 def label_clips(rows: list[dict[str, str]], hands_root: Path, clips_dir: Path, cfg: LabelConfig,
@@ -279,6 +299,7 @@ def label_clips(rows: list[dict[str, str]], hands_root: Path, clips_dir: Path, c
                                "naming": lab.naming or ""})
         out.trajectories.append(lab.track.poses)
         out.detected.append(lab.track.detected)
+        out.boxes.append(lab.boxes)
     return out
 
 

@@ -118,6 +118,14 @@ def test_stage_outputs(tmp_path: Path, egomotion: bool) -> None:
     assert q["naming"] == {"epic": 1, "none": 1, "video": 1} and q["clips_kept"] == 2
     rej = (out / "rejections.csv").read_text()
     assert "P01_02_1" in rej and "truncated or corrupt pickle" in rej and "frame_0000000070" in rej
+    boxes = np.load(out / "hand_boxes.npy")  # (N, T, 2 hands, box + wrist + knuckle), normalised
+    assert boxes.shape == (2, T, 2, 8) and boxes.dtype == np.float32
+    seen = np.isfinite(boxes[..., 0])
+    assert seen[0, :, 0].tolist() == valid[0].tolist() and not seen[0, :, 1].any()  # clip 0: the right hand
+    assert seen[1, :, 1].all()  # clip 1: the left hand
+    assert np.allclose(boxes[0, 0, 0, 2:4], [100.0 / W, 100.0 / H])  # the 100 px crop, normalised
+    x, y, w, h = boxes[0, 0, 0, :4]
+    assert x <= boxes[0, 0, 0, 4] <= x + w and y <= boxes[0, 0, 0, 5] <= y + h  # the wrist lies in its box
 
 
 def test_stage_is_deterministic(tmp_path: Path) -> None:

@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from palmcast.engine import Shard, StageContext
+from palmcast.features import FeaturesError
 from palmcast.model import load_checkpoint
 from stages import evaluate as evaluate_stage
 from stages import features as features_stage
@@ -88,6 +89,32 @@ def test_features_stage_and_shards_merge_byte_identical(tmp_path, tiny_study):
     features_stage.merge(_ctx(merged, "features", FEAT_PARAMS, ins, "features", shard_outputs=shards))
     for f in ("first.npy", "goal.npy", "index.csv", "backbone.json"):
         assert (merged / "features" / f).read_bytes() == (out / f).read_bytes(), f
+    assert bj["grid"] == [2, 2] and bj["num_tokens"] == 4
+
+
+def test_features_stage_removes_hands_from_the_boxes_in_labels(tmp_path, tiny_study):
+    """With remove_hands, a clip whose 'hand' (the red square) is boxed encodes like a hand-free frame."""
+    clips, labels = tiny_study
+    lab = tmp_path / "labels"
+    lab.mkdir()
+    for f in ("clips.csv", "trajectories.npy", "valid.npy"):
+        (lab / f).write_bytes((labels / f).read_bytes())
+    traj = np.load(labels / "trajectories.npy")
+    boxes = np.full((40, 7, 2, 8), np.nan, np.float32)
+    boxes[:, :, 0, 0:2] = traj[:, :1, :2] - 7 / 64  # the square's box, around (x, y) at t = 0
+    boxes[:, :, 0, 2:4] = 14 / 64
+    params = {**FEAT_PARAMS, "shards": 1, "remove_hands": True, "hand_pad": 0.1}
+    with pytest.raises(FeaturesError, match="hand_boxes.npy: missing"):
+        features_stage.run(_ctx(tmp_path, "f0", params, {"clips": clips, "labels": lab}, "features"))
+    np.save(lab / "hand_boxes.npy", boxes)
+    features_stage.run(_ctx(tmp_path, "f1", params, {"clips": clips, "labels": lab}, "features"))
+    features_stage.run(_ctx(tmp_path, "f2", FEAT_PARAMS, {"clips": clips, "labels": lab}, "features"))
+    removed, kept = np.load(tmp_path / "f1" / "first.npy"), np.load(tmp_path / "f2" / "first.npy")
+    spread = lambda a: float(np.abs(a.astype(np.float32) - a.astype(np.float32).mean(0)).mean())  # noqa: E731
+    assert spread(removed) < 0.2 * spread(kept)  # the square no longer tells the clips apart
+    np.save(lab / "hand_boxes.npy", boxes[:, :3])
+    with pytest.raises(FeaturesError, match="expected \\(40, 7, 2, 8\\)"):
+        features_stage.run(_ctx(tmp_path, "f3", params, {"clips": clips, "labels": lab}, "features"))
 
 
 def test_train_and_evaluate_stages(tmp_path, tiny_study):
