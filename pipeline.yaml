@@ -67,6 +67,7 @@ profiles:
         execute: {}
         examples: 1
         record: 0
+        clips: 1              # GIFs of the first trial of each cell (the report shows a few)
         shards: 2
       report: {examples_per_method: 2, profile: common}
     inputs:

@@ -122,6 +122,7 @@ def run(ctx: StageContext) -> None:
         criteria=_criteria(),
         examples_per_method=int(ctx.params.get("examples_per_method", 3)),
         examples={m: sorted((d / "examples").glob("*.png")) for m, d in trials.items() if (d / "examples").is_dir()},
+        clips={m: sorted((d / "clips").glob("*.gif")) for m, d in trials.items() if (d / "clips").is_dir()},
         forecasts={v: sorted((d / "trajectories").glob("*.png")) for v, d in metrics_dirs.items()
                    if (d / "trajectories").is_dir()},
     )

@@ -6,7 +6,8 @@ Inputs: ``calibration`` (calibrate's directory with calibration.json) for all;
 backbone.json) for the model variants; ``labels`` (trajectories.npy, valid.npy)
 for ``random``. Output ``trials``: ``trials.csv`` (one row per trial, byte-stable)
 ``examples/<table>_<cell>_<index>.png`` (the initial image with the executed path)
-and, when ``record`` > 0, ``recordings/<table>_<cell>_<index>.rrd`` (rerun).
+when ``record`` > 0, ``recordings/<table>_<cell>_<index>.rrd`` (rerun) and, when
+``clips`` > 0, ``clips/<table>_<cell>_<index>.gif`` (the robot camera during the trial).
 Params: `palmcast.trials.runner.TrialsConfig`.
 """
 
@@ -107,6 +108,11 @@ def run(ctx: StageContext) -> None:
             undeployable.append(rec.invalid)
         if r.index < cfg.examples:
             draw_example(rec, out / "examples" / f"{r.table}_{r.cell}_{r.index}.png")
+        if rec.frames:
+            from palmcast.trials.movie import write_gif
+
+            caption = f"{r.method} {r.cell}#{r.index} {'ok' if r.success else r.failure_mode}"
+            write_gif(rec.frames, out / "clips" / f"{r.table}_{r.cell}_{r.index}.gif", cfg.clip_fps, caption)
         if r.index < cfg.record:
             from palmcast.trials.recording import write_recording
 
@@ -140,6 +146,9 @@ def merge(ctx: StageContext) -> None:
     for p in parts:
         for png in sorted((p / "examples").glob("*.png")):
             shutil.copyfile(png, out / "examples" / png.name)
+        for gif in sorted((p / "clips").glob("*.gif")):
+            (out / "clips").mkdir(exist_ok=True)
+            shutil.copyfile(gif, out / "clips" / gif.name)
         for rrd in sorted((p / "recordings").glob("*.rrd")):
             (out / "recordings").mkdir(exist_ok=True)
             shutil.copyfile(rrd, out / "recordings" / rrd.name)

@@ -29,6 +29,7 @@ success, the failure mode, the initial and final object states and the TCP path.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -192,8 +193,8 @@ def default_grasp(kind: str) -> np.ndarray:
 class _Runner:
     """Steps the physics with interpolated joint targets, watching contacts."""
 
-    def __init__(self, scene: RobotScene, params: ExecuteParams) -> None:
-        self.scene, self.p = scene, params
+    def __init__(self, scene: RobotScene, params: ExecuteParams, on_step: Callable[[], None] | None = None) -> None:
+        self.scene, self.p, self.on_step = scene, params, on_step
         m = scene.model
         obj_bodies = {
             mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in scene.info.bodies.values()
@@ -232,6 +233,8 @@ class _Runner:
             self.scene.data.ctrl[act[7:]] = (1 - a) * f_from + a * f_to
             self.scene.step(self.p.control_every)
             self._watch()
+            if self.on_step is not None:
+                self.on_step()
         self.q, self.fingers = np.asarray(q_to, float).copy(), f_to
 
     def follow(self, qs: list[np.ndarray], duration: float) -> None:
@@ -297,9 +300,11 @@ def execute_trajectory(
     depth_image: np.ndarray | None = None,
     criterion: str = "task",
     ik: PandaIK | None = None,
+    on_step: Callable[[], None] | None = None,
 ) -> ExecutionResult:
     """Run rows ``h`` (T, 8) on ``scene`` from its current state; score the trial.
 
+    ``on_step`` is called after every control step (a trial clip's frame recorder).
     ``criterion``: ``task`` (the task's own criterion), ``change`` (any outcome of
     the object, the paper's Table 1) or ``goal`` (the task's goal, Table 2/3).
     ``depth_image`` is needed for ``depth_rule='depth'`` (rendered here if None).
@@ -316,7 +321,7 @@ def execute_trajectory(
         rot[t] = ref = nearest_grasp(rot[t], ref)
     ik = ik or PandaIK(params.ik)
     initial = scene.object_state()
-    run = _Runner(scene, params)
+    run = _Runner(scene, params, on_step)
     veggies = scene.layout.kind == "veggies"
 
     # waypoints: via point and pre-grasp back along the approach axis (up, for veggies), then the targets

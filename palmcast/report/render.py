@@ -64,6 +64,7 @@ class ReportInputs:
     metrics: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     metrics_md: Mapping[str, str] = field(default_factory=dict)
     examples: Mapping[str, Sequence[Path]] = field(default_factory=dict)
+    clips: Mapping[str, Sequence[Path]] = field(default_factory=dict)  # trial GIFs per method
     forecasts: Mapping[str, Sequence[Path]] = field(default_factory=dict)  # variant -> evaluate's figures
     losses: Mapping[str, tuple[Sequence[float], Sequence[float]]] = field(default_factory=dict)
     label_quality: Mapping[str, Any] | None = None
@@ -211,6 +212,14 @@ def examples_section(examples: Mapping[str, Sequence[Path]], out_dir: Path, per_
             + "\n\n".join(lines))
 
 
+def clips_section(clips: Mapping[str, Sequence[Path]], out_dir: Path, per_method: int = 3) -> str:
+    """Copy up to ``per_method`` trial GIFs of each method next to the report; Markdown links."""
+    lines = _image_lines(clips, METHODS, out_dir, "clip", per_method)
+    if not lines:
+        return "_No trial clips in the trials artifacts (trials.clips is 0)._"
+    return ("The robot camera during a trial (caption: method, cell, outcome).\n\n" + "\n\n".join(lines))
+
+
 def forecasts_section(forecasts: Mapping[str, Sequence[Path]], out_dir: Path, per_variant: int = 3) -> str:
     """Evaluate's figures: the model's K samples over validation clips' first frames, with the labels."""
     lines = _image_lines(forecasts, sorted(forecasts), out_dir, "forecast", per_variant)
@@ -303,6 +312,7 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         comparisons=markdown_table(comparison_table(rows)),
         metrics=metrics_section(inp.metrics, inp.metrics_md),
         examples=examples_section(inp.examples, out_dir, inp.examples_per_method),
+        clips=clips_section(inp.clips, out_dir, inp.examples_per_method),
         forecasts=forecasts_section(inp.forecasts, out_dir, inp.examples_per_method),
         quality=scalars_section("Label quality (labels stage, against synthetic ground truth)", inp.label_quality)
         + ("\n\n![label quality](label_quality.png)" if (out_dir / "label_quality.png").exists() else ""),

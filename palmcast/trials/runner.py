@@ -36,6 +36,7 @@ from palmcast.deploy.ik import IKParams, PandaIK
 from palmcast.deploy.inverse_projection import CameraCalibration
 from palmcast.trials.design import TrialSpec, plan
 from palmcast.trials.errors import TrialsError
+from palmcast.trials.movie import FrameRecorder
 from palmcast.trials.policies import Observation, Policy
 from palmcast.trials.results import TrialResult
 from palmcast.world.robot import FINGER_OPEN, STOW_Q, RobotScene, SceneParams
@@ -56,7 +57,9 @@ class TrialsConfig:
     ``execute``: `ExecuteParams` fields (``ik``: `IKParams` fields);
     ``scene_flow``: `palmcast.scene_flow.FlowParams` fields plus ``gain``;
     ``examples``: how many trials per cell to draw (initial image + predicted path);
-    ``record``: how many trials per cell to save as rerun recordings.
+    ``record``: how many trials per cell to save as rerun recordings;
+    ``clips``: how many trials per cell to save as short GIFs of the robot camera
+    (``clip_fps`` frames per simulated second, half size).
     """
 
     trials_per_cell: int = 20
@@ -69,6 +72,8 @@ class TrialsConfig:
     table_xy: tuple[tuple[float, float], tuple[float, float]] = DEFAULT_TABLE_XY
     examples: int = 1
     record: int = 0  # trials per cell to save as rerun recordings (.rrd; not byte-stable)
+    clips: int = 0  # trials per cell to save as GIF clips (byte-stable)
+    clip_fps: float = 4.0
     threads: int = 1  # torch and OpenCV threads per process (trials scale by shards, not threads)
     shards: int = 1  # read by the engine (``shards: trials.shards``); the runner ignores it
 
@@ -80,6 +85,8 @@ class TrialsConfig:
             )
         if self.threads < 1:
             raise TrialsError(f"trials params: threads={self.threads} must be >= 1")
+        if self.clips < 0 or self.clip_fps <= 0:
+            raise TrialsError(f"trials params: clips={self.clips} must be >= 0 and clip_fps={self.clip_fps} > 0")
         if self.scene.get("randomize_camera", False):
             raise TrialsError(
                 "trials params: scene.randomize_camera must be false: the trials use the one calibrated camera"
@@ -181,6 +188,7 @@ class TrialRecord:
     seconds: float  # wall
     invalid: str = ""  # why the trajectory could not be deployed
     cpu_seconds: float = 0.0  # this process's CPU time (all threads), robust to other load
+    frames: list[np.ndarray] = field(default_factory=list)  # the trial clip's frames, when recorded
 
 
 def run_trial(
@@ -201,8 +209,9 @@ def run_trial(
         raise TrialsError(f"runner.py: policy {policy.name} returned shape {h.shape}; trajectories are (T, 8)")
     base = dict(method=method, table=spec.cell.table, cell=spec.cell.name, index=spec.index,
                 task=spec.task, seed=spec.seed)
+    recorder = FrameRecorder(scene, cfg.clip_fps) if spec.index < cfg.clips else None
     try:
-        ex = execute_trajectory(scene, h, calib, cfg.execute_params(), obs.depth, spec.cell.criterion, ik)
+        ex = execute_trajectory(scene, h, calib, cfg.execute_params(), obs.depth, spec.cell.criterion, ik, recorder)
     except DeployInputError as e:
         # A trajectory the camera model cannot deploy (s <= 0, a ray that misses the table, NaN):
         # the robot does not move, so the trial fails without contact.
@@ -220,7 +229,8 @@ def run_trial(
         initial_state=state_scalars(scene.info, ex.initial_state),
         final_state=state_scalars(scene.info, ex.final_state),
     )
-    return TrialRecord(result, obs, h, ex, time.perf_counter() - t0, "", time.process_time() - c0)
+    return TrialRecord(result, obs, h, ex, time.perf_counter() - t0, "", time.process_time() - c0,
+                       recorder.frames if recorder else [])
 
 
 def run_trials(
