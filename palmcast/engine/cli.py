@@ -33,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     def common(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--profile", "-p", default=None, help="parameter profile (default: the file's default_profile)")
-        sp.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE", help="override one parameter (YAML scalar)")
+        sp.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE", help="override one parameter (a YAML scalar, or a flow list like [256, 448])")
 
     r = sub.add_parser("run", help="build stale stages")
     r.add_argument("stages", nargs="*", help="stages to build (globs such as 'train[*]'); default: all")

@@ -47,7 +47,7 @@ def get_path(params: dict[str, Any], dotted: str) -> tuple[bool, Any]:
 
 
 def parse_override(text: str) -> tuple[str, Any]:
-    """``a.b=value`` -> ("a.b", YAML scalar of value)."""
+    """``a.b=value`` -> ("a.b", the YAML scalar, or flow list of scalars such as [256, 448], of value)."""
     key, sep, value = text.partition("=")
     if not sep or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_-]*(\.[A-Za-z_][A-Za-z0-9_-]*)*", key):
         raise SpecError(f"--set {text!r}: expected KEY=VALUE with a dotted parameter path, e.g. --set train.lr=0.001")
@@ -57,8 +57,9 @@ def parse_override(text: str) -> tuple[str, Any]:
         v = yaml.safe_load(value) if value.strip() else ""
     except yaml.YAMLError:
         raise SpecError(f"--set {text!r}: the value is not a YAML scalar") from None
-    if isinstance(v, dict | list):
-        raise SpecError(f"--set {text!r}: the value must be a scalar (number, string, bool, null), not a {type(v).__name__}")
+    if isinstance(v, dict) or (isinstance(v, list) and any(isinstance(x, dict | list) for x in v)):
+        raise SpecError(f"--set {text!r}: the value must be a scalar (number, string, bool, null) or a list of "
+                        "scalars such as [256, 448]; set a mapping's keys one by one")
     return key, v
 
 
@@ -86,9 +87,14 @@ def resolve(spec: Spec, profile: str | None, overrides: list[str] | dict[str, An
         bindings.update(spec.profiles[p]["inputs"])
     ov: dict[str, Any] = dict(overrides) if isinstance(overrides, dict) else dict(parse_override(o) for o in overrides)
     for key, value in ov.items():
-        found, _ = get_path(params, key)
+        found, current = get_path(params, key)
         if not found:
             raise SpecError(f"--set {key}: profile '{name}' has no parameter '{key}'" + suggest(key, set(_leaf_paths(params))))
+        if isinstance(current, dict):
+            raise SpecError(f"--set {key}: '{key}' is a mapping in profile '{name}'; set its keys one by one "
+                            f"(e.g. --set {key}.{next(iter(current), 'key')}=...)")
+        if isinstance(value, list) and not isinstance(current, list | None):
+            raise SpecError(f"--set {key}: '{key}' is a {type(current).__name__} in profile '{name}', not a list")
         parts = key.split(".")
         cur = params
         for p in parts[:-1]:

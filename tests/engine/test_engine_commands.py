@@ -65,6 +65,17 @@ def test_status_reasons_and_json(tmp_path):
     assert {v["state"] for v in data["stages"].values()} == {"up-to-date"}
 
 
+def test_set_replaces_a_list_param_with_a_flow_list(tmp_path):
+    write_spec(tmp_path, {
+        "profiles": {"smoke": {"params": {"p": {"n": 1, "size": [128, 224]}}}},
+        "stages": {"a": {"entry": "stages/s.py", "params": "p", "outputs": ["out"]}},
+    })
+    write(tmp_path, "stages/s.py", STAGE)
+    run(tmp_path)
+    code, out, _ = cli(tmp_path, "status", "--explain", "--set", "p.size=[256, 448]")
+    assert code == 0 and "param p.size changed: [128, 224] -> [256, 448]" in out
+
+
 def test_explain_chain(tmp_path):
     write_spec(tmp_path, {
         "profiles": {"smoke": {"params": {"p": {"n": 1}}}},
