@@ -254,11 +254,13 @@ def cmd_gc(args: argparse.Namespace) -> int:
     if args.keep_last < 1:
         raise UsageError(f"palmcast gc: --keep-last must be >= 1, got {args.keep_last}")
     project = _project(args)
-    removed, kept = collect(project, args.keep_last, args.dry_run)
+    removed, kept, scratch = collect(project, args.keep_last, args.dry_run)
     verb = "would remove" if args.dry_run else "removed"
     for k in removed:
         print(f"{verb} {k}")
-    print(f"{verb} {len(removed)} artifacts, kept {kept}")
+    for k in scratch:
+        print(f"{verb} scratch {k}")
+    print(f"{verb} {len(removed)} artifacts and {len(scratch)} orphaned scratch directories, kept {kept}")
     return 0
 
 

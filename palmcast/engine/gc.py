@@ -1,4 +1,5 @@
-"""Garbage collection: remove artifacts that no recent run of any profile uses."""
+"""Garbage collection: remove artifacts that no recent run of any profile uses, and the
+scratch directories (``artifacts/.scratch/<key>``) of builds that no profile would resume."""
 
 from __future__ import annotations
 
@@ -42,20 +43,63 @@ def live_keys(project: Project, keep_last: int) -> set[str]:
     return keep
 
 
-def collect(project: Project, keep_last: int = 1, dry_run: bool = False) -> tuple[list[str], int]:
-    """Remove (or list, with ``dry_run``) every unreferenced artifact; returns (removed keys, kept count)."""
+def current_keys(project: Project) -> set[str]:
+    """Unit keys (stages and their shards) that each profile's plan would build now; a profile
+    whose plan cannot be keyed here (e.g. the paper data is absent) contributes none."""
+    out: set[str] = set()
+    for prof in project.spec.profiles:
+        try:
+            keyed = project.keymaker.keys(project.plan(prof))
+        except Exception:  # noqa: BLE001 - an unkeyable profile resumes nothing here
+            continue
+        for k in keyed.values():
+            out |= _with_shards(k.key, k.components)
+    return out
+
+
+def orphaned_scratch(project: Project, keep: set[str]) -> list[str]:
+    """Scratch keys that are neither built (``keep``) nor what any profile would build now."""
+    d = project.store.base / ".scratch"
+    if not d.is_dir():
+        return []
+    present = sorted(e.name for e in d.iterdir() if e.is_dir())
+    if not present:
+        return []
+    wanted = keep | current_keys(project)
+    return [k for k in present if k not in wanted]
+
+
+def collect(project: Project, keep_last: int = 1, dry_run: bool = False) -> tuple[list[str], int, list[str]]:
+    """Remove (or list, with ``dry_run``) every unreferenced artifact and orphaned scratch directory;
+    returns (removed artifact keys, kept artifact count, removed scratch keys)."""
+    from filelock import Timeout
+
     store = project.store
     keep = live_keys(project, keep_last)
     all_keys = store.keys()
     dead = [k for k in all_keys if k not in keep]
+    scratch = orphaned_scratch(project, keep)
     if not dry_run:
         for k in dead:
             with store.lock(k):
                 rmtree(store.path(k))
+        swept = []
+        for k in scratch:
+            lock = store.lock(k)
+            try:
+                lock.acquire(timeout=0)  # a build holding it is using its scratch: leave it
+            except Timeout:
+                continue
+            try:
+                rmtree(store.base / ".scratch" / k)
+                swept.append(k)
+            finally:
+                lock.release()
+        scratch = swept
         store.sweep_tmp()
         rmtree(store.base / ".verify")
         prune_stat_cache(project)
-    return dead, len(all_keys) - len(dead)
+    return dead, len(all_keys) - len(dead), scratch
 
 
 def prune_stat_cache(project: Project) -> int:

@@ -76,6 +76,26 @@ def test_set_replaces_a_list_param_with_a_flow_list(tmp_path):
     assert code == 0 and "param p.size changed: [128, 224] -> [256, 448]" in out
 
 
+def test_gc_sweeps_scratch_that_no_profile_would_resume(tmp_path):
+    from palmcast.engine.project import Project
+
+    root = make(tmp_path)
+    run(root)
+    write(root, "data/truth.txt", "changed")  # rep's smoke key changes: a new build would resume its scratch
+    project = Project.open(root)
+    current = project.keymaker.keys(project.plan("smoke"))["rep"].key
+    scratch = root / "artifacts" / ".scratch"
+    for k in (current, "0123456789abcdef0123456789abcdef"):  # the second: a key no plan has any more
+        (scratch / k).mkdir(parents=True)
+        (scratch / k / "train_state.pt").write_text("state")
+    code, out, _ = cli(root, "gc", "--dry-run")
+    assert code == 0 and "would remove scratch 0123456789abcdef0123456789abcdef" in out and current not in out
+    assert (scratch / "0123456789abcdef0123456789abcdef").is_dir()
+    code, out, _ = cli(root, "gc")
+    assert "removed 0 artifacts and 1 orphaned scratch directories" in out
+    assert sorted(p.name for p in scratch.iterdir()) == [current]
+
+
 def test_explain_chain(tmp_path):
     write_spec(tmp_path, {
         "profiles": {"smoke": {"params": {"p": {"n": 1}}}},
@@ -148,7 +168,7 @@ def test_gc_keeps_what_latest_runs_use(tmp_path):
     st = Store(root)
     before = set(st.keys())
     code, out, _ = cli(root, "gc", "--dry-run")
-    assert code == 0 and "would remove 1 artifacts" in out  # the p.n=5 build of rep (var[*] override n)
+    assert code == 0 and "would remove 1 artifacts and 0 orphaned scratch directories" in out  # p.n=5's rep
     assert set(st.keys()) == before
     code, out, _ = cli(root, "gc")
     assert "removed 1 artifacts" in out
