@@ -24,6 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from palmcast.config import check_keys
 from palmcast.epic import Segment, VideoInfo, frame_to_time
 from palmcast.video import BACKENDS, SOURCES, VideoError, find_source, open_reader
 
@@ -74,11 +75,8 @@ class ClipConfig:
     @classmethod
     def from_params(cls, params: dict) -> ClipConfig:
         """Build from a stage's params dict; unknown keys are an error naming the valid ones."""
-        valid = set(cls.__dataclass_fields__)
         params = {k: v for k, v in params.items() if k != "shards"}  # the engine's shard count
-        unknown = sorted(set(params) - valid)
-        if unknown:
-            raise ClipError(f"unknown clip params {unknown}; valid params: {sorted(valid)}")
+        check_keys(cls, params, ClipError, "clip params")
         p = dict(params)
         for key in ("verbs", "nouns", "splits"):
             if key in p:

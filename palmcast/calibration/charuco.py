@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from palmcast.calibration.errors import BoardDetectionError, CalibrationInputError
+from palmcast.config import strict_from_dict
 
 DICTIONARIES = ("DICT_4X4_50", "DICT_4X4_100", "DICT_5X5_50", "DICT_5X5_100", "DICT_6X6_50")
 
@@ -57,13 +58,7 @@ class BoardSpec:
     @classmethod
     def from_dict(cls, values: dict) -> BoardSpec:
         """Build from a dict (e.g. a stage's params); unknown keys are an error."""
-        known = {"squares_x", "squares_y", "square", "marker", "dictionary"}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise CalibrationInputError(
-                f"board: unknown keys {unknown}; valid: {sorted(known)}"
-            )
-        return cls(**values)
+        return strict_from_dict(cls, values, CalibrationInputError, "board keys")
 
     def to_dict(self) -> dict:
         """Plain JSON types."""

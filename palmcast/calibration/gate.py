@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 
 from palmcast.calibration.errors import CalibrationGateError, CalibrationInputError
+from palmcast.config import strict_from_dict
 
 
 @dataclass(frozen=True)
@@ -35,11 +36,7 @@ class Thresholds:
     @classmethod
     def from_dict(cls, values: dict) -> Thresholds:
         """From params; unknown keys are an error that lists the valid ones."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise CalibrationInputError(f"thresholds: unknown keys {unknown}; valid: {sorted(known)}")
-        return cls(**values)
+        return strict_from_dict(cls, values, CalibrationInputError, "thresholds keys")
 
     def to_dict(self) -> dict[str, float]:
         """Plain JSON types."""

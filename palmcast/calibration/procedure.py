@@ -27,6 +27,7 @@ from palmcast.calibration.extrinsics import (
 )
 from palmcast.calibration.intrinsics import calibrate_intrinsics, intrinsics_error
 from palmcast.calibration.table_plane import check_table_plane
+from palmcast.config import strict_from_dict
 
 FORMAT_VERSION = 1
 
@@ -85,11 +86,7 @@ class Settings:
     @classmethod
     def from_dict(cls, values: dict) -> Settings:
         """From params; unknown keys are an error that lists the valid ones."""
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise CalibrationInputError(f"settings: unknown keys {unknown}; valid: {sorted(known)}")
-        return cls(**values)
+        return strict_from_dict(cls, values, CalibrationInputError, "settings keys")
 
 
 @dataclass

@@ -11,7 +11,7 @@ the stored calibration against it and against the true camera.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,6 +30,7 @@ from palmcast.calibration.charuco import BoardSpec
 from palmcast.calibration.errors import CalibrationInputError
 from palmcast.calibration.gate import GateResult, Thresholds, evaluate
 from palmcast.calibration.procedure import Calibration, Settings, calibrate, truth_figures, verify
+from palmcast.config import check_keys
 
 SCENES = ("robot", "minimal")
 
@@ -76,11 +77,7 @@ class SimConfig:
     @classmethod
     def from_params(cls, params: dict) -> SimConfig:
         """From a stage's params (plain JSON); unknown keys are an error listing the valid ones."""
-        known = {f.name for f in fields(cls)} - {"source"}
-        unknown = sorted(set(params) - known - {"source"})
-        if unknown:
-            raise CalibrationInputError(f"calibrate params: unknown keys {unknown}; valid: "
-                                        f"{sorted(known | {'source'})}")
+        check_keys(cls, params, CalibrationInputError, "calibrate params")
         p = dict(params)
         p.pop("source", None)
         nested = {"board": BoardSpec.from_dict, "settings": Settings.from_dict,

@@ -13,12 +13,13 @@ import csv
 import math
 from collections import Counter
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from palmcast.config import check_keys
 from palmcast.egomotion import (
     EgoMotionConfig,
     chain_to_first,
@@ -81,11 +82,8 @@ class LabelConfig:
 
     @classmethod
     def from_params(cls, params: dict) -> LabelConfig:
-        valid = {f.name for f in fields(cls)}
         params = {k: v for k, v in params.items() if k != "shards"}  # the engine's shard count
-        unknown = sorted(set(params) - valid)
-        if unknown:
-            raise LabelError(f"unknown labels params {unknown}; valid params: {sorted(valid)}")
+        check_keys(cls, params, LabelError, "labels params")
         p = dict(params)
         if p.get("image_size") is not None:
             p["image_size"] = tuple(int(v) for v in p["image_size"])

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +30,7 @@ import cv2
 import mujoco
 import numpy as np
 
+from palmcast.config import check_keys
 from palmcast.deploy.errors import DeployInputError
 from palmcast.deploy.execute import ExecuteParams, ExecutionResult, execute_trajectory
 from palmcast.deploy.ik import IKParams, PandaIK
@@ -95,10 +96,7 @@ class TrialsConfig:
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> TrialsConfig:
         """From the stage's params (plain JSON)."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(params) - known)
-        if unknown:
-            raise TrialsError(f"trials params: unknown keys {unknown}; valid: {sorted(known)}")
+        check_keys(cls, params, TrialsError, "trials params")
         p = dict(params)
         if isinstance(p.get("suites"), dict):
             p["suites"] = {str(m): tuple(v) for m, v in p["suites"].items()}

@@ -69,7 +69,7 @@ def test_nan_figure_fails():
 def test_bad_thresholds_and_figures_are_one_line_errors():
     with pytest.raises(CalibrationInputError, match="thresholds.position_m must be a positive"):
         Thresholds(position_m=-1.0)
-    with pytest.raises(CalibrationInputError, match=r"unknown keys \['pos'\]; valid"):
+    with pytest.raises(CalibrationInputError, match=r"unknown thresholds keys \['pos'\]; valid"):
         Thresholds.from_dict({"pos": 0.01})
     with pytest.raises(CalibrationInputError, match="unknown figures"):
         evaluate({"wobble": 1.0}, Thresholds())

@@ -70,9 +70,9 @@ def test_folder_source(tmp_path, rig, board):
     ("params", "message"),
     [
         ({"source": "camera"}, r"source 'camera' unknown; valid: robot, minimal, folder"),
-        ({"source": "minimal", "viewz": 3}, r"unknown keys \['viewz'\]"),
+        ({"source": "minimal", "viewz": 3}, r"unknown calibrate params \['viewz'\]"),
         ({"source": "minimal", "views": 3}, r"views=3 is below settings.min_views=6"),
-        ({"source": "minimal", "thresholds": {"px": 1}}, r"thresholds: unknown keys \['px'\]"),
+        ({"source": "minimal", "thresholds": {"px": 1}}, r"unknown thresholds keys \['px'\]"),
         ({"source": "folder"}, r"source 'folder' needs the input 'images'"),
     ],
 )

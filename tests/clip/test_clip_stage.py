@@ -131,7 +131,7 @@ def test_nothing_usable_fails_with_reasons(epic: tuple[Path, Path], tmp_path: Pa
 
 
 def test_bad_params_name_the_valid_ones() -> None:
-    with pytest.raises(ClipError, match=r"unknown clip params \['fps'\]; valid params"):
+    with pytest.raises(ClipError, match=r"unknown clip params \['fps'\]; valid"):
         ClipConfig.from_params({"fps": 30})
     with pytest.raises(ClipError, match="source='frames'; valid"):
         ClipConfig.from_params({"source": "frames"})

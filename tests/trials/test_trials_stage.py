@@ -73,7 +73,7 @@ def test_random_trials_rows_and_shards_merge_byte_identically(tmp_path, inputs):
 def test_missing_inputs_and_bad_params_say_what_to_do(tmp_path, inputs):
     with pytest.raises(TrialsError, match="needs input 'labels'"):
         stage.run(_ctx(tmp_path, {"calibration": inputs["calibration"]}))
-    with pytest.raises(TrialsError, match="unknown keys \\['trails'\\]"):
+    with pytest.raises(TrialsError, match="unknown trials params \\['trails'\\]"):
         stage.run(_ctx(tmp_path, inputs, params={**PARAMS, "trails": 3}))
     with pytest.raises(TrialsError, match="valid methods"):
         stage.run(_ctx(tmp_path, inputs, variant="ours"))
