@@ -50,7 +50,9 @@ def write_gif(frames: list[np.ndarray], path: Path, fps: float = 5.0, caption: s
         f = np.ascontiguousarray(f)
         if caption:
             f = f.copy()
-            cv2.putText(f, caption, (3, 11), cv2.FONT_HERSHEY_SIMPLEX, 0.32, (20, 20, 20), 1, cv2.LINE_AA)
+            (tw, th), _ = cv2.getTextSize(caption, cv2.FONT_HERSHEY_SIMPLEX, 0.32, 1)
+            cv2.rectangle(f, (0, 0), (tw + 5, th + 6), (255, 255, 255), -1)  # legible on the dark floor
+            cv2.putText(f, caption, (3, th + 2), cv2.FONT_HERSHEY_SIMPLEX, 0.32, (20, 20, 20), 1, cv2.LINE_AA)
         imgs.append(Image.fromarray(f).quantize(colors=128, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE))
     path.parent.mkdir(parents=True, exist_ok=True)
     imgs[0].save(path, save_all=True, append_images=imgs[1:], duration=round(1000 / fps), loop=0, optimize=False)
