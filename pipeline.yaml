@@ -41,6 +41,7 @@ profiles:
         batch_size: 32
         remove_hands: true    # inpaint the detected hands first: the robot's images have none
         hand_pad: 0.25
+        align_goal: true      # warp the goal frame into o_1's view: the robot's camera does not move
         shards: 2
       train:
         model: {d_model: 128, n_heads: 4, n_enc_layers: 2, n_dec_layers: 2, dropout: 0.1,

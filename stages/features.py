@@ -6,8 +6,9 @@ Output ``features``: ``first.npy`` / ``goal.npy`` float16 (N, L, C), ``index.csv
 (clip_id, in labels' order), ``backbone.json``. Params: ``palmcast.features.BackboneConfig``
 (arch, weights: packaged | none | path, input_size [H, W], grid, seed, batch_size),
 plus ``remove_hands`` (bool: inpaint each frame's detected hands first, see
-`palmcast.features.hand_removal`), ``hand_pad`` (box padding, fraction of its size) and
-``shards`` (read by the engine).
+`palmcast.features.hand_removal`), ``hand_pad`` (box padding, fraction of its size),
+``align_goal`` (bool: warp the goal frame into the first frame's view through the clip's
+ego-motion, see `palmcast.features.goal_alignment`) and ``shards`` (read by the engine).
 Sharded: each shard encodes a round-robin slice of the rows; ``merge`` restores the order.
 """
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -22,9 +24,10 @@ import numpy as np
 from palmcast.clips import frame_paths
 from palmcast.engine import StageContext
 from palmcast.features import BackboneConfig, FeaturesError, encode_images, load_backbone, read_rgb
+from palmcast.features.goal_alignment import align_goal
 from palmcast.features.hand_removal import remove_hands
 
-STAGE_PARAMS = ("shards", "remove_hands", "hand_pad")  # the rest is BackboneConfig
+STAGE_PARAMS = ("shards", "remove_hands", "hand_pad", "align_goal")  # the rest is BackboneConfig
 
 
 def _read_csv(path: Path) -> list[dict[str, str]]:
@@ -32,14 +35,14 @@ def _read_csv(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def _frame_paths(clips_dir: Path, labels_dir: Path) -> tuple[list[str], list[Path], list[Path]]:
-    """Clip ids in labels' order and the paths of their first and last frames."""
+def _frame_paths(clips_dir: Path, labels_dir: Path) -> tuple[list[str], list[list[Path]]]:
+    """Clip ids in labels' order and the paths of each clip's frames (first = o_1, last = goal)."""
     frames = frame_paths(clips_dir)
     ids = [r["clip_id"] for r in _read_csv(labels_dir / "clips.csv")]
     missing = [c for c in ids if c not in frames]
     if missing:
         raise FeaturesError(f"{labels_dir / 'clips.csv'}: clips {missing[:3]} are not in {clips_dir / 'index.csv'}")
-    return ids, [frames[c][0] for c in ids], [frames[c][-1] for c in ids]
+    return ids, [frames[c] for c in ids]
 
 
 def _config(ctx: StageContext) -> BackboneConfig:
@@ -59,16 +62,12 @@ def _hand_boxes(labels_dir: Path, n: int, frames: int) -> np.ndarray:
     return boxes
 
 
-def _encode(backbone, paths: list[Path], boxes: np.ndarray | None, pad: float, progress) -> np.ndarray:
-    """Encode frames batch by batch, each with its hands inpainted when ``boxes`` (n, 2, 8) is given."""
+def _encode(backbone, load: Callable[[int], np.ndarray], n: int, progress) -> np.ndarray:
+    """Encode images ``load(0) .. load(n - 1)`` batch by batch (bounded memory): (n, L, C)."""
     bs = backbone.config.batch_size
-    starts = range(0, len(paths), bs)
-    chunks = []
-    for s in progress(starts, len(starts), "features"):
-        imgs = [read_rgb(p) for p in paths[s : s + bs]]
-        if boxes is not None:
-            imgs = [remove_hands(im, b, pad) for im, b in zip(imgs, boxes[s : s + bs], strict=True)]
-        chunks.append(encode_images(backbone, imgs))
+    starts = range(0, n, bs)
+    chunks = [encode_images(backbone, [load(j) for j in range(s, min(s + bs, n))])
+              for s in progress(starts, len(starts), "features")]
     if not chunks:
         raise FeaturesError("no images to encode")
     return np.concatenate(chunks, 0)
@@ -76,26 +75,39 @@ def _encode(backbone, paths: list[Path], boxes: np.ndarray | None, pad: float, p
 
 def run(ctx: StageContext) -> None:
     """Encode this shard's rows (all rows when unsharded)."""
-    ids, first_paths, goal_paths = _frame_paths(Path(ctx.inputs["clips"]), Path(ctx.inputs["labels"]))
+    ids, clip_frames = _frame_paths(Path(ctx.inputs["clips"]), Path(ctx.inputs["labels"]))
     rows = list(range(len(ids)))
     if ctx.shard is not None:
         rows = ctx.shard.take(rows)
     backbone = load_backbone(_config(ctx))
-    first_boxes = goal_boxes = None
+    labels_dir = Path(ctx.inputs["labels"])
+    hands = None  # (N, T, 2, 8)
     if ctx.params.get("remove_hands", False):
-        labels_dir = Path(ctx.inputs["labels"])
-        boxes = _hand_boxes(labels_dir, len(ids), len(np.load(labels_dir / "valid.npy")[0]))
-        first_boxes, goal_boxes = boxes[rows, 0], boxes[rows, -1]  # (n, 2, 8): o_1's and o_T's hands
+        hands = _hand_boxes(labels_dir, len(ids), len(np.load(labels_dir / "valid.npy")[0]))
     pad = float(ctx.params.get("hand_pad", 0.25))
-    first = _encode(backbone, [first_paths[i] for i in rows], first_boxes, pad, ctx.progress)  # (n, L, C)
-    goal = _encode(backbone, [goal_paths[i] for i in rows], goal_boxes, pad, ctx.progress)
+    aligned: list[bool] = []
+
+    def image(i: int, t: int) -> np.ndarray:
+        img = read_rgb(clip_frames[i][t])
+        return img if hands is None else remove_hands(img, hands[i, t], pad)
+
+    def goal_image(i: int) -> np.ndarray:
+        if not ctx.params.get("align_goal", False):
+            return image(i, -1)
+        frames = [read_rgb(p) for p in clip_frames[i]]
+        warped, ok = align_goal(frames, None if hands is None else hands[i], pad, image(i, -1))
+        aligned.append(ok)
+        return warped
+
+    first = _encode(backbone, lambda j: image(rows[j], 0), len(rows), ctx.progress)  # (n, L, C)
+    goal = _encode(backbone, lambda j: goal_image(rows[j]), len(rows), ctx.progress)
     out = Path(ctx.outputs["features"])
     out.mkdir(parents=True, exist_ok=True)
     if ctx.shard is not None:
         np.save(out / "rows.npy", np.asarray(rows, np.int64))
     _write(out, ids if ctx.shard is None else [ids[i] for i in rows], first, goal, backbone.describe(first.shape[1]))
     ctx.log_metrics(clips=len(rows), tokens=int(first.shape[1]), channels=int(first.shape[2]),
-                    pretrained=backbone.pretrained)
+                    pretrained=backbone.pretrained, goals_aligned=sum(aligned), goals_unaligned=aligned.count(False))
 
 
 def merge(ctx: StageContext) -> None:

@@ -112,6 +112,9 @@ def test_features_stage_removes_hands_from_the_boxes_in_labels(tmp_path, tiny_st
     removed, kept = np.load(tmp_path / "f1" / "first.npy"), np.load(tmp_path / "f2" / "first.npy")
     spread = lambda a: float(np.abs(a.astype(np.float32) - a.astype(np.float32).mean(0)).mean())  # noqa: E731
     assert spread(removed) < 0.2 * spread(kept)  # the square no longer tells the clips apart
+    ctx = _ctx(tmp_path, "f4", {**params, "align_goal": True}, {"clips": clips, "labels": lab}, "features")
+    features_stage.run(ctx)  # the goal frames go through the ego-motion chain; each clip is counted
+    assert ctx.metrics["goals_aligned"] + ctx.metrics["goals_unaligned"] == 40
     np.save(lab / "hand_boxes.npy", boxes[:, :3])
     with pytest.raises(FeaturesError, match="expected \\(40, 7, 2, 8\\)"):
         features_stage.run(_ctx(tmp_path, "f3", params, {"clips": clips, "labels": lab}, "features"))
