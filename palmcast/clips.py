@@ -266,14 +266,15 @@ def write_table(path: Path, columns: Sequence[str], rows: Iterable[dict[str, str
         w.writerows(rows)
 
 
-def read_table(path: Path, columns: Sequence[str]) -> list[dict[str, str]]:
+def read_table(path: Path, columns: Sequence[str], error: type[Exception] = ClipError) -> list[dict[str, str]]:
+    """The rows of a CSV with at least ``columns``; a missing file or column raises ``error`` naming it."""
     if not path.is_file():
-        raise ClipError(f"{path}: file not found")
+        raise error(f"{path}: file not found")
     with path.open(newline="", encoding="utf-8") as f:
         reader = csv.DictReader(f)
         missing = [c for c in columns if c not in (reader.fieldnames or [])]
         if missing:
-            raise ClipError(f"{path}: missing column(s) {missing}; expected {list(columns)}")
+            raise error(f"{path}: missing column(s) {missing}; expected {list(columns)}")
         return list(reader)
 
 

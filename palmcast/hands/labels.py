@@ -9,7 +9,6 @@ gap-filled and checked (:mod:`palmcast.hands.trajectories`).
 
 from __future__ import annotations
 
-import csv
 import math
 from collections import Counter
 from collections.abc import Callable, Iterable
@@ -19,6 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from palmcast.clips import read_table
 from palmcast.config import check_keys
 from palmcast.egomotion import (
     EgoMotionConfig,
@@ -124,14 +124,7 @@ class LabelSet:
 
 def read_index(path: Path) -> list[dict[str, str]]:
     """The clip stage's ``index.csv`` rows, checked for the columns labels needs."""
-    if not path.is_file():
-        raise LabelError(f"{path}: file not found (expected the clip stage's index.csv)")
-    with path.open(newline="", encoding="utf-8") as f:
-        reader = csv.DictReader(f)
-        missing = [c for c in REQUIRED_INDEX_COLUMNS if c not in (reader.fieldnames or [])]
-        if missing:
-            raise LabelError(f"{path}: missing column(s) {missing}")
-        rows = list(reader)
+    rows = read_table(path, REQUIRED_INDEX_COLUMNS, LabelError)
     for i, r in enumerate(rows, start=2):
         try:
             [int(n) for n in r["frame_numbers"].split(";")]
