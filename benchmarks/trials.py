@@ -5,7 +5,9 @@ One process (one core). Uses the true camera as the calibration; the model
 methods use a freshly initialised small model (its compute, not its skill) on the
 packaged MobileNetV2 features; ``random`` draws from synthetic trajectories.
 Prints each method's median wall and CPU seconds per trial and trials per CPU
-second (= trials/s/core on an idle core; CPU time is robust to other load).
+second (= trials/s/core on an idle core; CPU time is robust to other load), then the
+cost of recording a trial as a GIF clip (``trials.clips``): the oracle's trials again
+with every one recorded, as a ratio of CPU time to the unrecorded run.
 """
 
 from __future__ import annotations
@@ -63,6 +65,7 @@ def main() -> None:
     calib = CameraCalibration(scene.camera_intrinsics(), scene.image_size, scene.camera_to_base())
     cfg = TrialsConfig(trials_per_cell=args.per_cell, table3_trials=1)
     print(f"{'method':<11} {'trials':>6} {'median wall s':>14} {'median CPU s':>13} {'trials/CPU-s':>13}")
+    cpu_of: dict[str, float] = {}
     for m in args.methods.split(","):
         if m == "random":
             pol = RandomPolicy(synthetic_pool(), np.ones((64, 7), bool), cfg.table_xy)
@@ -79,7 +82,13 @@ def main() -> None:
         specs = cfg.specs(m)
         _, t = run_trials(m, specs, pol, calib, cfg)
         wall, cpu = [w for w, _ in t], [c for _, c in t]
+        cpu_of[m] = statistics.median(cpu)
         print(f"{m:<11} {len(t):>6} {statistics.median(wall):>14.3f} {statistics.median(cpu):>13.3f} {len(t) / sum(cpu):>13.2f}")
+    if "oracle" in cpu_of:
+        rec = TrialsConfig(trials_per_cell=args.per_cell, table3_trials=1, clips=args.per_cell)
+        _, t = run_trials("oracle", rec.specs("oracle"), OraclePolicy(), calib, rec)
+        c = statistics.median(x for _, x in t)
+        print(f"oracle with a GIF clip of every trial: median CPU {c:.3f} s, {c / cpu_of['oracle']:.2f}x unrecorded")
 
 
 if __name__ == "__main__":

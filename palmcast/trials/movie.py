@@ -31,7 +31,7 @@ class FrameRecorder:
         """Render if simulated time has reached the next frame (called after every control step)."""
         if self.scene.data.time + 1e-9 < self._next:
             return
-        rgb = self.scene.render_rgbd()[0]
+        rgb = self.scene.render_rgb()
         if self.scale != 1:
             h, w = rgb.shape[:2]
             rgb = cv2.resize(rgb, (round(w * self.scale), round(h * self.scale)), interpolation=cv2.INTER_AREA)

@@ -695,14 +695,19 @@ class RobotScene:
         self._check_live()
         mujoco.mj_step(self.model, self.data, nstep=n)
 
-    def render_rgbd(self) -> tuple[np.ndarray, np.ndarray]:
-        """RGB (H, W, 3) uint8 and metric z-depth (H, W) float32 from ``robot_camera``."""
+    def render_rgb(self) -> np.ndarray:
+        """RGB (H, W, 3) uint8 from ``robot_camera`` (one render pass: what a trial clip needs)."""
         self._check_live()
         r = self.renderer()
         r.update_scene(self.data, camera="robot_camera")
         r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
-        rgb = r.render().copy()
+        return r.render().copy()
+
+    def render_rgbd(self) -> tuple[np.ndarray, np.ndarray]:
+        """RGB (H, W, 3) uint8 and metric z-depth (H, W) float32 from ``robot_camera``."""
+        rgb = self.render_rgb()
+        r = self.renderer()
         r.enable_depth_rendering()
         r.update_scene(self.data, camera="robot_camera")
         depth = r.render().astype(np.float32)
