@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import csv
 import json
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from palmcast.clips import frame_paths
 from palmcast.engine import StageContext
-from palmcast.features import BackboneConfig, FeaturesError, encode_images, load_backbone, read_rgb
+from palmcast.features import BackboneConfig, FeaturesError, encode_loaded, load_backbone, read_rgb
 from palmcast.features.goal_alignment import align_goal
 from palmcast.features.hand_removal import remove_hands
 
@@ -62,17 +61,6 @@ def _hand_boxes(labels_dir: Path, n: int, frames: int) -> np.ndarray:
     return boxes
 
 
-def _encode(backbone, load: Callable[[int], np.ndarray], n: int, progress) -> np.ndarray:
-    """Encode images ``load(0) .. load(n - 1)`` batch by batch (bounded memory): (n, L, C)."""
-    bs = backbone.config.batch_size
-    starts = range(0, n, bs)
-    chunks = [encode_images(backbone, [load(j) for j in range(s, min(s + bs, n))])
-              for s in progress(starts, len(starts), "features")]
-    if not chunks:
-        raise FeaturesError("no images to encode")
-    return np.concatenate(chunks, 0)
-
-
 def run(ctx: StageContext) -> None:
     """Encode this shard's rows (all rows when unsharded)."""
     ids, clip_frames = _frame_paths(Path(ctx.inputs["clips"]), Path(ctx.inputs["labels"]))
@@ -95,12 +83,13 @@ def run(ctx: StageContext) -> None:
         if not ctx.params.get("align_goal", False):
             return image(i, -1)
         frames = [read_rgb(p) for p in clip_frames[i]]
-        warped, ok = align_goal(frames, None if hands is None else hands[i], pad, image(i, -1))
+        last = frames[-1] if hands is None else remove_hands(frames[-1], hands[i, -1], pad)
+        warped, ok = align_goal(frames, None if hands is None else hands[i], pad, last)
         aligned.append(ok)
         return warped
 
-    first = _encode(backbone, lambda j: image(rows[j], 0), len(rows), ctx.progress)  # (n, L, C)
-    goal = _encode(backbone, lambda j: goal_image(rows[j]), len(rows), ctx.progress)
+    first = encode_loaded(backbone, lambda j: image(rows[j], 0), len(rows), ctx.progress)  # (n, L, C)
+    goal = encode_loaded(backbone, lambda j: goal_image(rows[j]), len(rows), ctx.progress)
     out = Path(ctx.outputs["features"])
     out.mkdir(parents=True, exist_ok=True)
     if ctx.shard is not None:

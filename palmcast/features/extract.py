@@ -165,17 +165,27 @@ def read_rgb(path: Path) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
+def encode_loaded(
+    backbone: Backbone,
+    load: Callable[[int], np.ndarray],
+    n: int,
+    progress: Callable[[Iterable[Any], int, str], Iterable[Any]] | None = None,
+) -> np.ndarray:
+    """Encode images ``load(0) .. load(n - 1)`` batch by batch (bounded memory): (n, L, C) float16."""
+    bs = backbone.config.batch_size
+    starts = range(0, n, bs)
+    it = progress(starts, len(starts), "features") if progress else starts
+    chunks = [encode_images(backbone, [load(j) for j in range(s, min(s + bs, n))]) for s in it]
+    if not chunks:
+        raise FeaturesError("no images to encode")
+    return np.concatenate(chunks, 0)
+
+
 def encode_paths(
     backbone: Backbone,
     paths: Sequence[Path],
     progress: Callable[[Iterable[Any], int, str], Iterable[Any]] | None = None,
 ) -> np.ndarray:
     """Encode image files batch by batch (bounded memory): (N, L, C) float16."""
-    bs = backbone.config.batch_size
-    starts = range(0, len(paths), bs)
-    it = progress(starts, len(starts), "features") if progress else starts
-    chunks = [encode_images(backbone, [read_rgb(p) for p in paths[s : s + bs]]) for s in it]
-    if not chunks:
-        raise FeaturesError("no images to encode")
-    return np.concatenate(chunks, 0)
+    return encode_loaded(backbone, lambda i: read_rgb(paths[i]), len(paths), progress)
 

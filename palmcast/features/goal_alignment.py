@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from palmcast.egomotion import EgoMotionConfig, chain_to_first
-from palmcast.features.hand_removal import hand_mask
+from palmcast.features.hand_removal import removal_mask
 
 
 def align_goal(frames: Sequence[np.ndarray], hands: np.ndarray | None = None, pad: float = 0.25,
@@ -33,7 +33,7 @@ def align_goal(frames: Sequence[np.ndarray], hands: np.ndarray | None = None, pa
     image = frames[-1] if goal is None else goal
     masks = None
     if hands is not None:
-        masks = [255 - hand_mask(f.shape[:2], h, pad) for f, h in zip(frames, hands, strict=True)]
+        masks = [255 - removal_mask(f.shape[:2], h, pad) for f, h in zip(frames, hands, strict=True)]
     hs, ok = chain_to_first(list(frames), EgoMotionConfig(), masks)
     if not ok[-1]:
         return image, False

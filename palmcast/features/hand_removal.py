@@ -21,7 +21,7 @@ import numpy as np
 from palmcast.features.errors import FeaturesError
 
 
-def hand_mask(shape: tuple[int, int], hands: np.ndarray, pad: float) -> np.ndarray:
+def removal_mask(shape: tuple[int, int], hands: np.ndarray, pad: float) -> np.ndarray:
     """uint8 mask (H, W), 255 on each hand's padded box and forearm strip; NaN hands are skipped."""
     h, w = shape
     mask = np.zeros((h, w), np.uint8)
@@ -47,7 +47,7 @@ def remove_hands(image: np.ndarray, hands: np.ndarray, pad: float = 0.25, radius
         raise FeaturesError(f"remove_hands: expected an (H, W, 3) uint8 image, got {image.shape} {image.dtype}")
     if pad < 0:
         raise FeaturesError(f"remove_hands: pad={pad} must be >= 0")
-    mask = hand_mask(image.shape[:2], hands, pad)
+    mask = removal_mask(image.shape[:2], hands, pad)
     if not mask.any():
         return image.copy()
     return cv2.inpaint(np.ascontiguousarray(image), mask, radius, cv2.INPAINT_TELEA)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from palmcast.features.errors import FeaturesError
-from palmcast.features.hand_removal import hand_mask, remove_hands
+from palmcast.features.hand_removal import removal_mask, remove_hands
 
 NAN_HAND = [np.nan] * 8
 
@@ -27,7 +27,7 @@ def test_hand_and_forearm_are_inpainted_and_the_rest_is_untouched():
     assert out.shape == img.shape and out.dtype == np.uint8
     assert np.array_equal(img[40:60, 80:100, 0], np.full((20, 20), 220))  # the input is not changed
     assert np.abs(out[35:100, 75:105].astype(int) - 128).max() < 12  # hand and arm gone: background grey
-    mask = hand_mask(img.shape[:2], hand[None], 0.25)
+    mask = removal_mask(img.shape[:2], hand[None], 0.25)
     assert mask[20:30].max() == 0  # above the hand: nothing masked (the arm runs down, not up)
     assert np.array_equal(out[mask == 0], img[mask == 0])
 
