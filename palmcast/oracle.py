@@ -18,6 +18,10 @@ Scripts (waypoint 1 is the grasp, 2..T the motion, evenly spaced):
   put it down;
 - veggies: sweep the spatula through the pieces' cluster along the goal offset, stopping
   short of the goal by the pile's lead, so that the pieces' centroid lands on it.
+
+:func:`human_shaped_trajectory` is the same script preceded by a human's approach
+(a clip of a person starts before contact): a perfect forecast of a human clip. It
+is a probe of the deployment path (``scripts/deploy_probe.py``), not a policy.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from palmcast.deploy.inverse_projection import CameraCalibration, project_palm
 from palmcast.world import objects as obj
 from palmcast.world.robot import SPATULA_REACH, RobotScene
 
-__all__ = ["HORIZON", "oracle_tcp_poses", "oracle_trajectory", "true_calibration"]
+__all__ = ["HORIZON", "human_shaped_trajectory", "oracle_tcp_poses", "oracle_trajectory", "true_calibration"]
 
 HORIZON = 7
 _TARGET_OPEN = 0.8  # fraction of the range the oracle opens to
@@ -38,6 +42,9 @@ _OVERSHOOT = 0.1  # closing aims this far past closed (the joint limit stops the
 _TILT = np.deg2rad(45.0)
 # how far the pushed pile's centroid leads the blade beyond one piece's half-size (m)
 _VEGGIE_PILE = 0.01
+# a human's ready pose relative to the contact, as the smoke world scripts it (palmcast.synth.script):
+# 14 cm out of the front (fronts face −y) and 6 cm up
+READY_OFFSET = (0.0, -0.14, 0.06)
 
 
 def true_calibration(scene: RobotScene) -> CameraCalibration:
@@ -142,3 +149,33 @@ def oracle_trajectory(
     pos, rot = oracle_tcp_poses(scene, horizon)
     palm = [palm_from_tcp(p, r) for p, r in zip(pos, rot, strict=True)]
     return project_palm(np.array([p for p, _ in palm]), np.array([r for _, r in palm]), calib)
+
+
+def human_shaped_trajectory(
+    scene: RobotScene,
+    calib: CameraCalibration | None = None,
+    horizon: int = HORIZON,
+    approach_rows: int = 2,
+    ready_offset: tuple[float, float, float] = READY_OFFSET,
+) -> np.ndarray:
+    """Rows ``h`` (T, 8) of a perfect human-like forecast: ready pose → pre-contact → the oracle's script.
+
+    Row 1 is the ready pose (``ready_offset`` from the contact palm pose), rows
+    2..``approach_rows`` close in on the contact along that line, and the last
+    ``horizon − approach_rows`` rows are the oracle's grasp and motion. The hand's
+    rotation is the contact's throughout the approach.
+    """
+    if not 1 <= approach_rows < horizon - 1:
+        raise ValueError(f"oracle.py: approach_rows={approach_rows} must be in [1, horizon − 2]")
+    calib = calib or true_calibration(scene)
+    pos, rot = oracle_tcp_poses(scene, horizon - approach_rows)
+    palm = [palm_from_tcp(p, r) for p, r in zip(pos, rot, strict=True)]
+    p = np.array([q for q, _ in palm])
+    r = np.array([q for _, q in palm])
+    ready = p[0] + np.asarray(ready_offset, float)
+    # evenly spaced on the way in, the last approach row 6 cm short of the contact (the script's pre-contact)
+    pre = p[0] + (ready - p[0]) * min(1.0, 0.06 / max(float(np.linalg.norm(ready - p[0])), 1e-9))
+    approach = ready[None] + np.linspace(0.0, 1.0, approach_rows)[:, None] * (pre - ready)[None]
+    points = np.vstack([approach, p])
+    rotations = np.concatenate([np.repeat(r[:1], approach_rows, axis=0), r])
+    return project_palm(points, rotations, calib)

@@ -15,8 +15,11 @@
 3. Physics: joint targets are interpolated linearly over ``segment_time`` per
    waypoint and sent to the Panda's position actuators. At the first waypoint
    the gripper closes when the object lies within ``grasp_distance`` of the TCP
-   or touches the robot (our choice; the paper does not say); it opens after
-   the last waypoint and the TCP backs off. Grasps hold by friction only.
+   or touches the robot (our choice; the paper does not say); with
+   ``grasp_at='reach'`` it may instead close at the first later waypoint that
+   comes within ``grasp_distance`` — a human clip starts before contact, so a
+   forecast reaches the handle at row 2–4, not 1. It opens after the last
+   waypoint and the TCP backs off. Grasps hold by friction only.
 4. **Veggies**: the gripper holds a spatula from the start; the targets keep
    their image-derived planar path but are put in the table plane with the
    blade's lower edge ``veggies_clearance`` (< 1 cm) above the board, the
@@ -61,6 +64,7 @@ __all__ = [
 
 CRITERIA: tuple[str, ...] = ("task", "change", "goal")
 ORIENTATIONS: tuple[str, ...] = ("absolute", "relative")
+GRASP_AT: tuple[str, ...] = ("first", "reach")
 
 
 @dataclass(frozen=True)
@@ -68,6 +72,7 @@ class ExecuteParams:
     """Execution knobs (seconds of simulated time, metres)."""
 
     depth_rule: str = "depth"
+    surface_rows: int = 0  # depth_rule "surface": the first rows that may touch a surface (0: all)
     orientation: str = (
         "absolute"  # or "relative": hand rotation since row 1 applied to default_grasp
     )
@@ -79,6 +84,9 @@ class ExecuteParams:
     via_distance: float = 0.22  # a first via point this far back along the approach axis
     retreat_distance: float = 0.06
     grasp_distance: float = 0.03
+    # "first": the gripper may close only at the first waypoint; "reach": at the first waypoint
+    # that comes within grasp_distance of the object (a human clip starts before contact)
+    grasp_at: str = "first"
     max_step: float = 0.05  # m between IK sub-targets along a segment
     max_turn: float = 0.25  # rad between IK sub-targets
     substep_iters: int = 15  # IK iterations per intermediate sub-target (the waypoint gets all)
@@ -99,6 +107,12 @@ class ExecuteParams:
         if not 0 < self.veggies_clearance <= 0.01:
             raise DeployInputError(
                 f"execute.py: veggies_clearance={self.veggies_clearance} must be in (0, 0.01] m"
+            )
+        if not isinstance(self.surface_rows, int) or self.surface_rows < 0:
+            raise DeployInputError(f"execute.py: surface_rows={self.surface_rows!r} must be an int >= 0 (0: all rows)")
+        if self.grasp_at not in GRASP_AT:
+            raise DeployInputError(
+                f"execute.py: grasp_at={self.grasp_at!r}; valid: {', '.join(GRASP_AT)}"
             )
         if self.segment_time <= 0 or self.control_every < 1:
             raise DeployInputError("execute.py: segment_time must be > 0 and control_every >= 1")
@@ -147,7 +161,7 @@ def tcp_targets(
     if scene.layout.kind == "veggies":
         path = inverse_project(h, calib, "table")  # only the rotations are used
     else:
-        path = inverse_project(h, calib, params.depth_rule, depth_image)
+        path = inverse_project(h, calib, params.depth_rule, depth_image, surface_rows=params.surface_rows)
     hands = path.rotations_base  # (T, 3, 3)
     if params.orientation == "relative":
         # the hand's rotation since the first row, applied to the object's default grasp
@@ -242,10 +256,13 @@ class _Runner:
         for q in qs:
             self.move(q, duration / len(qs))
 
-    def near_object(self, radius: float) -> bool:
-        """Whether a collidable object geom lies within ``radius`` of the TCP, or touches the robot."""
+    def near_object(self, radius: float, ever_touched: bool = True) -> bool:
+        """Whether a collidable object geom lies within ``radius`` of the TCP, or touches the robot.
+
+        ``ever_touched``: a touch at any time so far counts (else only the distance now does).
+        """
         m, d = self.scene.model, self.scene.data
-        if self.contact:
+        if ever_touched and self.contact:
             return True
         fromto = np.zeros(6)
         # a probe sphere at the TCP: distances from its centre to every object geom
@@ -353,6 +370,12 @@ def execute_trajectory(
         grasped = True
     for qs in paths[3:]:
         run.follow(qs, params.segment_time)
+        if params.grasp_at == "reach" and not grasped and not veggies and run.near_object(
+            params.grasp_distance, ever_touched=False
+        ):
+            run.move(run.q, params.settle_time)
+            run.move(run.q, params.close_time, fingers=0.0)
+            grasped = True
     run.move(run.q, params.settle_time)
     if grasped:
         run.move(run.q, params.release_time, fingers=FINGER_OPEN)

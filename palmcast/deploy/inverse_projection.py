@@ -14,9 +14,15 @@ ray ``r = K⁻¹ [u, v, 1]ᵀ`` (a point ``Z r`` has camera depth ``Z``). Its de
 - ``"depth"``: the depth image at the pixel — for handles well above the
   table. Handles are thin (a few pixels), so the *nearest* valid depth within
   ``depth_window`` pixels is taken: the surface the hand would touch first.
+- ``"surface"``: for a trajectory that starts in the air (a human reaches for
+  the handle; h_1 is a ready pose, not the contact). With ``Z_t = λ / s_t``,
+  ``λ = min_t D(u_t) s_t`` over the first ``surface_rows`` rows (D the depth
+  image as above): the palm touches the visible surface at one of those rows
+  and is in front of it at the others. Later rows are left out because pushing
+  moves a surface: a drawer pushed shut passes behind its own initial front.
 
 **Later points.** Depth is inversely proportional to the hand's image scale:
-``Z_t = Z_1 s_1 / s_t``, and ``P_t = Z_t K⁻¹ [x_t W, y_t H, 1]ᵀ``.
+``Z_t = Z_1 s_1 / s_t`` (``"surface"`` fixes ``Z_1 s_1 = λ``), and ``P_t = Z_t K⁻¹ [x_t W, y_t H, 1]ᵀ``.
 
 **Orientation.** ``R_cam_hand,t = exp([α, β, γ]_×)``; in the base frame
 ``R_base_hand,t = R · R_cam_hand,t``.
@@ -48,7 +54,7 @@ __all__ = [
     "rays_on_plane",
 ]
 
-DEPTH_RULES: tuple[str, ...] = ("table", "depth")
+DEPTH_RULES: tuple[str, ...] = ("table", "depth", "surface")
 
 
 @dataclass(frozen=True)
@@ -142,6 +148,30 @@ def depth_at(depth_image: np.ndarray, u: float, v: float, window: int = 2) -> fl
     return float(np.min(vals))
 
 
+def surface_scale(
+    h: np.ndarray, uv1: np.ndarray, depth_image: np.ndarray, window: int = 2, rows: int = 0
+) -> float:
+    """``λ = min_t D(u_t)·s_t`` over the first ``rows`` rows (0: all), so that ``Z_t = λ / s_t``.
+
+    ``uv1`` (T, 3): the rows' homogeneous pixels. The palm never passes behind the
+    surface the depth image shows and touches it at one of those rows: for a human
+    clip that starts before contact, the contact row, not the first.
+    """
+    n = len(h) if rows <= 0 else min(rows, len(h))
+    scales = []
+    for (u, v, _), s in zip(uv1[:n], h[:n, 2], strict=True):
+        try:
+            scales.append(depth_at(depth_image, u, v, window) * float(s))
+        except DeployInputError:  # off the image, or no valid depth there: no constraint from this row
+            continue
+    if not scales:
+        raise DeployInputError(
+            f"inverse_projection.py: none of the first {n} rows has a pixel with valid depth; "
+            "depth_rule='surface' needs one"
+        )
+    return min(scales)
+
+
 def _check_h(h: np.ndarray) -> np.ndarray:
     h = np.asarray(h, float)
     if h.ndim != 2 or h.shape[1] != 8 or h.shape[0] < 1:
@@ -159,6 +189,7 @@ def inverse_project(
     depth_rule: str = "table",
     depth_image: np.ndarray | None = None,
     depth_window: int = 2,
+    surface_rows: int = 0,
 ) -> PalmPath:
     """Trajectory rows ``h`` (T, 8) → palm poses (see the module docstring for the math)."""
     h = _check_h(h)
@@ -180,8 +211,11 @@ def inverse_project(
             )
     else:
         if depth_image is None:
-            raise DeployInputError("inverse_projection.py: depth_rule='depth' needs a depth image")
-        z1 = depth_at(depth_image, uv1[0, 0], uv1[0, 1], depth_window)
+            raise DeployInputError(f"inverse_projection.py: depth_rule={depth_rule!r} needs a depth image")
+        if depth_rule == "depth":
+            z1 = depth_at(depth_image, uv1[0, 0], uv1[0, 1], depth_window)
+        else:
+            z1 = surface_scale(h, uv1, depth_image, depth_window, surface_rows) / h[0, 2]
     z = z1 * h[0, 2] / h[:, 2]  # (T,)
     p_cam = rays * z[:, None]  # (T, 3)
     p_base = p_cam @ R.T + c  # (T, 3)

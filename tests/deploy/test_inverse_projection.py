@@ -105,3 +105,52 @@ def test_calibration_from_mapping() -> None:
     assert np.allclose(CameraCalibration.from_mapping(d).K, c.K)
     with pytest.raises(DeployInputError, match="lacks"):
         CameraCalibration.from_mapping({"K": d["K"]})
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_surface_rule_puts_the_contact_row_on_the_surface_not_the_first(seed: int) -> None:
+    # a hand in the air at row 1 (the depth image shows a wall 0.5 m behind it), touching a
+    # surface at row 3; the depth rule would put row 1 on the wall, the surface rule recovers the path
+    rng = np.random.default_rng(200 + seed)
+    calib = _calib()
+    pts, rots = _palm_path(rng, rng.uniform(0.1, 0.3))
+    h = project_palm(pts, rots, calib)
+    z_cam = (pts - calib.centre) @ calib.rotation[:, 2]  # (T,) camera depths
+    depth = np.full((240, 320), float(z_cam.max()) + 0.5, np.float32)  # everything behind the hand
+    u, v = h[2, 0] * 320, h[2, 1] * 240
+    depth[int(round(v)), int(round(u))] = z_cam[2]  # the touched surface, at row 3's pixel
+    back = inverse_project(h, calib, "surface", depth, surface_rows=3)
+    assert np.abs(back.points_base - pts).max() < 1e-3
+    wrong = inverse_project(h, calib, "depth", depth)
+    assert np.abs(wrong.points_base - pts).max() > 0.1
+
+
+def test_surface_rule_leaves_later_rows_out_and_needs_a_valid_pixel() -> None:
+    rng = np.random.default_rng(7)
+    calib = _calib()
+    pts, rots = _palm_path(rng, 0.2)
+    h = project_palm(pts, rots, calib)
+    z_cam = (pts - calib.centre) @ calib.rotation[:, 2]
+    depth = np.full((240, 320), float(z_cam.max()) + 0.5, np.float32)
+    u, v = h[0, 0] * 320, h[0, 1] * 240
+    depth[int(round(v)), int(round(u))] = z_cam[0]
+    u6, v6 = h[6, 0] * 320, h[6, 1] * 240
+    depth[int(round(v6)), int(round(u6))] = 0.05  # a near surface at row 7 (an object being pushed)
+    assert np.abs(inverse_project(h, calib, "surface", depth, surface_rows=3).points_base - pts).max() < 1e-3
+    assert np.abs(inverse_project(h, calib, "surface", depth).points_base - pts).max() > 0.05  # all rows: bound by row 7
+    with pytest.raises(DeployInputError, match="surface"):
+        inverse_project(h, calib, "surface", np.zeros((240, 320), np.float32), surface_rows=3)
+    with pytest.raises(DeployInputError, match="needs a depth image"):
+        inverse_project(h, calib, "surface", None)
+
+
+def test_execute_params_refuse_unknown_grasp_and_negative_surface_rows() -> None:
+    from palmcast.deploy.execute import ExecuteParams
+
+    assert ExecuteParams(depth_rule="surface", surface_rows=3, grasp_at="reach").grasp_at == "reach"
+    with pytest.raises(DeployInputError, match="grasp_at='sometimes'; valid: first, reach"):
+        ExecuteParams(grasp_at="sometimes")
+    with pytest.raises(DeployInputError, match="surface_rows=-1"):
+        ExecuteParams(surface_rows=-1)
+    with pytest.raises(DeployInputError, match="valid: table, depth, surface"):
+        ExecuteParams(depth_rule="wall")

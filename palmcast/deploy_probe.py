@@ -1,0 +1,83 @@
+"""Can the deployment path execute a perfect forecast of a human clip? (``scripts/deploy_probe.py``)
+
+A clip of a person starts before contact: h_1 is a ready pose in front of the
+handle, the contact comes two rows later. The oracle starts *at* the contact, so it
+cannot show whether a deploy setting (depth rule, when the gripper closes) works for
+what the model is trained to predict. This probe runs
+:func:`palmcast.oracle.human_shaped_trajectory` — the oracle's script preceded by a
+human's approach — through the same trial path, per goal cell (Table 2) and deploy
+setting, and counts successes.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from collections.abc import Mapping, Sequence  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from palmcast.deploy.errors import DeployInputError  # noqa: E402
+from palmcast.deploy.execute import execute_trajectory  # noqa: E402
+from palmcast.oracle import human_shaped_trajectory, true_calibration  # noqa: E402
+from palmcast.trials.design import TABLE2  # noqa: E402
+from palmcast.trials.runner import TrialsConfig, render_initial  # noqa: E402
+from palmcast.world.robot import RobotScene  # noqa: E402
+
+# the settings compared by default: the former default, then each change on its own, then both
+SETTINGS: dict[str, dict[str, Any]] = {
+    "depth, grasp at row 1": {"depth_rule": "depth", "grasp_at": "first"},
+    "depth, grasp on reach": {"depth_rule": "depth", "grasp_at": "reach"},
+    "surface (3 rows), grasp at row 1": {"depth_rule": "surface", "surface_rows": 3, "grasp_at": "first"},
+    "surface (3 rows), grasp on reach": {"depth_rule": "surface", "surface_rows": 3, "grasp_at": "reach"},
+}
+
+
+@dataclass(frozen=True)
+class ProbeResult:
+    """Successes per (setting, cell): ``counts[setting][cell] = (k, n)``."""
+
+    counts: dict[str, dict[str, tuple[int, int]]]
+
+    def markdown(self) -> str:
+        cells = list(next(iter(self.counts.values())))
+        head = "| deploy setting | " + " | ".join(cells) + " | all |"
+        rows = [head, "|---" * (len(cells) + 2) + "|"]
+        for name, per in self.counts.items():
+            k = sum(v[0] for v in per.values())
+            n = sum(v[1] for v in per.values())
+            rows.append(f"| {name} | " + " | ".join(f"{a}/{b}" for a, b in per.values()) + f" | {k}/{n} |")
+        return "\n".join(rows)
+
+
+def probe(
+    settings: Mapping[str, Mapping[str, Any]] = SETTINGS,
+    trials_per_cell: int = 6,
+    seed: int = 0,
+    cells: Sequence[str] | None = None,
+    scene: Mapping[str, Any] | None = None,
+) -> ProbeResult:
+    """Run the human-shaped forecast on ``trials_per_cell`` seeded scenes of each Table 2 cell, per setting."""
+    base = TrialsConfig.from_params({"trials_per_cell": trials_per_cell, "table3_trials": 1, "seed": seed,
+                                     "scene": dict(scene or {"width": 320, "height": 240})})
+    specs = [s for s in base.specs("oracle") if s.cell in TABLE2 and (cells is None or s.cell.name in cells)]
+    counts: dict[str, dict[str, tuple[int, int]]] = {}
+    for name, execute in settings.items():
+        params = TrialsConfig.from_params({"scene": base.scene, "execute": dict(execute)}).execute_params()
+        per: dict[str, list[int]] = {}
+        for spec in specs:
+            sc = RobotScene.make(spec.task, spec.seed, base.scene_params(), preset=spec.cell.scene)
+            calib = true_calibration(sc)
+            depth = render_initial(sc)[1]
+            h = human_shaped_trajectory(sc, calib)
+            try:
+                ok = execute_trajectory(sc, h, calib, params, depth, spec.cell.criterion).success
+            except DeployInputError:
+                ok = False
+            per.setdefault(spec.cell.name, []).append(int(ok))
+        counts[name] = {c: (int(np.sum(v)), len(v)) for c, v in per.items()}
+    return ProbeResult(counts)
