@@ -45,7 +45,8 @@ profiles:
         shards: 2
       train:
         model: {d_model: 128, n_heads: 4, n_enc_layers: 2, n_dec_layers: 2, dropout: 0.1,
-                latent_dim: 16, cvae_hidden: 128, beta: 0.01}
+                latent_dim: 16, cvae_hidden: 128, beta: 0.1, free_bits: 0.0, posterior_future: false,
+                recon_weights: [1, 1, 0.3, 0.1, 0.1, 0.1, 0.1, 0.1]}   # docs/model.md, "β and the latent"
         train: {epochs: 80, batch_size: 64, lr: 0.002, weight_decay: 0.01, seed: 0, subset_seed: 0}
       evaluate: {num_samples: 20, seed: 0, figures: 4}
       calibrate:
@@ -65,7 +66,7 @@ profiles:
         table3_trials: 10
         seed: 0
         scene: {width: 320, height: 240}   # must equal calibrate's width/height: one calibrated camera
-        execute: {}
+        execute: {depth_rule: surface, surface_rows: 3, grasp_at: reach}   # docs/deploy.md
         examples: 1
         record: 0
         clips: 1              # GIFs of the first trial of each cell (the report shows a few)
