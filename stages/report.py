@@ -53,6 +53,15 @@ def artifact_key(path: Path) -> str:
     return "(external)"
 
 
+def _execute_params(trials: dict[str, Path]) -> dict[str, Any] | None:
+    """``trials.execute`` as the trials ran it, from the first method's artifact manifest (None if external)."""
+    for m in sorted(trials):
+        manifest = trials[m].parent / "manifest.json"
+        if manifest.is_file():
+            return dict(_json(manifest).get("components", {}).get("params", {}).get("execute", {}))
+    return None
+
+
 def _losses(models: dict[str, Path]) -> dict[str, tuple[list[float], list[float]]]:
     curves: dict[str, tuple[list[float], list[float]]] = {}
     for v, d in sorted(models.items()):
@@ -121,6 +130,7 @@ def run(ctx: StageContext) -> None:
         packages=_versions(),
         criteria=_criteria(),
         examples_per_method=int(ctx.params.get("examples_per_method", 3)),
+        execute=_execute_params(trials),
         examples={m: sorted((d / "examples").glob("*.png")) for m, d in trials.items() if (d / "examples").is_dir()},
         clips={m: sorted((d / "clips").glob("*.gif")) for m, d in trials.items() if (d / "clips").is_dir()},
         forecasts={v: sorted((d / "trajectories").glob("*.png")) for v, d in metrics_dirs.items()

@@ -75,6 +75,7 @@ class ReportInputs:
     door_open_deg: float = 5.0
     criteria: Sequence[str] = ()
     examples_per_method: int = 3
+    execute: Mapping[str, Any] | None = None  # the trials' deploy params (trials.execute), when known
 
 
 def load_paper(path: Path) -> dict[str, Any]:
@@ -318,12 +319,36 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         + ("\n\n![label quality](label_quality.png)" if (out_dir / "label_quality.png").exists() else ""),
         calibration=scalars_section("Calibration (calibrate stage)", inp.calibration) + calib_fig,
         training=training,
-        differences="\n".join(f"- {d}" for d in DIFFERENCES) + _gaps_text(paper_gaps(rows, paper)),
+        differences="\n".join(f"- {d}" for d in (*DIFFERENCES, *deploy_difference(inp.execute)))
+        + _gaps_text(paper_gaps(rows, paper)),
         provenance=provenance_section(inp),
     )
     path = out_dir / "report.md"
     path.write_text(text.rstrip() + "\n", encoding="utf-8")
     return path
+
+
+def deploy_difference(execute: Mapping[str, Any] | None) -> list[str]:
+    """The deploy choices the paper is silent on, as the trials ran them (``trials.execute``)."""
+    if execute is None:
+        return []
+    from palmcast.deploy.execute import ExecuteParams  # noqa: PLC0415 (defaults only; no simulator)
+
+    defaults = ExecuteParams()
+    rule = execute.get("depth_rule", defaults.depth_rule)
+    grasp = execute.get("grasp_at", defaults.grasp_at)
+    rows = int(execute.get("surface_rows", defaults.surface_rows))
+    depth = {
+        "table": "the first row's ray meets the table (the paper's rule)",
+        "depth": "the first row takes the depth image's depth at its pixel",
+        "surface": "the palm touches the depth image's surface at one of the first "
+        + (f"{rows} rows" if rows > 0 else "rows") + " and stays in front of it at the others",
+    }.get(rule, rule)
+    close = ("at the first waypoint that comes within grasp distance of the object" if grasp == "reach"
+             else "only at the first waypoint")
+    return [f"How a forecast is executed where the paper is silent (docs/robot.md): depth rule `{rule}` "
+            f"({depth}); the gripper closes {close}. A human clip starts before contact, so its "
+            "forecast reaches the handle at about row 3, not at row 1 as the oracle's does."]
 
 
 def _gaps_text(gaps: Sequence[str]) -> str:

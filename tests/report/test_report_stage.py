@@ -67,3 +67,29 @@ def test_report_stage_needs_trials_and_paper(trials_dirs, tmp_path):
 def test_artifact_key_from_store_paths():
     assert stage.artifact_key(Path("artifacts/ab/ab12cd34ef56/trials")) == "ab12cd34ef56"
     assert stage.artifact_key(Path("/data/paper_results.yaml")) == "(external)"
+
+
+def test_report_says_how_forecasts_were_deployed(trials_dirs, tmp_path):
+    # trials inputs in a store layout: the manifest next to the output holds the stage's params
+    inputs = _inputs(trials_dirs, tmp_path)
+    for m, d in trials_dirs.items():
+        store = tmp_path / "store" / m
+        store.mkdir(parents=True)
+        (store / "manifest.json").write_text(json.dumps(
+            {"components": {"params": {"execute": {"depth_rule": "surface", "surface_rows": 3, "grasp_at": "reach"}}}}))
+        (store / "trials").symlink_to(d)
+        inputs[f"trials[{m}]"] = store / "trials"
+    _run(inputs, tmp_path / "out")
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "depth rule `surface` (the palm touches the depth image's surface at one of the first 3 rows" in text
+    assert "the gripper closes at the first waypoint that comes within grasp distance" in text
+
+
+def test_deploy_difference_follows_the_params():
+    from palmcast.report.render import deploy_difference
+
+    assert deploy_difference(None) == []
+    (line,) = deploy_difference({})  # the deploy defaults
+    assert "depth rule `depth`" in line and "closes only at the first waypoint" in line
+    (line,) = deploy_difference({"depth_rule": "table"})
+    assert "the paper's rule" in line
