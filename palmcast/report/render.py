@@ -341,8 +341,8 @@ def deploy_difference(execute: Mapping[str, Any] | None) -> list[str]:
     depth = {
         "table": "the first row's ray meets the table (the paper's rule)",
         "depth": "the first row takes the depth image's depth at its pixel",
-        "surface": "the palm touches the depth image's surface at one of the first "
-        + (f"{rows} rows" if rows > 0 else "rows") + " and stays in front of it at the others",
+        "surface": "the palm touches the depth image's surface at one of "
+        + (f"the first {rows} rows" if rows > 0 else "its rows") + " and stays in front of it at the others",
     }.get(rule, rule)
     close = ("at the first waypoint that comes within grasp distance of the object" if grasp == "reach"
              else "only at the first waypoint")
