@@ -1,7 +1,8 @@
 """Benchmark: trials per second per core for each method, and the scene-flow estimate alone.
 
 Run: ``MUJOCO_GL=egl .venv/bin/python benchmarks/trials.py [--per-cell 2] [--methods random,scene_flow,...]``.
-One process (one core). Uses the true camera as the calibration; the model
+One process (one core). Deploys with the profile's ``trials.execute`` (``--profile``,
+default smoke) as the study does. Uses the true camera as the calibration; the model
 methods use a freshly initialised small model (its compute, not its skill) on the
 packaged MobileNetV2 features; ``random`` draws from synthetic trajectories.
 Prints each method's median wall and CPU seconds per trial and trials per CPU
@@ -53,17 +54,32 @@ def model_policy(name: str):  # noqa: ANN201
     return ModelPolicy(name, TrajectoryModel(cfg).eval(), backbone, encode_images)
 
 
+def profile_execute(profile: str) -> dict:
+    """``trials.execute`` of a pipeline.yaml profile (its ``extends`` chain merged)."""
+    from palmcast.engine.resolve import deep_merge, profile_chain
+    from palmcast.engine.spec import load_spec
+
+    spec = load_spec(Path(__file__).resolve().parents[1] / "pipeline.yaml", None)
+    params: dict = {}
+    for name in reversed(profile_chain(spec, profile)):
+        params = deep_merge(params, spec.profiles[name].get("params", {}))
+    return dict(params.get("trials", {}).get("execute", {}))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--per-cell", type=int, default=2)
     ap.add_argument("--methods", default=",".join(METHODS))
+    ap.add_argument("--profile", default="smoke", help="whose trials.execute to deploy with")
     args = ap.parse_args()
+    execute = profile_execute(args.profile)
+    print(f"deploy: {execute}")
     import torch
 
     torch.set_num_threads(1)
     scene = RobotScene.make("open_door", 0, SceneParams(randomize_camera=False))
     calib = CameraCalibration(scene.camera_intrinsics(), scene.image_size, scene.camera_to_base())
-    cfg = TrialsConfig(trials_per_cell=args.per_cell, table3_trials=1)
+    cfg = TrialsConfig(trials_per_cell=args.per_cell, table3_trials=1, execute=execute)
     print(f"{'method':<11} {'trials':>6} {'median wall s':>14} {'median CPU s':>13} {'trials/CPU-s':>13}")
     cpu_of: dict[str, float] = {}
     for m in args.methods.split(","):
@@ -85,7 +101,7 @@ def main() -> None:
         cpu_of[m] = statistics.median(cpu)
         print(f"{m:<11} {len(t):>6} {statistics.median(wall):>14.3f} {statistics.median(cpu):>13.3f} {len(t) / sum(cpu):>13.2f}")
     if "oracle" in cpu_of:
-        rec = TrialsConfig(trials_per_cell=args.per_cell, table3_trials=1, clips=args.per_cell)
+        rec = TrialsConfig(trials_per_cell=args.per_cell, table3_trials=1, clips=args.per_cell, execute=execute)
         _, t = run_trials("oracle", rec.specs("oracle"), OraclePolicy(), calib, rec)
         c = statistics.median(x for _, x in t)
         print(f"oracle with a GIF clip of every trial: median CPU {c:.3f} s, {c / cpu_of['oracle']:.2f}x unrecorded")
