@@ -3,7 +3,9 @@
 Inputs: ``clips`` (frames), ``labels`` (its ``clips.csv`` fixes the row order; its
 ``hand_boxes.npy`` gives the hands that ``remove_hands`` inpaints before encoding).
 Output ``features``: ``first.npy`` / ``goal.npy`` float16 (N, L, C), ``index.csv``
-(clip_id, in labels' order), ``backbone.json``. Params: ``palmcast.features.BackboneConfig``
+(clip_id, in labels' order), ``backbone.json``, and with ``align_goal``
+``goal_aligned.npy`` bool (N,) (False: the clip's homography chain broke and its goal
+frame was encoded unwarped). Params: ``palmcast.features.BackboneConfig``
 (arch, weights: packaged | none | path, input_size [H, W], grid, seed, batch_size),
 plus ``remove_hands`` (bool: inpaint each frame's detected hands first, see
 `palmcast.features.hand_removal`), ``hand_pad`` (box padding, fraction of its size),
@@ -73,7 +75,7 @@ def run(ctx: StageContext) -> None:
     if ctx.params.get("remove_hands", False):
         hands = _hand_boxes(labels_dir, len(ids), len(np.load(labels_dir / "valid.npy")[0]))
     pad = float(ctx.params.get("hand_pad", 0.25))
-    aligned: list[bool] = []
+    aligned: list[bool] = []  # per row, in encoding order (align_goal only)
 
     def image(i: int, t: int) -> np.ndarray:
         img = read_rgb(clip_frames[i][t])
@@ -94,9 +96,10 @@ def run(ctx: StageContext) -> None:
     out.mkdir(parents=True, exist_ok=True)
     if ctx.shard is not None:
         np.save(out / "rows.npy", np.asarray(rows, np.int64))
-    _write(out, ids if ctx.shard is None else [ids[i] for i in rows], first, goal, backbone.describe(first.shape[1]))
+    flags = np.asarray(aligned, bool) if ctx.params.get("align_goal", False) else None
+    _write(out, ids if ctx.shard is None else [ids[i] for i in rows], first, goal, backbone.describe(first.shape[1]), flags)
     ctx.log_metrics(clips=len(rows), tokens=int(first.shape[1]), channels=int(first.shape[2]),
-                    pretrained=backbone.pretrained, goals_aligned=sum(aligned), goals_unaligned=aligned.count(False))
+                    pretrained=backbone.pretrained, **_alignment_metrics(flags))
 
 
 def merge(ctx: StageContext) -> None:
@@ -108,15 +111,30 @@ def merge(ctx: StageContext) -> None:
     goal = np.concatenate([np.load(p / "goal.npy") for p in parts])[order]
     ids = [r["clip_id"] for p in parts for r in _read_csv(p / "index.csv")]
     ids = [ids[i] for i in order]
+    flags = None
+    if all((p / "goal_aligned.npy").is_file() for p in parts):
+        flags = np.concatenate([np.load(p / "goal_aligned.npy") for p in parts])[order]
     out = Path(ctx.outputs["features"])
     out.mkdir(parents=True, exist_ok=True)
-    _write(out, ids, first, goal, json.loads((parts[0] / "backbone.json").read_text()))
-    ctx.log_metrics(clips=len(ids), tokens=int(first.shape[1]), channels=int(first.shape[2]))
+    backbone = json.loads((parts[0] / "backbone.json").read_text())
+    _write(out, ids, first, goal, backbone, flags)
+    ctx.log_metrics(clips=len(ids), tokens=int(first.shape[1]), channels=int(first.shape[2]),
+                    pretrained=bool(backbone.get("pretrained")), **_alignment_metrics(flags))
 
 
-def _write(out: Path, ids: list[str], first: np.ndarray, goal: np.ndarray, backbone: dict) -> None:
+def _alignment_metrics(flags: np.ndarray | None) -> dict[str, int]:
+    """How many goal frames were warped into the first frame's view, and how many kept unwarped."""
+    if flags is None:
+        return {}
+    return {"goals_aligned": int(flags.sum()), "goals_unaligned": int((~flags).sum())}
+
+
+def _write(out: Path, ids: list[str], first: np.ndarray, goal: np.ndarray, backbone: dict,
+           aligned: np.ndarray | None) -> None:
     np.save(out / "first.npy", first.astype(np.float16))
     np.save(out / "goal.npy", goal.astype(np.float16))
+    if aligned is not None:
+        np.save(out / "goal_aligned.npy", aligned.astype(bool))
     with (out / "index.csv").open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(["clip_id"])

@@ -92,6 +92,29 @@ def test_features_stage_and_shards_merge_byte_identical(tmp_path, tiny_study):
     assert bj["grid"] == [2, 2] and bj["num_tokens"] == 4
 
 
+def test_sharded_goal_alignment_counts_add_up_in_merge(tmp_path, tiny_study):
+    """merge reassembles the per-clip goal_aligned flags in labels' order and counts every clip."""
+    clips, labels = tiny_study
+    ins = {"clips": clips, "labels": labels}
+    params = {**FEAT_PARAMS, "align_goal": True}
+    whole = _ctx(tmp_path, "features", params, ins, "features")
+    features_stage.run(whole)
+    flags = np.load(tmp_path / "features" / "goal_aligned.npy")
+    assert flags.shape == (40,) and flags.dtype == bool
+    shards = []
+    for i in range(2):
+        sub = tmp_path / f"s{i}"
+        sub.mkdir()
+        features_stage.run(_ctx(sub, "features", params, ins, "features", shard=Shard(i, 2)))
+        shards.append({"features": sub / "features"})
+    (tmp_path / "m").mkdir()
+    merged = _ctx(tmp_path / "m", "features", params, ins, "features", shard_outputs=shards)
+    features_stage.merge(merged)
+    assert (tmp_path / "m" / "features" / "goal_aligned.npy").read_bytes() == (tmp_path / "features" / "goal_aligned.npy").read_bytes()
+    assert merged.metrics["goals_aligned"] == whole.metrics["goals_aligned"] == int(flags.sum())
+    assert merged.metrics["goals_aligned"] + merged.metrics["goals_unaligned"] == 40
+
+
 def test_features_stage_removes_hands_from_the_boxes_in_labels(tmp_path, tiny_study):
     """With remove_hands, a clip whose 'hand' (the red square) is boxed encodes like a hand-free frame."""
     clips, labels = tiny_study
