@@ -1,27 +1,40 @@
 """Benchmark: training samples/s and peak memory of the trajectory model, smoke and paper sizes.
 
-Run: .venv/bin/python benchmarks/train.py [--steps 5] [--device cpu|cuda]
-Tokens are MobileNetV2 at 128x128 (16 x 1280) for smoke, 7x7 x 1280 (224x224) for paper.
+Run: .venv/bin/python benchmarks/train.py [--steps 5] [--device cpu|cuda] [--sizes smoke,paper]
+Each size is that pipeline.yaml profile's goal-conditioned model (``train.model``) on
+MobileNetV2 tokens (1280 channels) of its ``features.input_size`` at stride 32: 4x7 for
+smoke (128x224), 7x7 for paper (224x224). Batch: the profile's ``train.batch_size``.
 Peak memory: process max RSS on CPU, torch.cuda.max_memory_allocated on a GPU.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import resource
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import torch
 
-from palmcast.model import ModelConfig, TrajectoryModel
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
 
-SIZES = {
-    "smoke": (ModelConfig(token_dim=1280, num_tokens=16, d_model=128, n_heads=4, n_enc_layers=2, n_dec_layers=2,
-                          goal=True), 64),
-    "paper": (ModelConfig(token_dim=1280, num_tokens=49, d_model=512, n_heads=8, n_enc_layers=3, n_dec_layers=3,
-                          dropout=0.1, latent_dim=32, cvae_hidden=512, goal=True), 64),
-}
+from palmcast.engine.resolve import resolve  # noqa: E402
+from palmcast.engine.spec import load_spec  # noqa: E402
+from palmcast.model import ModelConfig, TrajectoryModel  # noqa: E402
+
+
+def profile_model(profile: str) -> tuple[ModelConfig, int]:
+    """The goal model a profile trains (so the benchmark follows pipeline.yaml) and its batch size."""
+    plan = resolve(load_spec(REPO / "pipeline.yaml", None), profile)
+    train = plan.instances["train[goal]"].params
+    h, w = plan.instances["features"].params["input_size"]
+    tokens = math.ceil(h / 32) * math.ceil(w / 32)
+    cfg = ModelConfig(token_dim=1280, num_tokens=tokens, **{**train["model"], "goal": True})
+    return cfg, int(train["train"]["batch_size"])
 
 
 def bench(cfg: ModelConfig, batch: int, steps: int, device: str) -> tuple[float, float, int]:
@@ -60,7 +73,7 @@ def main() -> None:
     args = ap.parse_args()
     print(f"torch {torch.__version__}, device {args.device}, threads {torch.get_num_threads()}")
     for name in args.sizes.split(","):
-        cfg, batch = SIZES[name]
+        cfg, batch = profile_model(name)
         rate, peak, n = bench(cfg, batch, args.steps, args.device)
         print(f"{name:5s}: d_model {cfg.d_model}, {cfg.n_enc_layers}+{cfg.n_dec_layers} layers, {n / 1e6:.2f} M params, "
               f"batch {batch}: {rate:8.1f} samples/s ({batch / rate:.3f} s/step, median of {args.steps}), "
