@@ -38,9 +38,11 @@ def built(record: dict) -> set[str]:
 
 
 @pytest.fixture(scope="session")
-def study(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+def study(tmp_path_factory: pytest.TempPathFactory, worker_id: str) -> tuple[Path, dict]:
     """A copy of the repository with the tiny study built once (shared by xdist workers)."""
-    base = tmp_path_factory.getbasetemp().parent
+    # xdist workers' base temps share a per-session parent; without xdist that parent holds
+    # every earlier session's temps, so a study built there could be a stale one
+    base = tmp_path_factory.getbasetemp() if worker_id == "master" else tmp_path_factory.getbasetemp().parent
     root, done = base / "e2e-study", base / "e2e-study.json"
     with FileLock(str(base / "e2e-study.lock")):
         if not done.is_file():
@@ -85,3 +87,24 @@ def test_one_training_parameter_reruns_exactly_its_dependants(study: tuple[Path,
                 | {f"trials[{v}]" for v in MODEL_VARIANTS} | {"report"})
     assert built(changed) == expected
     assert {n for n, st in json.loads(dry.stdout)["stages"].items() if st["action"] != "reused"} == expected
+
+
+def test_seed_study_reruns_a_variant_per_training_seed(study: tuple[Path, dict]) -> None:
+    root, _ = study
+    env = dict(os.environ, PYTHONPATH=str(root), MUJOCO_GL="egl")
+    script = [sys.executable, str(root / "scripts" / "seed_study.py"), "--root", str(root), "--profile", "tiny"]
+    with FileLock(str(root) + ".rerun.lock"):
+        proc = subprocess.run([*script, "--seeds", "0,1", "--variants", "uncond"], capture_output=True, text=True,
+                              env=env, timeout=1200)
+        bad = subprocess.run([*script, "--variants", "uncond,nope"], capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    row = next(line for line in proc.stdout.splitlines() if line.startswith("| uncond |"))
+    # seed 0 is the study's own run: the same count as a recount of its trials table
+    trials = json.loads(palmcast(root, "show", "trials[uncond]", "--profile", "tiny", "--json").stdout)
+    rows = (root / trials["trials[uncond]"]["outputs"]["trials"] / "trials.csv").read_text().splitlines()[1:]
+    main = [r for r in rows if ",table1," in r]
+    k = sum(int(r.split(",")[6]) for r in main)
+    assert row.split(" | ")[1].startswith(f"{k}/{len(main)} (random ")
+    assert "| seed 0 | seed 1 | mean | range |" in proc.stdout
+    assert bad.returncode == 1 and bad.stderr.strip().splitlines() == [
+        "seed_study: variants ['uncond', 'nope']: choose from ['uncond', 'uncond-30', 'goal', 'goal-30']"]
