@@ -21,6 +21,7 @@ from palmcast.report.errors import ReportError
 from palmcast.report.tables import (
     Row,
     Table,
+    action_table,
     comparison_table,
     count_cell,
     door_angles,
@@ -310,6 +311,7 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         door_paper=paper["door_histogram"]["text"] + f" (of {paper['door_histogram']['trials']} trials).",
         door_text=door_text,
         failures=markdown_table(failure_table(rows, order, paper)),
+        actions=markdown_table(action_table(rows, order)),
         comparisons=markdown_table(comparison_table(rows)),
         metrics=metrics_section(inp.metrics, inp.metrics_md),
         examples=examples_section(inp.examples, out_dir, inp.examples_per_method),

@@ -223,6 +223,36 @@ def failure_table(rows: Sequence[Row], order: Sequence[str], paper: Mapping[str,
     )
 
 
+ACTION_KINDS = ("open", "close", "move")  # a task's first word: pulling a handle vs pushing
+
+
+def action_table(rows: Sequence[Row], order: Sequence[str]) -> Table:
+    """Successes per method by what the task asks (open, close, move), over Tables 1 and 2.
+
+    Opening needs a grasp on a handle; closing and moving succeed by pushing, which
+    forgives a forecast that lands several centimetres off. The two read very differently.
+    """
+    main = {(c.table, c.name) for c in (*TABLE1, *TABLE2)}
+    body = []
+    for m in order:
+        mine = [r for r in rows if r["method"] == m and (r["table"], r["cell"]) in main]
+        if not mine:
+            continue
+        cells = []
+        for kind in ACTION_KINDS:
+            sel = [r for r in mine if r["task"].split("_", 1)[0] == kind]
+            cells.append(fmt_interval(wilson(sum(r["success"] == "1" for r in sel), len(sel))))
+        body.append((m, *cells))
+    return Table(
+        "Success by what the task asks (Tables 1 and 2 pooled)",
+        ("Method", "Open (pull a handle)", "Close (push)", "Move (bowl or veggies)"),
+        tuple(body),
+        ("How far may a perfect forecast be off? `scripts/deploy_probe.py --start-offsets` measured it: "
+         "opening needs the start within about 0.02 of the image (x/W, y/H), closing survives 0.08 "
+         "(docs/robot.md).",),
+    )
+
+
 def door_angles(rows: Sequence[Row], method: str, key: str = "hinge") -> list[tuple[float, float]]:
     """(initial, final) door angles (rad) of ``method``'s Table-1 door trials that started closed.
 

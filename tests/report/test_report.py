@@ -91,6 +91,15 @@ def test_report_numbers_equal_a_recount(trials_dirs, report_text):
         assert fails[m][0] == str(len(mine))
         assert fails[m][1] == str(sum(r["success"] == "0" for r in mine))
         assert fails[m][2].startswith(str(sum(r["failure_mode"] == "no_contact" for r in mine)) + " (")
+    # Success by action kind: open / close / move over Tables 1 and 2.
+    kinds = _section_rows(text, "Success by what the task asks")
+    main = {(c.table, c.name) for c in (*TABLE1, *TABLE2)}
+    for m in ("uncond", "goal", "random", "oracle"):
+        for txt, kind in zip(kinds[m], ("open", "close", "move"), strict=True):
+            sel = [r for r in raw if r["method"] == m and (r["table"], r["cell"]) in main
+                   and r["task"].startswith(kind + "_")]
+            got = CELL.fullmatch(txt)
+            assert got and (int(got[1]), int(got[2])) == (sum(r["success"] == "1" for r in sel), len(sel)), (m, kind)
     assert "abc123" in text and COLUMN_LABELS["open_drawer"] in text
 
 
