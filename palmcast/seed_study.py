@@ -6,7 +6,9 @@ variants' train → evaluate → trials chain once per seed (``--set
 train.train.seed=S``; every seed's artifacts stay cached in the store, so a second
 call is a lookup), and tabulates per seed what the report states for seed 0: each
 variant's successes against the random baseline on the same trial seeds (exact
-McNemar p, cells with separated intervals) and its best-of-K / mean ADE.
+McNemar p, cells with separated intervals) and its best-of-K / mean ADE. At the end
+the same stages are run once more without the override, so that
+``artifacts/latest/<profile>`` points at the profile's own settings again.
 """
 
 from __future__ import annotations
@@ -112,10 +114,10 @@ def seed_study(
         raise SeedStudyError(f"seeds {list(seeds)}: give distinct training seeds")
     run = run or cli_runner(project)
     prof = ["--profile", profile] if profile else []
+    targets = ["trials[random]", *(f"trials[{v}]" for v in variants), *(f"evaluate[{v}]" for v in variants)]
     results = []
     for seed in seeds:
         over = ["--set", f"train.train.seed={int(seed)}"]
-        targets = ["trials[random]", *(f"trials[{v}]" for v in variants), *(f"evaluate[{v}]" for v in variants)]
         run(["run", "-q", "-j", str(jobs), *prof, *over, *targets])
         random_rows = _rows(project, _output(run, "trials[random]", prof + over, "trials"))
         for v in variants:
@@ -123,6 +125,9 @@ def seed_study(
             metrics_dir = project / _output(run, f"evaluate[{v}]", prof + over, "metrics")
             metrics = json.loads((metrics_dir / "metrics.json").read_text())
             results.append(variant_result(v, int(seed), rows, metrics))
+    # every run re-points artifacts/latest/<profile>; point it back at the profile's own settings
+    # (a cache lookup when the seeds include the profile's own)
+    run(["run", "-q", "-j", str(jobs), *prof, *targets])
     return results
 
 

@@ -106,5 +106,7 @@ def test_seed_study_reruns_a_variant_per_training_seed(study: tuple[Path, dict])
     k = sum(int(r.split(",")[6]) for r in main)
     assert row.split(" | ")[1].startswith(f"{k}/{len(main)} (random ")
     assert "| seed 0 | seed 1 | mean | range |" in proc.stdout
+    latest = json.loads((root / "artifacts" / "latest" / "tiny.json").read_text())
+    assert latest["trials[uncond]"]["key"] == trials["trials[uncond]"]["key"]  # back on the profile's own seed
     assert bad.returncode == 1 and bad.stderr.strip().splitlines() == [
         "seed_study: variants ['uncond', 'nope']: choose from ['uncond', 'uncond-30', 'goal', 'goal-30']"]

@@ -133,16 +133,19 @@ def test_random_sigkill_of_the_whole_run(tmp_path, reference, seed):
 
 @pytest.mark.slow
 def test_ctrl_c_stops_cleanly(tmp_path):
-    root = make(tmp_path, sleep=0.3)
+    # 4 s per stage: a loaded CI machine still sends the signal while a build is running
+    root = make(tmp_path, sleep=1.0)
     proc = subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(root), "run", "-j", "2"],
                             env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    deadline = time.time() + 20
-    while time.time() < deadline and not list((root / "artifacts" / ".tmp").glob("*")) if (root / "artifacts").exists() else time.time() < deadline:
+    building = root / "artifacts" / ".tmp"
+    deadline = time.time() + 60
+    while time.time() < deadline and not (building.is_dir() and any(building.iterdir())):
         time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before any build showed up in artifacts/.tmp"
     time.sleep(0.2)
     os.killpg(proc.pid, signal.SIGINT)
-    out, err = proc.communicate(timeout=30)
-    assert proc.returncode == 130, err
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, out + err
     assert "interrupted" in err
     assert not list((root / "artifacts" / ".tmp").glob("*"))
     import json
