@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -260,6 +262,10 @@ class Runner:
         running: dict[str, tuple[Any, bytearray, float]] = {}
         stopping = False
         status = "ok"
+        # Workers turn Ctrl-C into "interrupted" whatever they inherit; the runner must hear it
+        # too, even when started with SIGINT ignored (a background job, some test harnesses)
+        main_thread = threading.current_thread() is threading.main_thread()  # signal.signal's rule
+        previous = signal.signal(signal.SIGINT, signal.default_int_handler) if main_thread else None
         try:
             while True:
                 self._skip_failed_deps()
@@ -292,6 +298,8 @@ class Runner:
                     u = self.units[uid]
                     u.duration = time.monotonic() - t0
                     self._finish(u, rc, bytes(buf))
+                    if u.status == "interrupted":  # the worker got a signal the runner did not see
+                        raise KeyboardInterrupt
                     if u.status == "failed":
                         status = "failed"
                         if not self.opt.keep_going:
@@ -314,6 +322,9 @@ class Runner:
                     proc.wait()
                 self.units[uid].status = "interrupted"
                 self._clean(self.units[uid].key)
+        finally:
+            if main_thread:
+                signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
         for u in self.units.values():
             if u.status == "pending":
                 u.status = "skipped" if status != "interrupted" else "interrupted"

@@ -131,12 +131,20 @@ def test_random_sigkill_of_the_whole_run(tmp_path, reference, seed):
     assert_store_consistent(root)
 
 
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 @pytest.mark.slow
-def test_ctrl_c_stops_cleanly(tmp_path):
+@pytest.mark.parametrize("started_ignoring", [False, True], ids=["default", "sigint-ignored"])
+def test_ctrl_c_stops_cleanly(tmp_path, started_ignoring):
+    """Also when the run starts with SIGINT ignored (inherited from a background shell or a test
+    harness): its workers still hear Ctrl-C, and the run must then report interrupted, not ok."""
     # 4 s per stage: a loaded CI machine still sends the signal while a build is running
     root = make(tmp_path, sleep=1.0)
     proc = subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(root), "run", "-j", "2"],
-                            env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_ignore_sigint if started_ignoring else None)
     building = root / "artifacts" / ".tmp"
     deadline = time.time() + 60
     while time.time() < deadline and not (building.is_dir() and any(building.iterdir())):
