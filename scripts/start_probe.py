@@ -1,12 +1,15 @@
 """Do a study's frozen features locate the start cell better than a position prior? (palmcast.start_probe)
 
-    .venv/bin/python scripts/start_probe.py [--profile smoke]
+    .venv/bin/python scripts/start_probe.py [--profile smoke] [--row 1]
 
 Reads the profile's latest features, labels and (smoke) synthesize truth under
 artifacts/latest/<profile>/ and prints a Markdown table: validation cross-entropy
 and top-1 accuracy of the labelled start cell for the position prior, and for a
 linear probe on the training tokens (what the model sees) and on synthesize's
 hand-free renders of the same first frames (what deployment sees).
+``--row K`` probes for the cell of h_K instead of h_1 (the labels are in o_1's
+coordinates): where the hand *will* be, e.g. at the contact, which o_1 shows as the
+object rather than the hand.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="smoke")
     ap.add_argument("--root", default=".", help="the project root (holds artifacts/)")
+    ap.add_argument("--row", type=int, default=1, help="which pose to locate, 1-based (1: the start h_1)")
     args = ap.parse_args(argv)
     latest = Path(args.root) / "artifacts" / "latest" / args.profile
     features, labels = latest / "features" / "features", latest / "labels" / "labels"
@@ -42,11 +46,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     grid = tuple(record["grid"])
     study = load_study(features, labels)
+    row = args.row - 1
+    if not 0 <= row < study.traj.shape[1]:
+        print(f"start_probe: --row {args.row}: the labels have rows 1..{study.traj.shape[1]}", file=sys.stderr)
+        return 2
     tr, va = study.rows(("train",)), study.rows(VAL_SPLITS)
-    tr, va = tr[study.valid[tr, 0]], va[study.valid[va, 0]]  # clips whose h_1 was detected
-    cells = start_cells(study.traj[:, 0, :2], grid)
+    tr, va = tr[study.valid[tr, row]], va[study.valid[va, row]]  # clips whose h_K was detected
+    cells = start_cells(study.traj[:, row, :2], grid)
     n = grid[0] * grid[1]
-    lines = [f"Start cell on a {grid[0]}x{grid[1]} grid; {len(tr)} training, {len(va)} validation clips; "
+    lines = [f"Cell of h_{args.row} on a {grid[0]}x{grid[1]} grid; {len(tr)} training, {len(va)} validation clips; "
              f"chance cross-entropy {math.log(n):.3f}.", "",
              "| predictor | weight decay | val CE | val top-1 | train CE |", "|---|---|---|---|---|",
              f"| position prior (ignores the image) | - | {fit_probe(None, cells[tr], None, cells[va], n).row()} |"]
