@@ -68,6 +68,20 @@ def tiny_study(tmp_path_factory) -> tuple[Path, Path]:
 FEAT_PARAMS = {"arch": "resnet18", "weights": "none", "input_size": [64, 64], "batch_size": 8, "shards": 2}
 
 
+def _sharded_features(tmp: Path, params: dict, inputs: dict) -> StageContext:
+    """Run the features stage as 2 shards (under tmp/s0, tmp/s1) and merge them into tmp/m."""
+    shards = []
+    for i in range(2):
+        sub = tmp / f"s{i}"
+        sub.mkdir()
+        features_stage.run(_ctx(sub, "features", params, inputs, "features", shard=Shard(i, 2)))
+        shards.append({"features": sub / "features"})
+    (tmp / "m").mkdir()
+    merged = _ctx(tmp / "m", "features", params, inputs, "features", shard_outputs=shards)
+    features_stage.merge(merged)
+    return merged
+
+
 def test_features_stage_and_shards_merge_byte_identical(tmp_path, tiny_study):
     clips, labels = tiny_study
     ins = {"clips": clips, "labels": labels}
@@ -78,15 +92,8 @@ def test_features_stage_and_shards_merge_byte_identical(tmp_path, tiny_study):
     assert first.shape == (40, 4, 512) and first.dtype == np.float16
     bj = json.loads((out / "backbone.json").read_text())
     assert bj["pretrained"] is False and "NOT pretrained" in bj["note"]
-    shards = []
-    for i in range(2):
-        sub = tmp_path / f"s{i}"
-        sub.mkdir()
-        features_stage.run(_ctx(sub, "features", FEAT_PARAMS, ins, "features", shard=Shard(i, 2)))
-        shards.append({"features": sub / "features"})
+    _sharded_features(tmp_path, FEAT_PARAMS, ins)
     merged = tmp_path / "m"
-    merged.mkdir()
-    features_stage.merge(_ctx(merged, "features", FEAT_PARAMS, ins, "features", shard_outputs=shards))
     for f in ("first.npy", "goal.npy", "index.csv", "backbone.json"):
         assert (merged / "features" / f).read_bytes() == (out / f).read_bytes(), f
     assert bj["grid"] == [2, 2] and bj["num_tokens"] == 4
@@ -101,15 +108,7 @@ def test_sharded_goal_alignment_counts_add_up_in_merge(tmp_path, tiny_study):
     features_stage.run(whole)
     flags = np.load(tmp_path / "features" / "goal_aligned.npy")
     assert flags.shape == (40,) and flags.dtype == bool
-    shards = []
-    for i in range(2):
-        sub = tmp_path / f"s{i}"
-        sub.mkdir()
-        features_stage.run(_ctx(sub, "features", params, ins, "features", shard=Shard(i, 2)))
-        shards.append({"features": sub / "features"})
-    (tmp_path / "m").mkdir()
-    merged = _ctx(tmp_path / "m", "features", params, ins, "features", shard_outputs=shards)
-    features_stage.merge(merged)
+    merged = _sharded_features(tmp_path, params, ins)
     assert (tmp_path / "m" / "features" / "goal_aligned.npy").read_bytes() == (tmp_path / "features" / "goal_aligned.npy").read_bytes()
     assert merged.metrics["goals_aligned"] == whole.metrics["goals_aligned"] == int(flags.sum())
     assert merged.metrics["goals_aligned"] + merged.metrics["goals_unaligned"] == 40
