@@ -55,15 +55,12 @@ def model_policy(name: str):  # noqa: ANN201
 
 
 def profile_execute(profile: str) -> dict:
-    """``trials.execute`` of a pipeline.yaml profile (its ``extends`` chain merged)."""
-    from palmcast.engine.resolve import deep_merge, profile_chain
+    """``trials.execute`` as a pipeline.yaml profile resolves it for its trials."""
+    from palmcast.engine.resolve import resolve
     from palmcast.engine.spec import load_spec
 
-    spec = load_spec(Path(__file__).resolve().parents[1] / "pipeline.yaml", None)
-    params: dict = {}
-    for name in reversed(profile_chain(spec, profile)):
-        params = deep_merge(params, spec.profiles[name].get("params", {}))
-    return dict(params.get("trials", {}).get("execute", {}))
+    plan = resolve(load_spec(Path(__file__).resolve().parents[1] / "pipeline.yaml", None), profile)
+    return dict(plan.instances["trials[uncond]"].params.get("execute", {}))
 
 
 def main() -> None:

@@ -119,10 +119,11 @@ def seed_study(
     for seed in seeds:
         over = ["--set", f"train.train.seed={int(seed)}"]
         run(["run", "-q", "-j", str(jobs), *prof, *over, *targets])
-        random_rows = _rows(project, _output(run, "trials[random]", prof + over, "trials"))
+        shown = json.loads(run(["show", "*", "--json", *prof, *over]))  # every stage's key and outputs at once
+        random_rows = _rows(project, _output(shown, "trials[random]", "trials"))
         for v in variants:
-            rows = [*random_rows, *_rows(project, _output(run, f"trials[{v}]", prof + over, "trials"))]
-            metrics_dir = project / _output(run, f"evaluate[{v}]", prof + over, "metrics")
+            rows = [*random_rows, *_rows(project, _output(shown, f"trials[{v}]", "trials"))]
+            metrics_dir = project / _output(shown, f"evaluate[{v}]", "metrics")
             metrics = json.loads((metrics_dir / "metrics.json").read_text())
             results.append(variant_result(v, int(seed), rows, metrics))
     # every run re-points artifacts/latest/<profile>; point it back at the profile's own settings
@@ -131,11 +132,11 @@ def seed_study(
     return results
 
 
-def _output(run: Runner, stage: str, args: list[str], output: str) -> str:
-    shown = json.loads(run(["show", stage, "--json", *args]))[stage]
-    if not shown.get("built"):
+def _output(shown: dict, stage: str, output: str) -> str:
+    """Where ``palmcast show --json``'s record of ``stage`` says its ``output`` lives."""
+    if not shown.get(stage, {}).get("built"):
         raise SeedStudyError(f"{stage} was not built by the run")
-    return shown["outputs"][output]
+    return shown[stage]["outputs"][output]
 
 
 def _rows(project: Path, trials_dir: str) -> list[Row]:
