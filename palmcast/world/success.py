@@ -23,8 +23,9 @@ centroid) to the goal shrinks to at most ``goal_progress`` of its initial value.
 
 **Failure modes** of a failed trial: ``no_contact`` (the robot, or the tool it
 holds, never touched the object), ``wrong_goal`` (the object did change — it
-reached another task's outcome or moved ``≥ min_change`` the wrong way — but not
-towards this task's goal), else ``stuck`` (touched, but it did not move enough).
+reached another task's outcome, moved ``≥ min_change`` the wrong way, or, for the
+bowl and veggies, moved plausibly but not to the goal place — but not towards this
+task's goal), else ``stuck`` (touched, but it did not move enough).
 """
 
 from __future__ import annotations
@@ -193,6 +194,10 @@ def classify_failure(
         return "no_contact"
     others = [t for t in outcomes(info, initial, final, th) if t != task]
     if others:
+        return "wrong_goal"
+    if info.kind in ("bowl", "veggies") and task_success(task, info, initial, final, th):
+        # it moved plausibly, yet the trial failed: only the goal criterion fails such a
+        # move, so it went somewhere other than the goal place (the paper's third mode)
         return "wrong_goal"
     if info.kind in ("drawers", "door", "toaster"):
         role = _role(task)

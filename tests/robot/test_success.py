@@ -60,6 +60,9 @@ def test_bowl_moved_without_toppling() -> None:
     assert not s.task_success("move_bowl", info, a, toppled)
     assert s.goal_reached("move_bowl", info, a, moved, (0.0, 0.1))
     assert not s.goal_reached("move_bowl", info, a, moved, (0.0, -0.1))
+    # moved the other way from the goal: a plausible change, but not the goal's
+    assert s.classify_failure("move_bowl", info, a, moved, True, False) == "wrong_goal"
+    assert s.classify_failure("move_bowl", info, a, toppled, True, False) == "stuck"
 
 
 def test_veggies_half_the_pieces() -> None:
@@ -70,6 +73,8 @@ def test_veggies_half_the_pieces() -> None:
     one = _poses(info, **{n: (0.1 * i, 0.05 if i < 1 else 0.0, 0.0) for i, n in enumerate(names)})
     assert s.task_success("move_veggies", info, a, two)
     assert not s.task_success("move_veggies", info, a, one)
+    assert s.classify_failure("move_veggies", info, a, two, True, False) == "wrong_goal"
+    assert s.classify_failure("move_veggies", info, a, one, True, False) == "stuck"
 
 
 def test_errors_and_table() -> None:
