@@ -219,3 +219,40 @@ def start_point_error(starts: np.ndarray, true_xy: np.ndarray) -> dict[str, floa
     """Start-point error of sampled h_1 (N, K, 8 or more) against true palm starts (N, 2): best and mean."""
     d = np.linalg.norm(np.asarray(starts, np.float64)[..., :2] - np.asarray(true_xy, np.float64)[:, None], axis=-1)
     return {"start_best": float(d.min(1).mean()), "start_mean": float(d.mean(1).mean()), "clips": int(len(d))}
+
+
+# ------------------------------------------------------------------------ goal ablation
+
+
+def shuffled_rows(n: int, seed: int) -> np.ndarray:
+    """A seeded permutation of range(n) with no fixed point (n >= 2): every clip gets another clip's goal."""
+    if n < 2:
+        raise EvaluationError(f"a goal shuffle needs at least 2 clips, got {n}")
+    order = np.random.default_rng(seed).permutation(n)
+    out = np.empty(n, np.int64)
+    out[order] = np.roll(order, -1)  # a cycle through a random order: nobody keeps their own
+    return out
+
+
+def goal_ablation(model, first: np.ndarray, goal: np.ndarray, truth: np.ndarray, valid: np.ndarray,
+                  k: int, seed: int) -> dict[str, dict[str, float]]:
+    """summarize() of a goal model's samples with each clip's own goal and with another clip's.
+
+    If the two agree, the model ignores its goal; a gap on training clips that closes on
+    validation clips says it learned those goals rather than how to read one.
+    """
+    perm = shuffled_rows(len(first), seed)
+    return {"own_goal": summarize(model.sample_batch(first, goal, k, seed), truth, valid),
+            "other_goal": summarize(model.sample_batch(first, goal[perm], k, seed), truth, valid)}
+
+
+def goal_ablation_markdown(ablation: dict[str, dict[str, dict[str, float]]]) -> str:
+    """The ablation per split as a Markdown table."""
+    cols = ("ade_best", "ade_mean", "start_mean")
+    lines = ["| clips | goal given | n | " + " | ".join(cols) + " |", "|---|---|---|" + "---|" * len(cols)]
+    for split, res in ablation.items():
+        for name, label in (("own_goal", "its own"), ("other_goal", "another clip's")):
+            r = res[name]
+            lines.append(f"| {split} | {label} | {r['clips']} | " + " | ".join(f"{r[c]:.4f}" for c in cols) + " |")
+    return "\n".join(lines) + "\n"
+

@@ -10,6 +10,9 @@ validation clip: the model (prior samples), ``zero_motion`` (K training starts h
 still), ``random_train`` (K random training trajectories), ``nearest_neighbours``
 (the K training clips nearest in feature space), and ``noise`` (a decoder that
 outputs noise with the model's spread; a sanity check that must not look skilful).
+A goal-conditioned model is also sampled with every clip given another clip's goal
+(``goal_ablation`` in metrics.json), on validation clips and on the clips it was trained
+on: does it read the goal image, and does that carry over to clips it has not seen?
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from palmcast.engine import StageContext
 from palmcast.features import encode_paths, load_backbone
 from palmcast.forecast_figures import draw_forecast
 from palmcast.model import load_checkpoint
-from palmcast.train import VAL_SPLITS, load_study
+from palmcast.train import VAL_SPLITS, load_study, subset_rows
 
 BASELINES = ("zero_motion", "random_train", "nearest_neighbours")
 
@@ -88,10 +91,18 @@ def run(ctx: StageContext) -> None:
     hand_free = None
     if "truth" in ctx.inputs:  # smoke profile: the deployment condition, a first frame without a hand
         hand_free = _hand_free(ctx, model, study, va, k, seed)
+    ablation = None
+    if goal:
+        ablation = {"validation": ev.goal_ablation(model, study.first[va], val_goal, study.traj[va],
+                                                   study.valid[va], k, seed)}
+        seen = trained_rows(ctx, tr)
+        if len(seen) >= 2:
+            ablation["training"] = ev.goal_ablation(model, study.first[seen], study.goal[seen], study.traj[seen],
+                                                    study.valid[seen], k, seed)
     out = Path(ctx.outputs["metrics"])
     out.mkdir(parents=True, exist_ok=True)
     record = {"variant": ctx.variant, "num_samples": k, "seed": seed, "methods": table, "beats_baselines": verdict,
-              "hand_free_start": hand_free}
+              "hand_free_start": hand_free, "goal_ablation": ablation}
     (out / "metrics.json").write_text(json.dumps(record, indent=2, sort_keys=True, default=float) + "\n")
     md = ev.markdown(table, k, f"Forecasting on validation clips: {ctx.variant or 'model'}")
     md += "\nModel below all three baselines: " + ", ".join(f"{m} {'yes' if v else 'no'}"
@@ -102,12 +113,23 @@ def run(ctx: StageContext) -> None:
                "mean over K (best of K):\n\n"
                f"- hand visible: {hand_free['with_hand']['start_mean']:.4f} ({hand_free['with_hand']['start_best']:.4f})\n"
                f"- hand-free: {hand_free['hand_free']['start_mean']:.4f} ({hand_free['hand_free']['start_best']:.4f})\n")
+    if ablation:
+        md += ("\n### Does the model read its goal image?\n\n"
+               "The same clips sampled with their own goal image and with another clip's (a seeded "
+               "shuffle); training clips are the ones this variant was trained on.\n\n"
+               + ev.goal_ablation_markdown(ablation))
     (out / "metrics.md").write_text(md)
     if "clips" in ctx.inputs and figures > 0:
         _draw_forecasts(Path(ctx.inputs["clips"]), study, va, samples, out / "trajectories", figures)
     o = table["model"]["overall"]
     ctx.log_metrics(**{m: round(float(o[m]), 5) for m in ("ade_best", "ade_mean", "start_mean", "spread")},
                     beats_baselines=bool(all(verdict["model"].values())), clips=int(n))
+
+
+def trained_rows(ctx: StageContext, train_rows):
+    """The training clips this model saw: train's seeded ``fraction`` subset, read from its config.json."""
+    cfg = json.loads((Path(ctx.inputs["model"]) / "config.json").read_text(encoding="utf-8"))["train"]
+    return train_rows[subset_rows(len(train_rows), float(cfg["fraction"]), int(cfg["subset_seed"]))]
 
 
 def _draw_forecasts(clips_dir: Path, study, va, samples, out: Path, count: int) -> None:

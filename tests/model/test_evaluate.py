@@ -91,3 +91,40 @@ def test_model_beats_all_baselines_on_best_of_k_ade_mean_ade_and_start(verdict_t
 def test_noise_with_the_models_spread_fails_the_verdict(verdict_table):
     assert not all(ev.beats(verdict_table, "noise", BASELINES).values()), ev.markdown(verdict_table, 20)
     assert verdict_table["noise"]["overall"]["ade_best"] > verdict_table["model"]["overall"]["ade_best"]
+
+
+def test_shuffled_rows_give_every_clip_another_clips_goal():
+    for n in (2, 3, 10, 39):
+        p = ev.shuffled_rows(n, seed=n)
+        assert sorted(p.tolist()) == list(range(n))
+        assert (p != np.arange(n)).all()
+        assert (p == ev.shuffled_rows(n, seed=n)).all()
+    with pytest.raises(ev.EvaluationError, match="at least 2 clips"):
+        ev.shuffled_rows(1, 0)
+
+
+def test_goal_ablation_of_a_model_without_a_goal_changes_nothing(forecast_study):
+    from palmcast.model import TrajectoryModel
+
+    _, val = forecast_study
+    torch = pytest.importorskip("torch")
+    torch.manual_seed(0)
+    mc = ModelConfig(token_dim=val.first.shape[2], num_tokens=val.first.shape[1], d_model=16, n_heads=2,
+                     n_enc_layers=1, n_dec_layers=1, latent_dim=2, cvae_hidden=16, goal=False)
+    res = ev.goal_ablation(TrajectoryModel(mc), val.first[:12], val.goal[:12], val.traj[:12], val.valid[:12], 4, 0)
+    assert res["own_goal"] == res["other_goal"]
+    md = ev.goal_ablation_markdown({"validation": res})
+    assert "| validation | its own | 12 |" in md and "| validation | another clip's | 12 |" in md
+
+
+@pytest.mark.slow
+def test_goal_ablation_shows_a_goal_model_reading_its_goal(forecast_study):
+    """In the synthetic world the goal shows which handle moved: another clip's goal must hurt."""
+    train, val = forecast_study
+    ds = make_dataset(train.first, train.goal, train.traj, train.valid, np.arange(len(train.traj)))
+    mc = ModelConfig(token_dim=train.first.shape[2], num_tokens=train.first.shape[1], d_model=64, n_heads=4,
+                     n_enc_layers=2, n_dec_layers=2, latent_dim=8, cvae_hidden=128, beta=0.1, dropout=0.1, goal=True)
+    model, _ = train_model(mc, TrainConfig(epochs=40, batch_size=64, lr=2e-3), ds)
+    res = ev.goal_ablation(model, val.first, val.goal, val.traj, val.valid, 20, 0)
+    assert res["other_goal"]["ade_mean"] > 1.2 * res["own_goal"]["ade_mean"], res
+    assert res["other_goal"]["start_mean"] > res["own_goal"]["start_mean"], res

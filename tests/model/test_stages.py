@@ -169,5 +169,10 @@ def test_train_and_evaluate_stages(tmp_path, tiny_study):
     hf = rec["hand_free_start"]
     assert hf["clips"] == 10 and set(hf) == {"clips", "hand_free", "with_hand"}
     assert "hand-free" in (tmp_path / "metrics" / "metrics.md").read_text()
+    ab = rec["goal_ablation"]  # a goal model: sampled with other clips' goals, on validation and its 30 training clips
+    assert set(ab) == {"validation", "training"}
+    assert ab["validation"]["own_goal"] == rec["methods"]["model"]["overall"]
+    assert ab["training"]["own_goal"]["clips"] == 30
+    assert "another clip's" in (tmp_path / "metrics" / "metrics.md").read_text()
     with pytest.raises(ValueError, match="unknown params"):
         train_stage.run(_ctx(tmp_path, "model2", {**params, "lr": 1}, ins, "model"))
