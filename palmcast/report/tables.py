@@ -224,6 +224,7 @@ def failure_table(rows: Sequence[Row], order: Sequence[str], paper: Mapping[str,
 
 
 ACTION_KINDS = ("open", "close", "move")  # a task's first word: pulling a handle vs pushing
+OPEN_TOLERANCE = 0.02  # deploy probe (docs/robot.md): opening needs the start this close (x/W, y/H)
 
 
 def action_table(rows: Sequence[Row], order: Sequence[str]) -> Table:
@@ -248,8 +249,49 @@ def action_table(rows: Sequence[Row], order: Sequence[str]) -> Table:
         ("Method", "Open (pull a handle)", "Close (push)", "Move (bowl or veggies)"),
         tuple(body),
         ("How far may a perfect forecast be off? `scripts/deploy_probe.py --start-offsets` measured it: "
-         "opening needs the start within about 0.02 of the image (x/W, y/H), closing survives 0.08 "
+         f"opening needs the start within about {OPEN_TOLERANCE:g} of the image (x/W, y/H), closing survives 0.08 "
          "(docs/robot.md).",),
+    )
+
+
+def diagnosis_table(metrics: Mapping[str, Mapping[str, Any]]) -> Table | None:
+    """Per variant, the two forecasting figures that decide the trials: how far the start
+    lands (against what opening tolerates) and whether a goal model reads goal images it
+    has not seen. From evaluate's metrics.json; None when no variant has them.
+    """
+    def num(v: Any) -> str:
+        return f"{float(v):.3f}" if isinstance(v, (int, float)) else "–"
+
+    body = []
+    for variant in sorted(metrics):
+        m = metrics[variant]
+        model = m.get("methods", {}).get("model", {}).get("overall", {})
+        if not model:
+            continue
+        hf = (m.get("hand_free_start") or {}).get("hand_free", {}).get("start_mean")
+        cells = [variant, num(model.get("start_mean")), num(hf)]
+        for split in ("training", "validation"):
+            ab = (m.get("goal_ablation") or {}).get(split)
+            if ab:
+                own, other = ab["own_goal"]["ade_mean"], ab["other_goal"]["ade_mean"]
+                gain = 100 * (other - own) / other if other else 0.0
+                cells.append(f"{own:.3f} vs {other:.3f} ({gain:.0f}% better)")
+            else:
+                cells.append("–")
+        body.append(tuple(cells))
+    if not body:
+        return None
+    return Table(
+        "Why the learned policies push things but rarely open them or move them to a goal",
+        ("Variant", "Start error, validation clips", "Start error, hand-free first frames",
+         "Mean ADE, own goal vs another clip's: training clips", "… validation clips"),
+        tuple(body),
+        (f"Opening a handle needs the start within about {OPEN_TOLERANCE:g} of the image (x/W, y/H; the deploy "
+         "probe, docs/robot.md); pushing a drawer or door shut survives 0.08. The start errors above are "
+         "evaluate's, in the same unit. A goal model that does much better with its own goal image on the "
+         "clips it was trained on, but hardly on new clips, learned those goals rather than how to read one: "
+         "its moves in Table 2 then go where its training moves went, not where the goal image shows "
+         "(the wrong-goal failures above).",),
     )
 
 

@@ -157,3 +157,25 @@ def test_forecast_figures_are_copied_and_linked(trials_dirs, tmp_path):
     assert "P01_01_7" not in text  # one per variant, as asked
     assert (out / "forecast_uncond_P01_01_3.png").read_bytes() == (figs / "P01_01_3.png").read_bytes()
     assert "_No forecast figures" in _build(trials_dirs, tmp_path / "none").read_text()
+
+
+def _metrics(start, hand_free, ablation=None):
+    return {"methods": {"model": {"overall": {"start_mean": start}}},
+            "hand_free_start": {"hand_free": {"start_mean": hand_free}}, "goal_ablation": ablation}
+
+
+def test_diagnosis_table_reads_start_errors_and_the_goal_ablation(trials_dirs, tmp_path):
+    from palmcast.report.tables import diagnosis_table
+
+    assert diagnosis_table({}) is None
+    ab = {"training": {"own_goal": {"ade_mean": 0.06}, "other_goal": {"ade_mean": 0.10}},
+          "validation": {"own_goal": {"ade_mean": 0.099}, "other_goal": {"ade_mean": 0.11}}}
+    t = diagnosis_table({"uncond": _metrics(0.0771, 0.1), "goal": _metrics(0.0824, 0.1, ab)})
+    rows = {r[0]: r[1:] for r in t.rows}
+    assert rows["uncond"] == ("0.077", "0.100", "–", "–")
+    assert rows["goal"] == ("0.082", "0.100", "0.060 vs 0.100 (40% better)", "0.099 vs 0.110 (10% better)")
+    inp = ReportInputs("smoke", _rows(trials_dirs), load_paper(PAPER), 20,
+                       metrics={"goal": _metrics(0.0824, 0.1, ab)})
+    text = build(inp, tmp_path).read_text()
+    assert "### Why the learned policies push things" in text
+    assert "| goal | 0.082 | 0.100 | 0.060 vs 0.100 (40% better) |" in text
