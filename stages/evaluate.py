@@ -92,13 +92,11 @@ def run(ctx: StageContext) -> None:
     if "truth" in ctx.inputs:  # smoke profile: the deployment condition, a first frame without a hand
         hand_free = _hand_free(ctx, model, study, va, k, seed)
     ablation = None
-    if goal:
-        ablation = {"validation": ev.goal_ablation(model, study.first[va], val_goal, study.traj[va],
-                                                   study.valid[va], k, seed)}
-        seen = trained_rows(ctx, tr)
-        if len(seen) >= 2:
-            ablation["training"] = ev.goal_ablation(model, study.first[seen], study.goal[seen], study.traj[seen],
-                                                    study.valid[seen], k, seed)
+    if goal:  # a shuffle needs two clips; a split with fewer is left out
+        splits = {"validation": va, "training": trained_rows(Path(ctx.inputs["model"]), tr)}
+        ablation = {name: ev.goal_ablation(model, study.first[rows], study.goal[rows], study.traj[rows],
+                                           study.valid[rows], k, seed)
+                    for name, rows in splits.items() if len(rows) >= 2} or None
     out = Path(ctx.outputs["metrics"])
     out.mkdir(parents=True, exist_ok=True)
     record = {"variant": ctx.variant, "num_samples": k, "seed": seed, "methods": table, "beats_baselines": verdict,
@@ -126,10 +124,16 @@ def run(ctx: StageContext) -> None:
                     beats_baselines=bool(all(verdict["model"].values())), clips=int(n))
 
 
-def trained_rows(ctx: StageContext, train_rows):
+def trained_rows(model_dir: Path, train_rows):
     """The training clips this model saw: train's seeded ``fraction`` subset, read from its config.json."""
-    cfg = json.loads((Path(ctx.inputs["model"]) / "config.json").read_text(encoding="utf-8"))["train"]
-    return train_rows[subset_rows(len(train_rows), float(cfg["fraction"]), int(cfg["subset_seed"]))]
+    path = model_dir / "config.json"
+    try:
+        cfg = json.loads(path.read_text(encoding="utf-8"))["train"]
+        fraction, subset_seed = float(cfg["fraction"]), int(cfg["subset_seed"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ev.EvaluationError(f"{path}: cannot read train.fraction and train.subset_seed ({exc!r}); "
+                                 "the train stage writes them beside checkpoint.pt") from exc
+    return train_rows[subset_rows(len(train_rows), fraction, subset_seed)]
 
 
 def _draw_forecasts(clips_dir: Path, study, va, samples, out: Path, count: int) -> None:

@@ -174,5 +174,11 @@ def test_train_and_evaluate_stages(tmp_path, tiny_study):
     assert ab["validation"]["own_goal"] == rec["methods"]["model"]["overall"]
     assert ab["training"]["own_goal"]["clips"] == 30
     assert "another clip's" in (tmp_path / "metrics" / "metrics.md").read_text()
+    bare = tmp_path / "bare_model"  # a checkpoint without train's config.json: one clear error
+    bare.mkdir()
+    (bare / "checkpoint.pt").write_bytes((m / "checkpoint.pt").read_bytes())
+    with pytest.raises(ValueError, match="config.json: cannot read train.fraction and train.subset_seed"):
+        evaluate_stage.run(_ctx(tmp_path, "metrics2", {"num_samples": 5, "seed": 0}, {**ins, "model": bare},
+                                "metrics", variant="goal"))
     with pytest.raises(ValueError, match="unknown params"):
         train_stage.run(_ctx(tmp_path, "model2", {**params, "lr": 1}, ins, "model"))
