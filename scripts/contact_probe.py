@@ -28,6 +28,7 @@ import torch
 from torch import nn
 
 from palmcast import contact_probe as cp
+from palmcast.clips import frame_paths
 from palmcast.features import load_backbone
 from palmcast.features.extract import preprocess, read_rgb
 from palmcast.features.hand_removal import remove_hands
@@ -97,11 +98,16 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             return 2
     from stages.evaluate import hand_free_frames
-    from stages.features import _frame_paths
 
-    _, frames = _frame_paths(clips_dir, labels)
     with open(labels / "clips.csv", newline="", encoding="utf-8") as f:
         clips = list(csv.DictReader(f))
+    by_id = frame_paths(clips_dir)
+    missing = [r["clip_id"] for r in clips if r["clip_id"] not in by_id]
+    if missing:
+        print(f"contact_probe: {labels / 'clips.csv'}: clips {missing[:3]} are not in {clips_dir / 'index.csv'}",
+              file=sys.stderr)
+        return 2
+    frames = [by_id[r["clip_id"]] for r in clips]
     traj, valid = np.load(labels / "trajectories.npy"), np.load(labels / "valid.npy")
     row = args.row - 1
     if not 0 <= row < traj.shape[1]:
