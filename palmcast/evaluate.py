@@ -235,14 +235,17 @@ def shuffled_rows(n: int, seed: int) -> np.ndarray:
 
 
 def goal_ablation(model, first: np.ndarray, goal: np.ndarray, truth: np.ndarray, valid: np.ndarray,
-                  k: int, seed: int) -> dict[str, dict[str, float]]:
+                  k: int, seed: int, own: np.ndarray | None = None) -> dict[str, dict[str, float]]:
     """summarize() of a goal model's samples with each clip's own goal and with another clip's.
 
-    If the two agree, the model ignores its goal; a gap on training clips that closes on
-    validation clips says it learned those goals rather than how to read one.
+    ``own``: the samples with their own goals when the caller has drawn them already
+    (``model.sample_batch(first, goal, k, seed)``). If the two agree, the model ignores
+    its goal; a gap on training clips that closes on validation clips says it learned
+    those goals rather than how to read one.
     """
     perm = shuffled_rows(len(first), seed)
-    return {"own_goal": summarize(model.sample_batch(first, goal, k, seed), truth, valid),
+    own = model.sample_batch(first, goal, k, seed) if own is None else own
+    return {"own_goal": summarize(own, truth, valid),
             "other_goal": summarize(model.sample_batch(first, goal[perm], k, seed), truth, valid)}
 
 

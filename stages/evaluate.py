@@ -93,10 +93,10 @@ def run(ctx: StageContext) -> None:
         hand_free = _hand_free(ctx, model, study, va, k, seed)
     ablation = None
     if goal:  # a shuffle needs two clips; a split with fewer is left out
-        splits = {"validation": va, "training": trained_rows(Path(ctx.inputs["model"]), tr)}
+        splits = {"validation": (va, samples), "training": (trained_rows(Path(ctx.inputs["model"]), tr), None)}
         ablation = {name: ev.goal_ablation(model, study.first[rows], study.goal[rows], study.traj[rows],
-                                           study.valid[rows], k, seed)
-                    for name, rows in splits.items() if len(rows) >= 2} or None
+                                           study.valid[rows], k, seed, own)
+                    for name, (rows, own) in splits.items() if len(rows) >= 2} or None
     out = Path(ctx.outputs["metrics"])
     out.mkdir(parents=True, exist_ok=True)
     record = {"variant": ctx.variant, "num_samples": k, "seed": seed, "methods": table, "beats_baselines": verdict,

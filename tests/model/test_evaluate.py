@@ -113,6 +113,11 @@ def test_goal_ablation_of_a_model_without_a_goal_changes_nothing(forecast_study)
                      n_enc_layers=1, n_dec_layers=1, latent_dim=2, cvae_hidden=16, goal=False)
     res = ev.goal_ablation(TrajectoryModel(mc), val.first[:12], val.goal[:12], val.traj[:12], val.valid[:12], 4, 0)
     assert res["own_goal"] == res["other_goal"]
+    model = TrajectoryModel(mc)
+    drawn = model.sample_batch(val.first[:12], None, 4, 0)  # samples the caller already has are reused as they are
+    args = (model, val.first[:12], val.goal[:12], val.traj[:12], val.valid[:12], 4, 0)
+    assert ev.goal_ablation(*args, own=drawn) == ev.goal_ablation(*args)
+    assert ev.goal_ablation(*args, own=drawn[:, ::-1] * 0 + 0.5)["own_goal"] != ev.goal_ablation(*args)["own_goal"]
     md = ev.goal_ablation_markdown({"validation": res})
     assert "| validation | its own | 12 |" in md and "| validation | another clip's | 12 |" in md
 
