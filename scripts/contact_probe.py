@@ -116,7 +116,6 @@ def main(argv: list[str] | None = None) -> int:
     hands_path = labels / "hand_boxes.npy"
     hands = np.load(hands_path) if hands_path.is_file() else None
     backbone = load_backbone(features / "backbone.json")
-    pad = args.hand_pad
     try:
         trunk, blocks = stride16(backbone.model, backbone.config.arch, args.finetune)
     except cp.ProbeError as exc:
@@ -127,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     for i, r in enumerate(clips):
         if r.get("split") == "train" and valid[i, row]:
             img = read_rgb(frames[i][0])
-            img = img if hands is None else remove_hands(img, hands[i, 0], pad)
+            img = img if hands is None else remove_hands(img, hands[i, 0], args.hand_pad)
             got = cp.moved_copies(img, traj[i, row, :2], rng, args.copies)
             train_imgs += got[0]
             train_xy += got[1]
@@ -168,5 +167,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # stages/ for the frame and truth helpers
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # stages/ for hand_free_frames
     raise SystemExit(main())
