@@ -312,8 +312,8 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         door_paper=paper["door_histogram"]["text"] + f" (of {paper['door_histogram']['trials']} trials).",
         door_text=door_text,
         failures=markdown_table(failure_table(rows, order, paper)),
-        actions=markdown_table(action_table(rows, order))
-        + (f"\n\n{markdown_table(diag)}" if (diag := diagnosis_table(inp.metrics)) else ""),
+        actions=markdown_table(action_table(rows, order)),
+        diagnosis=markdown_table(diag) if (diag := diagnosis_table(inp.metrics)) else "",
         comparisons=markdown_table(comparison_table(rows)),
         metrics=metrics_section(inp.metrics, inp.metrics_md),
         examples=examples_section(inp.examples, out_dir, inp.examples_per_method),
