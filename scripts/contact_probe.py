@@ -32,8 +32,7 @@ from palmcast.clips import frame_paths
 from palmcast.features import load_backbone
 from palmcast.features.extract import preprocess, read_rgb
 from palmcast.features.hand_removal import remove_hands
-
-TOLERANCE = 0.02  # opening's, from scripts/deploy_probe.py --start-offsets (docs/robot.md)
+from palmcast.report.tables import OPEN_TOLERANCE
 
 
 def stride16(model: nn.Module, arch: str, finetune: bool) -> tuple[nn.Module, nn.Module | None]:
@@ -152,14 +151,14 @@ def main(argv: list[str] | None = None) -> int:
     const = ytr.mean(0).numpy()
     what = f"{args.head} heatmap on the stride-16 map" + (" with its last blocks fine-tuned" if args.finetune else "")
     lines = [f"Locating h_{args.row} with a {what}; {len(train_imgs)} training images "
-             f"({args.copies} moved copies per clip). Error in x/W, y/H; share within {TOLERANCE} "
+             f"({args.copies} moved copies per clip). Error in x/W, y/H; share within {OPEN_TOLERANCE} "
              "(what opening a handle needs).", "",
              "| predictor | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
     for name, predict in (("localiser", lambda m: cp.locate(model, m).numpy()),
                           ("constant (training mean)", lambda m: np.repeat(const[None], len(m), 0))):
         cells = []
         for maps, y in sets.values():
-            s = cp.scores(predict(maps), y, TOLERANCE)
+            s = cp.scores(predict(maps), y, OPEN_TOLERANCE)
             cells.append(f"{s['mean']:.3f} ({100 * s['within']:.0f}%, n {s['n']})")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     print("\n".join(lines))
