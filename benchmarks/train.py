@@ -24,7 +24,7 @@ sys.path.insert(0, str(REPO))
 
 from palmcast.engine.resolve import resolve  # noqa: E402
 from palmcast.engine.spec import load_spec  # noqa: E402
-from palmcast.model import ModelConfig, TrajectoryModel  # noqa: E402
+from palmcast.forecast.model import ModelConfig, TrajectoryModel  # noqa: E402
 
 
 def profile_model(profile: str) -> tuple[ModelConfig, int]:

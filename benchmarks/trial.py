@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 
 from palmcast.deploy.execute import execute_trajectory  # noqa: E402
 from palmcast.deploy.ik import PandaIK  # noqa: E402
-from palmcast.oracle import oracle_trajectory, true_calibration  # noqa: E402
+from palmcast.trials.oracle import oracle_trajectory, true_calibration  # noqa: E402
 from palmcast.world.robot import TASK_OBJECT, TASKS, RobotScene, SceneParams  # noqa: E402
 
 

@@ -45,7 +45,7 @@ def model_policy(name: str):  # noqa: ANN201
     import torch
 
     from palmcast.features import encode_images, load_backbone
-    from palmcast.model import ModelConfig, TrajectoryModel
+    from palmcast.forecast.model import ModelConfig, TrajectoryModel
 
     backbone = load_backbone({"arch": "mobilenet_v2", "weights": "packaged", "input_size": [128, 128]})
     tokens = encode_images(backbone, [np.zeros((240, 320, 3), np.uint8)])

@@ -1,4 +1,4 @@
-"""Does a localiser trained on the human clips find the contact in the robot's view? (palmcast.contact_probe)
+"""Does a localiser trained on the human clips find the contact in the robot's view? (palmcast.probes.contact)
 
     .venv/bin/python scripts/contact_probe.py [--profile smoke] [--head linear|conv] [--finetune]
 
@@ -27,8 +27,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from palmcast import contact_probe as cp
-from palmcast.clips import frame_paths
+from palmcast.probes import contact as cp
+from palmcast.data.clips import frame_paths
 from palmcast.features import load_backbone
 from palmcast.features.extract import preprocess, read_rgb
 from palmcast.features.hand_removal import remove_hands
@@ -59,7 +59,7 @@ def maps_of(trunk: nn.Module, images: list[np.ndarray], cfg) -> torch.Tensor:
 
 def robot_views(trials_per_cell: int, width: int, height: int) -> tuple[list[np.ndarray], np.ndarray]:
     """Initial renders of Tables 1–2's seeded scenes and the oracle's contact pixel in each."""
-    from palmcast.oracle import oracle_trajectory
+    from palmcast.trials.oracle import oracle_trajectory
     from palmcast.trials.runner import TrialsConfig, render_initial
     from palmcast.world.robot import RobotScene
 

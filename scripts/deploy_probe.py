@@ -1,4 +1,4 @@
-"""Can the deploy path execute a perfect forecast of a human clip? (palmcast.deploy_probe)
+"""Can the deploy path execute a perfect forecast of a human clip? (palmcast.probes.deploy)
 
     .venv/bin/python scripts/deploy_probe.py [--trials-per-cell 6] [--seed 0]
     .venv/bin/python scripts/deploy_probe.py --start-offsets 0,0.01,0.02,0.04,0.08
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import argparse
 
-from palmcast.deploy_probe import probe, start_tolerance
+from palmcast.probes.deploy import probe, start_tolerance
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,4 @@
-"""How much do the results move with the training seed? (palmcast.seed_study)
+"""How much do the results move with the training seed? (palmcast.probes.seed_study)
 
     .venv/bin/python scripts/seed_study.py [--seeds 0,1,2] [--variants uncond,goal] [--profile smoke] [-j 2]
 
@@ -16,7 +16,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from palmcast.seed_study import VARIANTS, SeedStudyError, markdown, seed_study
+from palmcast.probes.seed_study import VARIANTS, SeedStudyError, markdown, seed_study
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,4 @@
-"""Do a study's frozen features locate the start cell better than a position prior? (palmcast.start_probe)
+"""Do a study's frozen features locate the start cell better than a position prior? (palmcast.probes.start)
 
     .venv/bin/python scripts/start_probe.py [--profile smoke] [--row 1]
 
@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from palmcast.features import encode_paths, load_backbone
-from palmcast.start_probe import fit_probe, start_cells
-from palmcast.train import VAL_SPLITS, load_study
+from palmcast.probes.start import fit_probe, start_cells
+from palmcast.forecast.train import VAL_SPLITS, load_study
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -3,7 +3,7 @@
 Inputs: ``epic`` (download root: ``<Pxx>/videos/<vid>.MP4`` or ``<Pxx>/rgb_frames/<vid>.tar|<vid>/``),
 ``annotations`` (``EPIC_100_*.csv``). Output ``clips``: ``index.csv``,
 ``frames/<clip_id>/<k>.png``, ``rejections.csv``, ``summary.json``.
-Params: see ``palmcast.clips.ClipConfig``.
+Params: see ``palmcast.data.clips.ClipConfig``.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import json
 import shutil
 from pathlib import Path
 
-from palmcast.clips import (
+from palmcast.data.clips import (
     INDEX_COLUMNS,
     ClipConfig,
     ClipError,
@@ -27,7 +27,7 @@ from palmcast.clips import (
     write_table,
 )
 from palmcast.engine import StageContext
-from palmcast.epic import VIDEO_INFO_FILE, read_annotations, read_video_info
+from palmcast.data.epic import VIDEO_INFO_FILE, read_annotations, read_video_info
 
 
 def _write(out: Path, rows: list[dict[str, str]], rejections: list[Rejection], selected: int) -> None:

@@ -22,13 +22,13 @@ from pathlib import Path
 
 import cv2
 
-from palmcast import evaluate as ev
-from palmcast.clips import frame_paths
+from palmcast.forecast import evaluate as ev
+from palmcast.data.clips import frame_paths
 from palmcast.engine import StageContext
 from palmcast.features import encode_paths, load_backbone
-from palmcast.forecast_figures import draw_forecast
-from palmcast.model import load_checkpoint
-from palmcast.train import VAL_SPLITS, load_study, subset_rows
+from palmcast.forecast.figures import draw_forecast
+from palmcast.forecast.model import load_checkpoint
+from palmcast.forecast.train import VAL_SPLITS, load_study, subset_rows
 
 BASELINES = ("zero_motion", "random_train", "nearest_neighbours")
 

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from palmcast.clips import frame_paths
+from palmcast.data.clips import frame_paths
 from palmcast.engine import StageContext
 from palmcast.features import BackboneConfig, FeaturesError, encode_loaded, load_backbone, read_rgb
 from palmcast.features.goal_alignment import align_goal

@@ -4,8 +4,8 @@ Inputs: ``features`` (first.npy, goal.npy, index.csv), ``labels`` (trajectories.
 valid.npy, clips.csv with ``split``). Output ``model``: ``checkpoint.pt``
 (weights_only-loadable: state dict + plain config), ``config.json``, ``loss.csv``,
 ``loss.png``. Params: ``goal`` (bool), ``fraction`` (1.0 or 0.3: a seeded subset of
-the training clips), ``model`` (palmcast.model.ModelConfig fields except the
-token shape) and ``train`` (palmcast.train.TrainConfig fields except fraction).
+the training clips), ``model`` (palmcast.forecast.model.ModelConfig fields except the
+token shape) and ``train`` (palmcast.forecast.train.TrainConfig fields except fraction).
 The per-epoch training state lives in ``ctx.workdir``; a rerun that finds it resumes.
 """
 
@@ -15,8 +15,8 @@ import json
 from pathlib import Path
 
 from palmcast.engine import StageContext
-from palmcast.model import ModelConfig, save_checkpoint
-from palmcast.train import (
+from palmcast.forecast.model import ModelConfig, save_checkpoint
+from palmcast.forecast.train import (
     TrainConfig,
     TrainError,
     load_study,

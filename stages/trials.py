@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 
 from palmcast.deploy.inverse_projection import CameraCalibration  # noqa: E402
 from palmcast.engine import StageContext  # noqa: E402
-from palmcast.scene_flow import FlowParams  # noqa: E402
+from palmcast.trials.scene_flow import FlowParams  # noqa: E402
 from palmcast.trials.design import MODEL_METHODS, check_method  # noqa: E402
 from palmcast.trials.errors import TrialsError  # noqa: E402
 from palmcast.trials.policies import (  # noqa: E402

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from palmcast.epic import FULL_COLUMNS, TEST_COLUMNS, VIDEO_INFO_COLUMNS
+from palmcast.data.epic import FULL_COLUMNS, TEST_COLUMNS, VIDEO_INFO_COLUMNS
 
 BITS = 12
 BLOCK = 8

@@ -4,7 +4,7 @@ At deployment the robot's camera is fixed: the goal image is taken from the same
 as the first image, and a token of f_g sits over the same part of the scene as the
 token of f_1 at that position. In a human video the head moves over the clip's two
 seconds, and the goal frame is seen from elsewhere. Chaining frame-to-frame
-homographies through the clip (`palmcast.egomotion`, the labels stage's ego-motion,
+homographies through the clip (`palmcast.data.egomotion`, the labels stage's ego-motion,
 hands masked out) and warping the last frame by H_{1←T} makes training match
 deployment. Measured on smoke's hand-free renders, a 3x3 convolutional probe reading
 |f_g − f_1| locates the start cell better than the position prior once the goal
@@ -18,7 +18,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from palmcast.egomotion import EgoMotionConfig, chain_to_first
+from palmcast.data.egomotion import EgoMotionConfig, chain_to_first
 from palmcast.features.hand_removal import removal_mask
 
 

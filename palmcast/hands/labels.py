@@ -3,7 +3,7 @@
 For each clip (a row of the clip stage's ``index.csv``) the pickles of its T
 frames are loaded safely, the chosen hand's palm pose is computed in the first
 frame's image/camera (:mod:`palmcast.hands.palm_pose`, optionally through the
-ego-motion homographies of :mod:`palmcast.egomotion`) and the track is
+ego-motion homographies of :mod:`palmcast.data.egomotion`) and the track is
 gap-filled and checked (:mod:`palmcast.hands.trajectories`).
 """
 
@@ -18,9 +18,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from palmcast.clips import read_table
+from palmcast.data.clips import read_table
 from palmcast.config import check_keys
-from palmcast.egomotion import (
+from palmcast.data.egomotion import (
     EgoMotionConfig,
     chain_to_first,
     hand_mask,

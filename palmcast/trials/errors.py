@@ -1,4 +1,4 @@
-"""The one exception of `palmcast.trials` (and `palmcast.scene_flow`)."""
+"""The one exception of `palmcast.trials` (and `palmcast.trials.scene_flow`)."""
 
 from __future__ import annotations
 

@@ -7,11 +7,11 @@ through the same deploy path (inverse projection, IK, physics):
   the goal image) is encoded with the features backbone the model was trained
   on; **one** sample is drawn from the prior (seeded by the trial), as in the
   paper — no sample is picked.
-- `SceneFlowPolicy`: the RAFT-3D substitute of `palmcast.scene_flow`.
+- `SceneFlowPolicy`: the RAFT-3D substitute of `palmcast.trials.scene_flow`.
 - `RandomPolicy`: start pixel uniform over the table region of the image, every
   other start coordinate and every delta component drawn independently from
   its marginal over the training trajectories.
-- `OraclePolicy`: scripted from the true object geometry (`palmcast.oracle`).
+- `OraclePolicy`: scripted from the true object geometry (`palmcast.trials.oracle`).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 
 from palmcast.deploy.inverse_projection import CameraCalibration
 from palmcast.geometry.deltas import from_deltas, to_deltas
-from palmcast.scene_flow import FlowParams, estimate, scene_flow_trajectory
+from palmcast.trials.scene_flow import FlowParams, estimate, scene_flow_trajectory
 from palmcast.trials.errors import TrialsError
 
 
@@ -72,7 +72,7 @@ class ModelPolicy:
     def load(cls, name: str, checkpoint: Path, backbone_json: Path) -> ModelPolicy:
         """From train's ``checkpoint.pt`` (weights-only) and features' ``backbone.json``."""
         from palmcast.features import encode_images, load_backbone
-        from palmcast.model import load_checkpoint
+        from palmcast.forecast.model import load_checkpoint
 
         return cls(name, load_checkpoint(checkpoint), load_backbone(backbone_json), encode_images)
 
@@ -178,7 +178,7 @@ class OraclePolicy:
 
     def __init__(self, plan: Callable[[Any, CameraCalibration], np.ndarray] | None = None):
         if plan is None:
-            from palmcast.oracle import oracle_trajectory as plan  # noqa: PLC0415
+            from palmcast.trials.oracle import oracle_trajectory as plan  # noqa: PLC0415
         self._plan = plan
 
     def act(self, obs: Observation) -> np.ndarray:

@@ -56,7 +56,7 @@ class TrialsConfig:
     ``scene``: `SceneParams` fields (the camera is fixed — ``randomize_camera``
     false — because one calibration serves every trial, as in the paper);
     ``execute``: `ExecuteParams` fields (``ik``: `IKParams` fields);
-    ``scene_flow``: `palmcast.scene_flow.FlowParams` fields plus ``gain``;
+    ``scene_flow``: `palmcast.trials.scene_flow.FlowParams` fields plus ``gain``;
     ``examples``: how many trials per cell to draw (initial image + predicted path);
     ``record``: how many trials per cell to save as rerun recordings;
     ``clips``: how many trials per cell to save as short GIFs of the robot camera

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from palmcast.epic import (
+from palmcast.data.epic import (
     TEST_COLUMNS,
     EpicError,
     frame_to_time,

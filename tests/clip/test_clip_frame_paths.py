@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from palmcast.clips import ClipError, frame_paths
+from palmcast.data.clips import ClipError, frame_paths
 
 
 def test_frame_paths_are_resolved_under_the_clips_dir(tmp_path: Path) -> None:

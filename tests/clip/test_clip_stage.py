@@ -9,7 +9,7 @@ from pathlib import Path
 import cv2
 import pytest
 
-from palmcast.clips import ClipConfig, ClipError, clip_frames
+from palmcast.data.clips import ClipConfig, ClipError, clip_frames
 from palmcast.engine import Shard, StageContext
 from stages import clip as clip_stage
 from tests.fixtures_epic import (

@@ -10,7 +10,7 @@ import av
 import numpy as np
 import pytest
 
-from palmcast.video import (
+from palmcast.data.video import (
     AvVideoReader,
     Cv2VideoReader,
     FolderFramesReader,

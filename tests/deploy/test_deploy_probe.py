@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from palmcast.deploy_probe import probe, start_tolerance
-from palmcast.oracle import human_shaped_trajectory, oracle_trajectory, true_calibration
+from palmcast.probes.deploy import probe, start_tolerance
+from palmcast.trials.oracle import human_shaped_trajectory, oracle_trajectory, true_calibration
 from palmcast.trials.runner import TrialsConfig
 from palmcast.world.robot import RobotScene
 

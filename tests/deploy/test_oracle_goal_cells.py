@@ -13,7 +13,7 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from palmcast.deploy.ik import PandaIK  # noqa: E402
-from palmcast.oracle import true_calibration  # noqa: E402
+from palmcast.trials.oracle import true_calibration  # noqa: E402
 from palmcast.trials.design import TrialSpec, cell_by_key, trial_seed  # noqa: E402
 from palmcast.trials.policies import OraclePolicy  # noqa: E402
 from palmcast.trials.runner import TrialsConfig, run_trial  # noqa: E402

@@ -11,7 +11,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from palmcast.deploy.errors import DeployInputError  # noqa: E402
 from palmcast.deploy.execute import execute_trajectory  # noqa: E402
 from palmcast.deploy.ik import PandaIK  # noqa: E402
-from palmcast.oracle import oracle_trajectory, true_calibration  # noqa: E402
+from palmcast.trials.oracle import oracle_trajectory, true_calibration  # noqa: E402
 from palmcast.world.robot import TASKS, RobotScene, SceneParams  # noqa: E402
 
 SMALL = SceneParams(width=160, height=120)

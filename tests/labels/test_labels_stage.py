@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from palmcast.clips import INDEX_COLUMNS, write_png, write_table
+from palmcast.data.clips import INDEX_COLUMNS, write_png, write_table
 from palmcast.engine import StageContext
 from palmcast.geometry import angle_deg, exp_so3
 from palmcast.hands import LabelError, UnsafePickleError

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from palmcast.egomotion import (
+from palmcast.data.egomotion import (
     chain_to_first,
     hand_mask,
     pair_homography,

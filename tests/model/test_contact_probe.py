@@ -1,4 +1,4 @@
-"""palmcast.contact_probe: moved frames keep their labels, the localiser learns where the maps say,
+"""palmcast.probes.contact: moved frames keep their labels, the localiser learns where the maps say,
 and scripts/contact_probe.py runs on a small fake store."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from palmcast import contact_probe as cp
+from palmcast.probes import contact as cp
 
 _SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "contact_probe.py"
 _spec = importlib.util.spec_from_file_location("contact_probe_script", _SCRIPT)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from palmcast import evaluate as ev
-from palmcast.model import ModelConfig
-from palmcast.train import TrainConfig, make_dataset, train_model
+from palmcast.forecast import evaluate as ev
+from palmcast.forecast.model import ModelConfig
+from palmcast.forecast.train import TrainConfig, make_dataset, train_model
 
 BASELINES = ("zero_motion", "random_train", "nearest_neighbours")
 
@@ -104,7 +104,7 @@ def test_shuffled_rows_give_every_clip_another_clips_goal():
 
 
 def test_goal_ablation_of_a_model_without_a_goal_changes_nothing(forecast_study):
-    from palmcast.model import TrajectoryModel
+    from palmcast.forecast.model import TrajectoryModel
 
     _, val = forecast_study
     torch = pytest.importorskip("torch")

@@ -7,7 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from palmcast.forecast_figures import LABEL, SAMPLE, draw_forecast
+from palmcast.forecast.figures import LABEL, SAMPLE, draw_forecast
 
 
 def near(pixel: np.ndarray, colour: tuple[int, int, int], tol: int = 25) -> bool:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from palmcast.model import (
+from palmcast.forecast.model import (
     ModelConfig,
     ModelError,
     TrajectoryModel,

@@ -1,8 +1,8 @@
-"""The seed study's table: one row per variant, a column per seed, mean and range (palmcast.seed_study)."""
+"""The seed study's table: one row per variant, a column per seed, mean and range (palmcast.probes.seed_study)."""
 
 import pytest
 
-from palmcast.seed_study import SeedResult, SeedStudyError, markdown, seed_study
+from palmcast.probes.seed_study import SeedResult, SeedStudyError, markdown, seed_study
 
 
 def _r(variant: str, seed: int, k: int, best: float) -> SeedResult:

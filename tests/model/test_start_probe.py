@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from palmcast.start_probe import fit_probe, start_cells
+from palmcast.probes.start import fit_probe, start_cells
 
 
 def _tokens(cells: np.ndarray, informative: bool, rng) -> np.ndarray:

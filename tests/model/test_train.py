@@ -17,8 +17,8 @@ import torch
 from synthetic import make_split
 
 from palmcast.geometry.deltas import from_deltas
-from palmcast.model import ModelConfig, checkpoint_dict
-from palmcast.train import (
+from palmcast.forecast.model import ModelConfig, checkpoint_dict
+from palmcast.forecast.train import (
     TrainConfig,
     TrainError,
     make_dataset,
@@ -76,8 +76,8 @@ def _script(state: Path, out: Path, epochs: int) -> list[str]:
 import sys, time, numpy as np, torch
 sys.path.insert(0, {str(HERE)!r})
 from synthetic import make_split
-from palmcast.model import save_checkpoint
-from palmcast.train import make_dataset, train_model
+from palmcast.forecast.model import save_checkpoint
+from palmcast.forecast.train import make_dataset, train_model
 from test_train import small_cfgs
 sp = make_split(96, 0)
 ds = make_dataset(sp.first, None, sp.traj, sp.valid, np.arange(96))

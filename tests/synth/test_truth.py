@@ -10,7 +10,7 @@ import numpy as np
 
 from palmcast.hands import frankmocap as fmr
 from palmcast.synth.vocabulary import task
-from palmcast.video import open_reader
+from palmcast.data.video import open_reader
 from palmcast.world import robot_camera as rc
 
 

@@ -8,7 +8,7 @@ from PIL import Image
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from palmcast.oracle import true_calibration  # noqa: E402
+from palmcast.trials.oracle import true_calibration  # noqa: E402
 from palmcast.trials.design import TrialSpec, cell_by_key, trial_seed  # noqa: E402
 from palmcast.trials.errors import TrialsError  # noqa: E402
 from palmcast.trials.movie import write_gif  # noqa: E402

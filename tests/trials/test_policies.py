@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from palmcast.deploy.inverse_projection import CameraCalibration
-from palmcast.model import ModelConfig, TrajectoryModel
+from palmcast.forecast.model import ModelConfig, TrajectoryModel
 from palmcast.trials.errors import TrialsError
 from palmcast.trials.policies import ModelPolicy, Observation, RandomPolicy, table_region
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from palmcast.deploy.inverse_projection import CameraCalibration, inverse_project
-from palmcast.scene_flow import (
+from palmcast.trials.scene_flow import (
     FlowParams,
     SceneFlowError,
     estimate,

@@ -25,8 +25,8 @@ import cv2
 import numpy as np
 
 from palmcast.config import check_keys
-from palmcast.epic import Segment, VideoInfo, frame_to_time
-from palmcast.video import BACKENDS, SOURCES, VideoError, find_source, open_reader
+from palmcast.data.epic import Segment, VideoInfo, frame_to_time
+from palmcast.data.video import BACKENDS, SOURCES, VideoError, find_source, open_reader
 
 INDEX_COLUMNS = (
     "clip_id", "narration_id", "participant_id", "video_id", "split", "verb", "noun", "verb_class",

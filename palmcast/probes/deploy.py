@@ -4,7 +4,7 @@ A clip of a person starts before contact: h_1 is a ready pose in front of the
 handle, the contact comes two rows later. The oracle starts *at* the contact, so it
 cannot show whether a deploy setting (depth rule, when the gripper closes) works for
 what the model is trained to predict. This probe runs
-:func:`palmcast.oracle.human_shaped_trajectory` — the oracle's script preceded by a
+:func:`palmcast.trials.oracle.human_shaped_trajectory` — the oracle's script preceded by a
 human's approach — through the same trial path, per goal cell (Table 2) and deploy
 setting, and counts successes.
 
@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 
 from palmcast.deploy.errors import DeployInputError  # noqa: E402
 from palmcast.deploy.execute import execute_trajectory  # noqa: E402
-from palmcast.oracle import human_shaped_trajectory, true_calibration  # noqa: E402
+from palmcast.trials.oracle import human_shaped_trajectory, true_calibration  # noqa: E402
 from palmcast.trials.design import TABLE2  # noqa: E402
 from palmcast.trials.runner import TrialsConfig, render_initial  # noqa: E402
 from palmcast.world.robot import RobotScene  # noqa: E402

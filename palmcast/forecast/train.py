@@ -25,7 +25,7 @@ import torch
 
 from palmcast.config import strict_from_dict
 from palmcast.geometry.deltas import to_deltas
-from palmcast.model import ModelConfig, ModelError, TrajectoryModel
+from palmcast.forecast.model import ModelConfig, ModelError, TrajectoryModel
 
 STATE_FORMAT = "palmcast.train_state/1"
 

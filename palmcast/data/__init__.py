@@ -1,0 +1,1 @@
+"""Real-data input: EPIC-KITCHENS tables, video reading, clip windows, ego-motion."""

@@ -1,0 +1,1 @@
+"""The trajectory forecaster: the CVAE model, its training, evaluation and figures."""

@@ -1,0 +1,1 @@
+"""Diagnostics that check one link of the chain at a time (thin CLIs in scripts/)."""
