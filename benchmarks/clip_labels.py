@@ -20,8 +20,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from palmcast.data.clips import ClipConfig, clip_frames  # noqa: E402
-from palmcast.hands import load_prediction  # noqa: E402
 from palmcast.data.video import AvVideoReader, Cv2VideoReader  # noqa: E402
+from palmcast.hands import load_prediction  # noqa: E402
 from tests.fixtures_epic import hand_prediction, mocap_dict, write_video  # noqa: E402
 
 

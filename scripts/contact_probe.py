@@ -27,11 +27,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from palmcast.probes import contact as cp
 from palmcast.data.clips import frame_paths
 from palmcast.features import load_backbone
 from palmcast.features.extract import preprocess, read_rgb
 from palmcast.features.hand_removal import remove_hands
+from palmcast.probes import contact as cp
 from palmcast.report.tables import OPEN_TOLERANCE
 
 
@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"contact_probe: {p}: missing; run `palmcast run --profile {args.profile} --until features` first",
                   file=sys.stderr)
             return 2
-    from stages.evaluate import hand_free_frames
+    from palmcast.forecast.evaluation import hand_free_frames
 
     with open(labels / "clips.csv", newline="", encoding="utf-8") as f:
         clips = list(csv.DictReader(f))
@@ -166,5 +166,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # stages/ for hand_free_frames
     raise SystemExit(main())

@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from palmcast.features import encode_paths, load_backbone
-from palmcast.probes.start import fit_probe, start_cells
 from palmcast.forecast.train import VAL_SPLITS, load_study
+from palmcast.probes.start import fit_probe, start_cells
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     sets = {"training tokens": (study.first[tr], study.first[va])}
     truth = latest / "synthesize" / "truth"
     if truth.is_dir():
-        from stages.evaluate import hand_free_frames
+        from palmcast.forecast.evaluation import hand_free_frames
 
         free = hand_free_frames(truth, study.clips)
         if all(int(i) in free for i in np.concatenate([tr, va])):
@@ -76,5 +76,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # stages/ for hand_free_frames
     raise SystemExit(main())

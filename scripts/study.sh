@@ -4,7 +4,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-export MUJOCO_GL=${MUJOCO_GL:-egl}
 profile=${PROFILE:-smoke}
 .venv/bin/palmcast run --profile "$profile" -j "${JOBS:-2}" "$@"
 echo "report: $(pwd)/reports/$profile/report.md"

@@ -13,10 +13,6 @@ and so no trial runs, when a figure is out of bounds.
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 from palmcast.calibration import (  # noqa: E402
     BoardSpec,
     CalibrationInputError,

@@ -26,8 +26,8 @@ from palmcast.data.clips import (
     write_rejections,
     write_table,
 )
-from palmcast.engine import StageContext
 from palmcast.data.epic import VIDEO_INFO_FILE, read_annotations, read_video_info
+from palmcast.engine import StageContext
 
 
 def _write(out: Path, rows: list[dict[str, str]], rejections: list[Rejection], selected: int) -> None:

@@ -15,7 +15,6 @@ import json
 import os
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault(
     "LP_NUM_THREADS", "1"
 )  # Mesa llvmpipe: one thread per shard process renders fastest

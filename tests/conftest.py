@@ -1,11 +1,10 @@
 """Suite-wide setup: headless MuJoCo, and the repository root importable (tests share fixtures)."""
 
-import os
 import sys
 from pathlib import Path
 
-# Before anything imports mujoco: render through EGL (Mesa), never a window.
-os.environ.setdefault("MUJOCO_GL", "egl")
+# Before anything imports mujoco: palmcast chooses headless EGL rendering (MUJOCO_GL).
+import palmcast  # noqa: E402,F401  (sets MUJOCO_GL before mujoco is imported)
 
 ROOT = str(Path(__file__).resolve().parents[1])
 if ROOT not in sys.path:

@@ -43,6 +43,10 @@ class StageContext:
     - ``shard_outputs``: during ``merge``, one ``{name: path}`` per shard, in
       shard order.
     - ``variant``: the foreach value for expanded stages (e.g. ``"goal"``), or None.
+    - ``input_keys``: input name -> the store key of the upstream artifact it comes
+      from, or None for an external file (so no stage parses the store's layout).
+    - ``input_params``: input name -> the resolved parameters of the upstream stage
+      instance that built it, or None for an external file.
     """
 
     name: str
@@ -53,6 +57,8 @@ class StageContext:
     shard: Shard | None = None
     shard_outputs: list[dict[str, Path]] = field(default_factory=list)
     variant: Any = None
+    input_keys: dict[str, str | None] = field(default_factory=dict)
+    input_params: dict[str, Any] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
     log: logging.Logger = field(default_factory=lambda: logging.getLogger("palmcast.stage"))
     show_progress: bool = True

@@ -207,11 +207,16 @@ class Runner:
         inst = k.instance
         store = self.p.store
         inputs: dict[str, str] = {}
+        input_keys: dict[str, str | None] = {}  # what a stage would otherwise read off the store's layout
+        input_params: dict[str, Any] = {}
         for n, ref in inst.inputs.items():
             if ref.stage is not None:
-                inputs[n] = os.fspath(store.path(self.keyed[ref.stage].key) / (ref.output or ""))
+                up = self.keyed[ref.stage]
+                inputs[n] = os.fspath(store.path(up.key) / (ref.output or ""))
+                input_keys[n], input_params[n] = up.key, up.instance.params
             else:
                 inputs[n] = os.fspath(k.input_paths[n])
+                input_keys[n], input_params[n] = None, None
         shard_outputs = []
         if u.kind == "merge":
             n = inst.shards or 0
@@ -228,6 +233,8 @@ class Runner:
             "params": inst.params,
             "variant": inst.variant,
             "inputs": inputs,
+            "input_keys": input_keys,
+            "input_params": input_params,
             "outputs": inst.outputs,
             "shard": list(u.shard) if u.shard else None,
             "shard_outputs": shard_outputs,

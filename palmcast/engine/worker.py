@@ -202,6 +202,8 @@ def run_stage(job: dict[str, Any], tmp: Path, work: Path) -> dict[str, Any]:
         params=job["params"],
         inputs={k: Path(v) for k, v in job["inputs"].items()},
         outputs={o: tmp / o for o in job["outputs"]},
+        input_keys=dict(job.get("input_keys", {})),
+        input_params=dict(job.get("input_params", {})),
         workdir=work,
         shard=shard,
         shard_outputs=[{k: Path(v) for k, v in so.items()} for so in job.get("shard_outputs", [])],

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from palmcast.geometry.so3 import exp_so3
 from palmcast.forecast.train import prepare_targets
+from palmcast.geometry.so3 import exp_so3
 
 METRICS = ("ade_best", "ade_mean", "fde_best", "fde_mean", "start_best", "start_mean",
            "rot_best_deg", "rot_mean_deg", "spread")

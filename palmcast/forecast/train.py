@@ -24,8 +24,8 @@ import numpy as np
 import torch
 
 from palmcast.config import strict_from_dict
-from palmcast.geometry.deltas import to_deltas
 from palmcast.forecast.model import ModelConfig, ModelError, TrajectoryModel
+from palmcast.geometry.deltas import to_deltas
 
 STATE_FORMAT = "palmcast.train_state/1"
 

@@ -18,8 +18,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from palmcast.data.clips import read_table
 from palmcast.config import check_keys
+from palmcast.data.clips import read_table
 from palmcast.data.egomotion import (
     EgoMotionConfig,
     chain_to_first,

@@ -16,10 +16,6 @@ direction per scene, and counts successes per distance.
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 from collections.abc import Mapping, Sequence  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 from typing import Any  # noqa: E402
@@ -28,8 +24,8 @@ import numpy as np  # noqa: E402
 
 from palmcast.deploy.errors import DeployInputError  # noqa: E402
 from palmcast.deploy.execute import execute_trajectory  # noqa: E402
-from palmcast.trials.oracle import human_shaped_trajectory, true_calibration  # noqa: E402
 from palmcast.trials.design import TABLE2  # noqa: E402
+from palmcast.trials.oracle import human_shaped_trajectory, true_calibration  # noqa: E402
 from palmcast.trials.runner import TrialsConfig, render_initial  # noqa: E402
 from palmcast.world.robot import RobotScene  # noqa: E402
 

@@ -25,8 +25,8 @@ import numpy as np
 
 from palmcast.deploy.inverse_projection import CameraCalibration
 from palmcast.geometry.deltas import from_deltas, to_deltas
-from palmcast.trials.scene_flow import FlowParams, estimate, scene_flow_trajectory
 from palmcast.trials.errors import TrialsError
+from palmcast.trials.scene_flow import FlowParams, estimate, scene_flow_trajectory
 
 
 @dataclass(frozen=True)

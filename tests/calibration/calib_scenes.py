@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 import numpy as np  # noqa: E402
 
 from palmcast.calibration import (  # noqa: E402

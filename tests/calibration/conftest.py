@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 import pytest  # noqa: E402
 from calib_scenes import render_capture  # noqa: E402
 

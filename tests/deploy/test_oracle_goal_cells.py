@@ -5,16 +5,13 @@ pile (which rests 2-5 cm in front of the blade) overshot the goal by more than
 ``goal_progress`` of the offset: 8/20 on the smoke report's Table 2 move veggies cell.
 """
 
-import os
 
 import numpy as np
 import pytest
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 from palmcast.deploy.ik import PandaIK  # noqa: E402
-from palmcast.trials.oracle import true_calibration  # noqa: E402
 from palmcast.trials.design import TrialSpec, cell_by_key, trial_seed  # noqa: E402
+from palmcast.trials.oracle import true_calibration  # noqa: E402
 from palmcast.trials.policies import OraclePolicy  # noqa: E402
 from palmcast.trials.runner import TrialsConfig, run_trial  # noqa: E402
 from palmcast.world.robot import RobotScene  # noqa: E402

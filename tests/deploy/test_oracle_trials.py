@@ -1,12 +1,9 @@
 """End to end through the deploy path: the oracle succeeds, random trajectories do not."""
 
-import os
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 from palmcast.deploy.errors import DeployInputError  # noqa: E402
 from palmcast.deploy.execute import execute_trajectory  # noqa: E402

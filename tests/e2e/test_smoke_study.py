@@ -22,7 +22,7 @@ pytestmark = pytest.mark.slow
 
 
 def palmcast(root: Path, *args: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(root), MUJOCO_GL="egl")
+    env = dict(os.environ, PYTHONPATH=str(root))
     return subprocess.run([sys.executable, "-m", "palmcast.engine", "-C", str(root), *args],
                           capture_output=True, text=True, env=env, timeout=1200)
 
@@ -91,7 +91,7 @@ def test_one_training_parameter_reruns_exactly_its_dependants(study: tuple[Path,
 
 def test_seed_study_reruns_a_variant_per_training_seed(study: tuple[Path, dict]) -> None:
     root, _ = study
-    env = dict(os.environ, PYTHONPATH=str(root), MUJOCO_GL="egl")
+    env = dict(os.environ, PYTHONPATH=str(root))
     script = [sys.executable, str(root / "scripts" / "seed_study.py"), "--root", str(root), "--profile", "tiny"]
     with FileLock(str(root) + ".rerun.lock"):
         proc = subprocess.run([*script, "--seeds", "0,1", "--variants", "uncond"], capture_output=True, text=True,

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 from pathlib import Path
 
 import av
@@ -13,8 +12,6 @@ import numpy as np
 import pytest
 
 from palmcast.engine import StageContext
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 SYNTH = {"clips_per_task": 1, "participants": 1, "actions_per_video": [5, 5], "width": 228, "height": 128, "seed": 3}
 OUTS = ("epic", "annotations", "hands", "truth", "sheets")

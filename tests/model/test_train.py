@@ -16,7 +16,6 @@ import pytest
 import torch
 from synthetic import make_split
 
-from palmcast.geometry.deltas import from_deltas
 from palmcast.forecast.model import ModelConfig, checkpoint_dict
 from palmcast.forecast.train import (
     TrainConfig,
@@ -26,6 +25,7 @@ from palmcast.forecast.train import (
     subset_rows,
     train_model,
 )
+from palmcast.geometry.deltas import from_deltas
 
 HERE = Path(__file__).parent
 

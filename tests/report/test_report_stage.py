@@ -32,8 +32,9 @@ def _inputs(trials_dirs, tmp_path):
     return inputs
 
 
-def _run(inputs, out):
-    ctx = StageContext("report", {"profile": "smoke"}, inputs, {"report": out}, out.parent, show_progress=False)
+def _run(inputs, out, keys=None, params=None):
+    ctx = StageContext("report", {"profile": "smoke"}, inputs, {"report": out}, out.parent, show_progress=False,
+                       input_keys=keys or {}, input_params=params or {})
     stage.run(ctx)
     return ctx
 
@@ -64,25 +65,19 @@ def test_report_stage_needs_trials_and_paper(trials_dirs, tmp_path):
         _run({f"trials[{m}]": d for m, d in trials_dirs.items()}, tmp_path / "y")
 
 
-def test_artifact_key_from_store_paths():
-    assert stage.artifact_key(Path("artifacts/ab/ab12cd34ef56/trials")) == "ab12cd34ef56"
-    assert stage.artifact_key(Path("/data/paper_results.yaml")) == "(external)"
-
-
-def test_report_says_how_forecasts_were_deployed(trials_dirs, tmp_path):
-    # trials inputs in a store layout: the manifest next to the output holds the stage's params
+def test_report_takes_keys_and_deploy_params_from_the_engine(trials_dirs, tmp_path):
+    # The engine hands the stage its inputs' store keys and upstream params; the stage parses no store path.
     inputs = _inputs(trials_dirs, tmp_path)
-    for m, d in trials_dirs.items():
-        store = tmp_path / "store" / m
-        store.mkdir(parents=True)
-        (store / "manifest.json").write_text(json.dumps(
-            {"components": {"params": {"execute": {"depth_rule": "surface", "surface_rows": 3, "grasp_at": "reach"}}}}))
-        (store / "trials").symlink_to(d)
-        inputs[f"trials[{m}]"] = store / "trials"
-    _run(inputs, tmp_path / "out")
+    keys = {f"trials[{m}]": f"{m[:2]}12cd34ef56" for m in trials_dirs}
+    params = {f"trials[{m}]": {"execute": {"depth_rule": "surface", "surface_rows": 3, "grasp_at": "reach"}}
+              for m in trials_dirs}
+    _run(inputs, tmp_path / "out", keys, params)
     text = (tmp_path / "out" / "report.md").read_text()
+    assert all(k in text for k in keys.values())
     assert "depth rule `surface` (the palm touches the depth image's surface at one of the first 3 rows" in text
     assert "the gripper closes at the first waypoint that comes within grasp distance" in text
+    _run(inputs, tmp_path / "external")  # no keys: every input reads as external, no deploy line invented
+    assert "(external)" in (tmp_path / "external" / "report.md").read_text()
 
 
 def test_deploy_difference_follows_the_params():

@@ -1,12 +1,9 @@
 """The robot scene: deterministic layouts, a camera model that matches the renderer, the spec hook."""
 
-import os
 
 import mujoco
 import numpy as np
 import pytest
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 from palmcast.world import robot_camera as rc  # noqa: E402
 from palmcast.world.robot import (  # noqa: E402

@@ -9,8 +9,6 @@ from pathlib import Path
 import pytest
 from filelock import FileLock
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 # A few short videos: every task once, two shards, both fps values, small frames.
 TINY_PARAMS = {
     "seed": 3,

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from palmcast.data import epic as epic_reader
+from palmcast.data.video import open_reader
 from palmcast.hands import frankmocap as fmr
 from palmcast.synth import epic as epic_writer
 from palmcast.synth import frankmocap as fmw
 from palmcast.synth.vocabulary import TASK_IDS, TASKS
-from palmcast.data.video import open_reader
 
 
 def _videos(world: dict[str, Path]) -> dict[str, dict]:

@@ -8,9 +8,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from palmcast.data.video import open_reader
 from palmcast.hands import frankmocap as fmr
 from palmcast.synth.vocabulary import task
-from palmcast.data.video import open_reader
 from palmcast.world import robot_camera as rc
 
 

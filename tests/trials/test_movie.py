@@ -1,17 +1,14 @@
 """Trial clips: an oracle trial recorded as a GIF shows the robot moving, and the bytes are stable."""
 
-import os
 
 import numpy as np
 import pytest
 from PIL import Image
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-from palmcast.trials.oracle import true_calibration  # noqa: E402
 from palmcast.trials.design import TrialSpec, cell_by_key, trial_seed  # noqa: E402
 from palmcast.trials.errors import TrialsError  # noqa: E402
 from palmcast.trials.movie import write_gif  # noqa: E402
+from palmcast.trials.oracle import true_calibration  # noqa: E402
 from palmcast.trials.policies import OraclePolicy  # noqa: E402
 from palmcast.trials.runner import TrialsConfig, run_trial  # noqa: E402
 from palmcast.world.robot import RobotScene  # noqa: E402

@@ -1,9 +1,6 @@
 """The trials stage, run by hand on a tiny plan: rows, shards, byte-stability, input errors."""
 
 import json
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
@@ -71,7 +68,7 @@ def test_random_trials_rows_and_shards_merge_byte_identically(tmp_path, inputs):
 
 
 def test_missing_inputs_and_bad_params_say_what_to_do(tmp_path, inputs):
-    with pytest.raises(TrialsError, match="needs input 'labels'"):
+    with pytest.raises(TrialsError, match=r"trials\[random\]\.inputs\.labels: not bound"):
         stage.run(_ctx(tmp_path, {"calibration": inputs["calibration"]}))
     with pytest.raises(TrialsError, match="unknown trials params \\['trails'\\]"):
         stage.run(_ctx(tmp_path, inputs, params={**PARAMS, "trails": 3}))

@@ -1,0 +1,115 @@
+"""Tokens of each labelled clip's first frame (o_1) and goal (last) frame: the features stage's procedure.
+
+Rows follow labels' ``clips.csv``. Hands (labels' ``hand_boxes.npy``) are inpainted
+before encoding when asked (`palmcast.features.hand_removal`); with ``align_goal`` the
+goal frame is warped into the first frame's view (`palmcast.features.goal_alignment`).
+A sharded run writes its rows' order (``rows.npy``) so `merge_features` can restore it.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from palmcast.data.clips import frame_paths
+from palmcast.features.errors import FeaturesError
+from palmcast.features.extract import Backbone, encode_loaded, read_rgb
+from palmcast.features.goal_alignment import align_goal
+from palmcast.features.hand_removal import remove_hands
+
+STAGE_PARAMS = ("shards", "remove_hands", "hand_pad", "align_goal")  # the rest is BackboneConfig
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
+def clip_frames(clips_dir: Path, labels_dir: Path) -> tuple[list[str], list[list[Path]]]:
+    """Clip ids in labels' order and the paths of each clip's frames (first = o_1, last = goal)."""
+    frames = frame_paths(clips_dir)
+    ids = [r["clip_id"] for r in read_csv(labels_dir / "clips.csv")]
+    missing = [c for c in ids if c not in frames]
+    if missing:
+        raise FeaturesError(f"{labels_dir / 'clips.csv'}: clips {missing[:3]} are not in {clips_dir / 'index.csv'}")
+    return ids, [frames[c] for c in ids]
+
+
+def hand_boxes(labels_dir: Path, n: int) -> np.ndarray:
+    """labels' (N, T, 2, 8) hands, checked against the clip count and frames per clip."""
+    path = labels_dir / "hand_boxes.npy"
+    if not path.is_file():
+        raise FeaturesError(f"{path}: missing; remove_hands needs the labels stage's hand boxes "
+                            "(rerun labels, or set features.remove_hands false)")
+    frames = len(np.load(labels_dir / "valid.npy")[0])
+    boxes = np.load(path, allow_pickle=False)
+    if boxes.ndim != 4 or boxes.shape[0] != n or boxes.shape[2:] != (2, 8) or boxes.shape[1] != frames:
+        raise FeaturesError(f"{path}: shape {boxes.shape}, expected ({n}, {frames}, 2, 8)")
+    return boxes
+
+
+def encode_clips(backbone: Backbone, frames: list[list[Path]], rows: list[int], hands: np.ndarray | None,
+                 pad: float, align: bool, progress: Callable[..., Iterable[Any]]
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(first, goal) tokens (n, L, C) of ``rows``, and per row whether its goal was aligned (``align`` only)."""
+    aligned: list[bool] = []  # per row, in encoding order
+
+    def image(i: int, t: int) -> np.ndarray:
+        img = read_rgb(frames[i][t])
+        return img if hands is None else remove_hands(img, hands[i, t], pad)
+
+    def goal_image(i: int) -> np.ndarray:
+        if not align:
+            return image(i, -1)
+        loaded = [read_rgb(p) for p in frames[i]]
+        last = loaded[-1] if hands is None else remove_hands(loaded[-1], hands[i, -1], pad)
+        warped, ok = align_goal(loaded, None if hands is None else hands[i], pad, last)
+        aligned.append(ok)
+        return warped
+
+    first = encode_loaded(backbone, lambda j: image(rows[j], 0), len(rows), progress)
+    goal = encode_loaded(backbone, lambda j: goal_image(rows[j]), len(rows), progress)
+    return first, goal, (np.asarray(aligned, bool) if align else None)
+
+
+def alignment_metrics(flags: np.ndarray | None) -> dict[str, int]:
+    """How many goal frames were warped into the first frame's view, and how many kept unwarped."""
+    if flags is None:
+        return {}
+    return {"goals_aligned": int(flags.sum()), "goals_unaligned": int((~flags).sum())}
+
+
+def write_features(out: Path, ids: list[str], first: np.ndarray, goal: np.ndarray, backbone: dict,
+                   aligned: np.ndarray | None) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    np.save(out / "first.npy", first.astype(np.float16))
+    np.save(out / "goal.npy", goal.astype(np.float16))
+    if aligned is not None:
+        np.save(out / "goal_aligned.npy", aligned.astype(bool))
+    with (out / "index.csv").open("w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(["clip_id"])
+        w.writerows([c] for c in ids)
+    (out / "backbone.json").write_text(json.dumps(backbone, indent=2, sort_keys=True) + "\n")
+
+
+def merge_features(parts: list[Path], out: Path) -> dict[str, Any]:
+    """Reassemble the shards' rows into labels' order; returns the stage's metrics."""
+    rows = np.concatenate([np.load(p / "rows.npy") for p in parts])
+    order = np.argsort(rows, kind="stable")
+    first = np.concatenate([np.load(p / "first.npy") for p in parts])[order]
+    goal = np.concatenate([np.load(p / "goal.npy") for p in parts])[order]
+    ids = [r["clip_id"] for p in parts for r in read_csv(p / "index.csv")]
+    ids = [ids[i] for i in order]
+    flags = None
+    if all((p / "goal_aligned.npy").is_file() for p in parts):
+        flags = np.concatenate([np.load(p / "goal_aligned.npy") for p in parts])[order]
+    backbone = json.loads((parts[0] / "backbone.json").read_text())
+    write_features(out, ids, first, goal, backbone, flags)
+    return {"clips": len(ids), "tokens": int(first.shape[1]), "channels": int(first.shape[2]),
+            "pretrained": bool(backbone.get("pretrained")), **alignment_metrics(flags)}

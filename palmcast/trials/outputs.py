@@ -1,0 +1,131 @@
+"""The trials stage's procedure: a method's policy from its inputs, one shard's trials, and the merge.
+
+Output directory layout: ``trials.csv`` (one row per trial, byte-stable),
+``examples/<table>_<cell>_<index>.png`` (the initial image with the executed path),
+``clips/<table>_<cell>_<index>.gif`` (the robot camera during the trial, when ``clips`` > 0)
+and ``recordings/<table>_<cell>_<index>.rrd`` (rerun, when ``record`` > 0).
+"""
+
+from __future__ import annotations
+
+import shutil
+import statistics
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from palmcast.deploy.inverse_projection import CameraCalibration
+from palmcast.trials.design import MODEL_METHODS
+from palmcast.trials.errors import TrialsError
+from palmcast.trials.policies import (
+    ModelPolicy,
+    OraclePolicy,
+    Policy,
+    RandomPolicy,
+    SceneFlowPolicy,
+)
+from palmcast.trials.results import merge_csvs, write_csv
+from palmcast.trials.runner import TrialRecord, TrialsConfig, draw_example, run_trials
+from palmcast.trials.scene_flow import FlowParams
+
+
+def required_input(inputs: Mapping[str, Path], name: str, method: str) -> Path:
+    if name not in inputs:
+        raise TrialsError(f"trials[{method}].inputs.{name}: not bound in pipeline.yaml "
+                          f"(inputs given: {sorted(inputs)})")
+    return Path(inputs[name])
+
+
+def _file(path: Path, name: str) -> Path:
+    return path / name if path.is_dir() else path
+
+
+def build_policy(inputs: Mapping[str, Path], method: str, cfg: TrialsConfig) -> Policy:
+    """The method's policy from its inputs."""
+    if method in MODEL_METHODS:
+        model = _file(required_input(inputs, "model", method), "checkpoint.pt")
+        backbone = _file(required_input(inputs, "features", method), "backbone.json")
+        policy: Policy = ModelPolicy.load(method, model, backbone)
+        want_goal = method.startswith("goal")
+        if policy.needs_goal != want_goal:
+            raise TrialsError(
+                f"trials[{method}].inputs.model: got a {'goal-conditioned' if policy.needs_goal else 'unconditional'} "
+                f"model from {model}; bind train[{method}].model"
+            )
+        return policy
+    if method == "scene_flow":
+        sf = dict(cfg.scene_flow)
+        gain = float(sf.pop("gain", 1.0))
+        horizon = int(sf.pop("horizon", 7))
+        return SceneFlowPolicy(FlowParams(**sf), horizon, gain)
+    if method == "random":
+        labels = required_input(inputs, "labels", method)
+        traj = np.load(labels / "trajectories.npy", allow_pickle=False)
+        valid = np.load(labels / "valid.npy", allow_pickle=False)
+        return RandomPolicy(traj, valid, cfg.table_xy)
+    return OraclePolicy()
+
+
+def limit_threads(n: int) -> None:
+    """Trials parallelise over shards (processes): more threads per process only spin (measured 2x CPU)."""
+    import cv2
+    import torch
+
+    torch.set_num_threads(n)
+    cv2.setNumThreads(n)
+
+
+def run_shard(method: str, inputs: Mapping[str, Path], cfg: TrialsConfig, specs: list, out: Path,
+              progress: Callable[[Iterable[Any]], Iterable[Any]]) -> dict[str, Any]:
+    """Run ``specs`` of ``method``; write trials.csv and the side outputs into ``out``; returns metrics."""
+    limit_threads(cfg.threads)
+    calib = CameraCalibration.from_json(_file(required_input(inputs, "calibration", method), "calibration.json"))
+    policy = build_policy(inputs, method, cfg)
+    (out / "examples").mkdir(parents=True, exist_ok=True)
+    undeployable: list[str] = []
+
+    def keep_example(rec: TrialRecord) -> None:
+        r = rec.result
+        if rec.invalid:
+            undeployable.append(rec.invalid)
+        if r.index < cfg.examples:
+            draw_example(rec, out / "examples" / f"{r.table}_{r.cell}_{r.index}.png")
+        if rec.frames:
+            from palmcast.trials.movie import write_gif
+
+            caption = f"{r.method} {r.cell}#{r.index} {'ok' if r.success else r.failure_mode}"
+            write_gif(rec.frames, out / "clips" / f"{r.table}_{r.cell}_{r.index}.gif", cfg.clip_fps, caption)
+        if r.index < cfg.record:
+            from palmcast.trials.recording import write_recording
+
+            (out / "recordings").mkdir(exist_ok=True)
+            write_recording(rec, out / "recordings" / f"{r.table}_{r.cell}_{r.index}.rrd")
+
+    results, timings = run_trials(method, specs, policy, calib, cfg, progress=progress, on_record=keep_example)
+    write_csv(out / "trials.csv", results)
+    walls = [w for w, _ in timings]
+    cpus = [c for _, c in timings]
+    return {
+        "trials": len(results),
+        "successes": sum(r.success for r in results),
+        "seconds_per_trial_median": statistics.median(walls) if timings else 0.0,
+        "cpu_seconds_per_trial_median": statistics.median(cpus) if timings else 0.0,
+        "trials_per_second": len(timings) / sum(walls) if timings else 0.0,
+        "trials_per_cpu_second": len(timings) / max(1e-9, sum(cpus)) if timings else 0.0,
+        "undeployable": len(undeployable),
+        "first_undeployable": undeployable[0] if undeployable else "",
+    }
+
+
+def merge_shards(parts: list[Path], out: Path) -> int:
+    """Join the shards' tables (sorted, byte-stable) and side outputs; returns the number of trials."""
+    (out / "examples").mkdir(parents=True, exist_ok=True)
+    n = merge_csvs([p / "trials.csv" for p in parts], out / "trials.csv")
+    for p in parts:
+        for sub, pattern in (("examples", "*.png"), ("clips", "*.gif"), ("recordings", "*.rrd")):
+            for f in sorted((p / sub).glob(pattern)):
+                (out / sub).mkdir(exist_ok=True)
+                shutil.copyfile(f, out / sub / f.name)
+    return n
