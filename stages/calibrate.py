@@ -13,22 +13,14 @@ and so no trial runs, when a figure is out of bounds.
 
 from __future__ import annotations
 
-from palmcast.calibration import (  # noqa: E402
-    BoardSpec,
-    CalibrationInputError,
-    Settings,
-    Thresholds,
-    calibrate,
-    enforce,
-    evaluate,
-    load_capture,
-    read_board_spec,
-)
-from palmcast.calibration.simulated import SimConfig, calibrate_in_simulation  # noqa: E402
-from palmcast.engine import StageContext  # noqa: E402
+from pathlib import Path
+
+from palmcast.calibration import CalibrationInputError, enforce
+from palmcast.calibration.real_images import calibrate_folder
+from palmcast.calibration.simulated import SimConfig, calibrate_in_simulation
+from palmcast.engine import StageContext
 
 SOURCES = ("robot", "minimal", "folder")
-FOLDER_KEYS = {"source", "board", "settings", "thresholds"}
 
 
 def run(ctx: StageContext) -> None:
@@ -36,21 +28,11 @@ def run(ctx: StageContext) -> None:
     params = dict(ctx.params)
     source = params.get("source", "robot")
     if source not in SOURCES:
-        raise CalibrationInputError(f"calibrate: source {source!r} unknown; valid: {', '.join(SOURCES)}")
+        raise CalibrationInputError(f"calibrate.source: {source!r} is not one of {', '.join(SOURCES)}")
     if source == "folder":
-        unknown = sorted(set(params) - FOLDER_KEYS)
-        if unknown:
-            raise CalibrationInputError(f"calibrate: with source 'folder' unknown keys {unknown}; "
-                                        f"valid: {sorted(FOLDER_KEYS)}")
         if "images" not in ctx.inputs:
-            raise CalibrationInputError("calibrate: source 'folder' needs the input 'images'")
-        folder = ctx.inputs["images"]
-        board = (BoardSpec.from_dict(params["board"]) if "board" in params
-                 else read_board_spec(folder))
-        thresholds = Thresholds.from_dict(params.get("thresholds") or {})
-        calibration = calibrate(load_capture(folder), board,
-                                Settings.from_dict(params.get("settings") or {}))
-        gate = evaluate(calibration.figures, thresholds)
+            raise CalibrationInputError("calibrate.inputs.images: source 'folder' needs it bound in pipeline.yaml")
+        calibration, gate, thresholds = calibrate_folder(Path(ctx.inputs["images"]), params)
         extra = {"source": "folder"}
     else:
         config = SimConfig.from_params({k: v for k, v in params.items() if k != "source"}

@@ -26,7 +26,15 @@ import numpy as np
 
 from palmcast.calibration.charuco import BoardSpec
 from palmcast.calibration.errors import CalibrationInputError
-from palmcast.calibration.procedure import BoardCapture, KnownBoardView, TableView
+from palmcast.calibration.gate import GateResult, Thresholds, evaluate
+from palmcast.calibration.procedure import (
+    BoardCapture,
+    Calibration,
+    KnownBoardView,
+    Settings,
+    TableView,
+    calibrate,
+)
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 POSES_FILE = "board_poses.json"
@@ -147,3 +155,22 @@ def write_capture(capture: BoardCapture, folder: Path, board: BoardSpec) -> None
 
 def _bgr(image: np.ndarray) -> np.ndarray:
     return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+
+
+FOLDER_KEYS = ("source", "board", "settings", "thresholds")
+
+
+def calibrate_folder(folder: Path, params: dict) -> tuple[Calibration, GateResult, Thresholds]:
+    """The whole calibrate -> gate sequence on a folder of real images.
+
+    ``params``: ``calibrate.*`` with ``source: folder``; the board comes from ``board`` or
+    the folder's pose file, ``settings`` and ``thresholds`` as in simulation.
+    """
+    unknown = sorted(set(params) - set(FOLDER_KEYS))
+    if unknown:
+        raise CalibrationInputError(f"calibrate.{unknown[0]}: unknown with source 'folder'; "
+                                    f"valid: {', '.join(FOLDER_KEYS)}")
+    board = BoardSpec.from_dict(params["board"]) if "board" in params else read_board_spec(folder)
+    thresholds = Thresholds.from_dict(params.get("thresholds") or {})
+    calibration = calibrate(load_capture(folder), board, Settings.from_dict(params.get("settings") or {}))
+    return calibration, evaluate(calibration.figures, thresholds), thresholds

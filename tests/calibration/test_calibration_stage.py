@@ -69,11 +69,11 @@ def test_folder_source(tmp_path, rig, board):
 @pytest.mark.parametrize(
     ("params", "message"),
     [
-        ({"source": "camera"}, r"source 'camera' unknown; valid: robot, minimal, folder"),
+        ({"source": "camera"}, r"calibrate.source: 'camera' is not one of robot, minimal, folder"),
         ({"source": "minimal", "viewz": 3}, r"unknown calibrate params \['viewz'\]"),
         ({"source": "minimal", "views": 3}, r"views=3 is below settings.min_views=6"),
         ({"source": "minimal", "thresholds": {"px": 1}}, r"unknown thresholds keys \['px'\]"),
-        ({"source": "folder"}, r"source 'folder' needs the input 'images'"),
+        ({"source": "folder"}, r"calibrate.inputs.images: source 'folder' needs it bound"),
     ],
 )
 def test_bad_params_are_one_line_errors(tmp_path, params, message):
