@@ -39,7 +39,7 @@ from torch import nn
 from palmcast.config import strict_from_dict
 from palmcast.geometry.deltas import from_deltas
 
-CHECKPOINT_FORMAT = "palmcast.forecast.model/1"
+CHECKPOINT_FORMAT = "palmcast.model/1"  # a format name, not a module path: older checkpoints stay readable
 
 
 class ModelError(ValueError):
