@@ -66,7 +66,8 @@ profiles:
         table3_trials: 10
         seed: 0
         scene: {width: 320, height: 240}   # must equal calibrate's width/height: one calibrated camera
-        execute: {depth_rule: surface, surface_rows: 3, grasp_at: reach}   # docs/deploy.md
+        # execute (the deploy path) and scene_flow (the baseline) keep their defaults: one place,
+        # palmcast.deploy.execute.ExecuteParams / palmcast.trials.scene_flow.FlowParams (docs/robot.md)
         examples: 1
         record: 0
         clips: 1              # GIFs of the first trial of each cell (the report shows a few)

@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from palmcast.deploy.execute import execute_trajectory  # noqa: E402
+from palmcast.deploy.execute import ExecuteParams, execute_trajectory  # noqa: E402
 from palmcast.deploy.ik import PandaIK  # noqa: E402
 from palmcast.trials.oracle import oracle_trajectory, true_calibration  # noqa: E402
 from palmcast.world.robot import TASK_OBJECT, TASKS, RobotScene, SceneParams  # noqa: E402
@@ -38,6 +38,8 @@ def main() -> None:
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     params = SceneParams(width=args.width, height=args.height, randomize_camera=False)
+    # the deploy setting the recorded figures were measured with (the oracle starts at the contact)
+    at_contact = ExecuteParams(depth_rule="depth", surface_rows=0, grasp_at="first")
     ik = PandaIK()
 
     warm: dict[str, float] = {}
@@ -72,7 +74,7 @@ def main() -> None:
             calib = true_calibration(scene)
             h = oracle_trajectory(scene, calib)
             t3 = time.perf_counter()
-            r = execute_trajectory(scene, h, calib, depth_image=depth, ik=ik)
+            r = execute_trajectory(scene, h, calib, at_contact, depth_image=depth, ik=ik)
             t4 = time.perf_counter()
             cpu.append(time.process_time() - c0)
             wins += r.success

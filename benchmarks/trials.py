@@ -74,7 +74,7 @@ def main() -> None:
     torch.set_num_threads(1)
     scene = RobotScene.make("open_door", 0, SceneParams(randomize_camera=False))
     calib = CameraCalibration(scene.camera_intrinsics(), scene.image_size, scene.camera_to_base())
-    cfg = TrialsConfig(trials_per_cell=args.per_cell, table3_trials=1, execute=execute)
+    cfg = TrialsConfig.from_params({"trials_per_cell": args.per_cell, "table3_trials": 1, "execute": execute})
     print(f"{'method':<11} {'trials':>6} {'median wall s':>14} {'median CPU s':>13} {'trials/CPU-s':>13}")
     cpu_of: dict[str, float] = {}
     for m in args.methods.split(","):
@@ -96,7 +96,8 @@ def main() -> None:
         cpu_of[m] = statistics.median(cpu)
         print(f"{m:<11} {len(t):>6} {statistics.median(wall):>14.3f} {statistics.median(cpu):>13.3f} {len(t) / sum(cpu):>13.2f}")
     if "oracle" in cpu_of:
-        rec = TrialsConfig(trials_per_cell=args.per_cell, table3_trials=1, clips=args.per_cell, execute=execute)
+        rec = TrialsConfig.from_params({"trials_per_cell": args.per_cell, "table3_trials": 1, "clips": args.per_cell,
+                                        "execute": execute})
         _, t = run_trials("oracle", rec.specs("oracle"), OraclePolicy(), calib, rec)
         c = statistics.median(x for _, x in t)
         print(f"oracle with a GIF clip of every trial: median CPU {c:.3f} s, {c / cpu_of['oracle']:.2f}x unrecorded")

@@ -69,7 +69,7 @@ def robot_views(trials_per_cell: int, width: int, height: int) -> tuple[list[np.
     for s in cfg.specs("oracle"):
         if s.cell.table == "table3":
             continue
-        scene = RobotScene.make(s.task, s.seed, cfg.scene_params(), preset=s.cell.scene)
+        scene = RobotScene.make(s.task, s.seed, cfg.scene, preset=s.cell.scene)
         images.append(render_initial(scene)[0])
         contacts.append(oracle_trajectory(scene)[0, :2])
     return images, np.asarray(contacts)

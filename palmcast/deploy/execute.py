@@ -39,6 +39,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from palmcast.config import one_of
 from palmcast.deploy.errors import DeployInputError
 from palmcast.deploy.gripper import PALM_TO_TCP, R_HAND_TCP, nearest_grasp, tcp_from_palm
 from palmcast.deploy.ik import IKParams, IKResult, PandaIK, rotation_angle
@@ -69,10 +70,16 @@ GRASP_AT: tuple[str, ...] = ("first", "reach")
 
 @dataclass(frozen=True)
 class ExecuteParams:
-    """Execution knobs (seconds of simulated time, metres)."""
+    """Execution knobs (seconds of simulated time, metres): ``trials.execute`` in ``pipeline.yaml``.
 
-    depth_rule: str = "depth"
-    surface_rows: int = 0  # depth_rule "surface": the first rows that may touch a surface (0: all)
+    The defaults are the study's choices (docs/robot.md, "Deployment"): a human
+    clip starts before contact, so the palm may touch the visible surface at any of
+    the first three rows (``depth_rule='surface'``, ``surface_rows=3``) and the gripper
+    closes at the first waypoint that reaches the object (``grasp_at='reach'``).
+    """
+
+    depth_rule: str = "surface"  # how the first row gets its depth: one of DEPTH_RULES
+    surface_rows: int = 3  # depth_rule "surface": the first rows that may touch a surface (0: all)
     orientation: str = (
         "absolute"  # or "relative": hand rotation since row 1 applied to default_grasp
     )
@@ -86,7 +93,7 @@ class ExecuteParams:
     grasp_distance: float = 0.03
     # "first": the gripper may close only at the first waypoint; "reach": at the first waypoint
     # that comes within grasp_distance of the object (a human clip starts before contact)
-    grasp_at: str = "first"
+    grasp_at: str = "reach"
     max_step: float = 0.05  # m between IK sub-targets along a segment
     max_turn: float = 0.25  # rad between IK sub-targets
     substep_iters: int = 15  # IK iterations per intermediate sub-target (the waypoint gets all)
@@ -96,26 +103,22 @@ class ExecuteParams:
     ik: IKParams = field(default_factory=IKParams)
 
     def __post_init__(self) -> None:
-        if self.depth_rule not in DEPTH_RULES:
-            raise DeployInputError(
-                f"execute.py: depth_rule={self.depth_rule!r}; valid: {', '.join(DEPTH_RULES)}"
-            )
-        if self.orientation not in ORIENTATIONS:
-            raise DeployInputError(
-                f"execute.py: orientation={self.orientation!r}; valid: {', '.join(ORIENTATIONS)}"
-            )
+        # messages start with the field's name: palmcast.config.build prefixes the path (trials.execute.)
+        for problem in (
+            one_of("depth_rule", self.depth_rule, DEPTH_RULES),
+            one_of("orientation", self.orientation, ORIENTATIONS),
+            one_of("grasp_at", self.grasp_at, GRASP_AT),
+        ):
+            if problem:
+                raise DeployInputError(problem)
         if not 0 < self.veggies_clearance <= 0.01:
-            raise DeployInputError(
-                f"execute.py: veggies_clearance={self.veggies_clearance} must be in (0, 0.01] m"
-            )
+            raise DeployInputError(f"veggies_clearance: {self.veggies_clearance} must be in (0, 0.01] m")
         if not isinstance(self.surface_rows, int) or self.surface_rows < 0:
-            raise DeployInputError(f"execute.py: surface_rows={self.surface_rows!r} must be an int >= 0 (0: all rows)")
-        if self.grasp_at not in GRASP_AT:
-            raise DeployInputError(
-                f"execute.py: grasp_at={self.grasp_at!r}; valid: {', '.join(GRASP_AT)}"
-            )
-        if self.segment_time <= 0 or self.control_every < 1:
-            raise DeployInputError("execute.py: segment_time must be > 0 and control_every >= 1")
+            raise DeployInputError(f"surface_rows: {self.surface_rows!r} must be an int >= 0 (0: all rows)")
+        if self.segment_time <= 0:
+            raise DeployInputError(f"segment_time: {self.segment_time} must be > 0")
+        if self.control_every < 1:
+            raise DeployInputError(f"control_every: {self.control_every} must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -324,12 +327,12 @@ def execute_trajectory(
     ``on_step`` is called after every control step (a trial clip's frame recorder).
     ``criterion``: ``task`` (the task's own criterion), ``change`` (any outcome of
     the object, the paper's Table 1) or ``goal`` (the task's goal, Table 2/3).
-    ``depth_image`` is needed for ``depth_rule='depth'`` (rendered here if None).
+    ``depth_image`` is needed for the ``depth`` and ``surface`` rules (rendered here if None).
     """
     params = params or ExecuteParams()
     if criterion not in CRITERIA:
         raise DeployInputError(f"execute.py: criterion={criterion!r}; valid: {', '.join(CRITERIA)}")
-    if params.depth_rule == "depth" and depth_image is None:
+    if params.depth_rule != "table" and depth_image is None:
         depth_image = scene.render_rgbd()[1]
     pos, rot = tcp_targets(scene, h, calib, params, depth_image)
     # the parallel gripper's half-turn twin of each target, whichever needs less wrist travel

@@ -52,6 +52,7 @@ class IKParams:
     orientation_cost: float = 1.0
 
     def __post_init__(self) -> None:
+        # messages start with the field's name: palmcast.config.build prefixes the path (trials.execute.ik.)
         for name in (
             "position_fraction",
             "orientation_fraction",
@@ -60,9 +61,9 @@ class IKParams:
             "dt",
         ):
             if not getattr(self, name) > 0:
-                raise IKError(f"ik.py: IKParams.{name}={getattr(self, name)} must be > 0")
+                raise IKError(f"{name}: {getattr(self, name)} must be > 0")
         if self.max_iters < 1:
-            raise IKError(f"ik.py: IKParams.max_iters={self.max_iters} must be >= 1")
+            raise IKError(f"max_iters: {self.max_iters} must be >= 1")
 
 
 @dataclass(frozen=True)

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from palmcast.config import one_of
 from palmcast.deploy.errors import DeployInputError
 
 __all__ = [
@@ -54,7 +55,7 @@ __all__ = [
     "rays_on_plane",
 ]
 
-DEPTH_RULES: tuple[str, ...] = ("table", "depth", "surface")
+DEPTH_RULES: tuple[str, ...] = ("surface", "table", "depth")  # ExecuteParams.depth_rule; the study uses "surface"
 
 
 @dataclass(frozen=True)
@@ -186,17 +187,19 @@ def _check_h(h: np.ndarray) -> np.ndarray:
 def inverse_project(
     h: np.ndarray,
     calib: CameraCalibration,
-    depth_rule: str = "table",
+    depth_rule: str,
     depth_image: np.ndarray | None = None,
     depth_window: int = 2,
     surface_rows: int = 0,
 ) -> PalmPath:
-    """Trajectory rows ``h`` (T, 8) → palm poses (see the module docstring for the math)."""
+    """Trajectory rows ``h`` (T, 8) → palm poses (see the module docstring for the math).
+
+    ``depth_rule`` has no default here: the one default is ``ExecuteParams.depth_rule``.
+    """
     h = _check_h(h)
-    if depth_rule not in DEPTH_RULES:
-        raise DeployInputError(
-            f"inverse_projection.py: unknown depth rule {depth_rule!r}; valid: {', '.join(DEPTH_RULES)}"
-        )
+    problem = one_of("depth_rule", depth_rule, DEPTH_RULES)
+    if problem:
+        raise DeployInputError(problem)
     W, H = calib.image_size
     uv1 = np.stack([h[:, 0] * W, h[:, 1] * H, np.ones(len(h))], axis=1)  # (T, 3)
     rays = uv1 @ np.linalg.inv(calib.K).T  # (T, 3), z = 1

@@ -67,7 +67,7 @@ def probe(
     base, specs = _plan(trials_per_cell, seed, cells, scene)
     counts: dict[str, dict[str, tuple[int, int]]] = {}
     for name, execute in settings.items():
-        params = TrialsConfig.from_params({"scene": base.scene, "execute": dict(execute)}).execute_params()
+        params = TrialsConfig.from_params({"scene": base.scene, "execute": dict(execute)}).execute
         counts[name] = _count(base, specs, params, lambda spec, h: h)
     return ProbeResult(counts)
 
@@ -88,7 +88,7 @@ def start_tolerance(
     if any(not np.isfinite(d) or d < 0 for d in offsets):
         raise ValueError(f"deploy_probe.py: offsets {list(offsets)} must be finite and >= 0")
     base, specs = _plan(trials_per_cell, seed, cells, scene)
-    params = TrialsConfig.from_params({"scene": base.scene, "execute": dict(execute)}).execute_params()
+    params = TrialsConfig.from_params({"scene": base.scene, "execute": dict(execute)}).execute
     counts: dict[str, dict[str, tuple[int, int]]] = {}
     for d in offsets:
         def shifted(spec, h, d=float(d)):
@@ -112,7 +112,7 @@ def _count(base, specs, params, transform) -> dict[str, tuple[int, int]]:
     """Execute ``transform(spec, perfect forecast)`` on each spec's scene; successes per cell."""
     per: dict[str, list[int]] = {}
     for spec in specs:
-        sc = RobotScene.make(spec.task, spec.seed, base.scene_params(), preset=spec.cell.scene)
+        sc = RobotScene.make(spec.task, spec.seed, base.scene, preset=spec.cell.scene)
         calib = true_calibration(sc)
         depth = render_initial(sc)[1]
         h = transform(spec, human_shaped_trajectory(sc, calib))

@@ -28,7 +28,6 @@ from palmcast.trials.policies import (
 )
 from palmcast.trials.results import merge_csvs, write_csv
 from palmcast.trials.runner import TrialRecord, TrialsConfig, draw_example, run_trials
-from palmcast.trials.scene_flow import FlowParams
 
 
 def required_input(inputs: Mapping[str, Path], name: str, method: str) -> Path:
@@ -56,10 +55,7 @@ def build_policy(inputs: Mapping[str, Path], method: str, cfg: TrialsConfig) -> 
             )
         return policy
     if method == "scene_flow":
-        sf = dict(cfg.scene_flow)
-        gain = float(sf.pop("gain", 1.0))
-        horizon = int(sf.pop("horizon", 7))
-        return SceneFlowPolicy(FlowParams(**sf), horizon, gain)
+        return SceneFlowPolicy(cfg.scene_flow)
     if method == "random":
         labels = required_input(inputs, "labels", method)
         traj = np.load(labels / "trajectories.npy", allow_pickle=False)

@@ -90,10 +90,8 @@ class SceneFlowPolicy:
     name = "scene_flow"
     needs_goal = True
 
-    def __init__(self, params: FlowParams | None = None, horizon: int = 7, gain: float = 1.0):
+    def __init__(self, params: FlowParams | None = None):
         self.params = params or FlowParams()
-        self.horizon = horizon
-        self.gain = gain
 
     def act(self, obs: Observation) -> np.ndarray:
         flow = estimate(
@@ -104,7 +102,7 @@ class SceneFlowPolicy:
             obs.calibration.K,
             self.params,
         )
-        return scene_flow_trajectory(flow, obs.calibration, self.horizon, self.gain)
+        return scene_flow_trajectory(flow, obs.calibration, self.params.horizon, self.params.gain)
 
 
 def table_region(calib: CameraCalibration, table_xy: tuple[tuple[float, float], tuple[float, float]]) -> np.ndarray:

@@ -21,7 +21,7 @@ Wall times never enter the rows (they go to the stage's metrics). Sharding:
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,16 +30,17 @@ import cv2
 import mujoco
 import numpy as np
 
-from palmcast.config import check_keys
+from palmcast.config import build
 from palmcast.deploy.errors import DeployInputError
 from palmcast.deploy.execute import ExecuteParams, ExecutionResult, execute_trajectory
-from palmcast.deploy.ik import IKParams, PandaIK
+from palmcast.deploy.ik import PandaIK
 from palmcast.deploy.inverse_projection import CameraCalibration
 from palmcast.trials.design import TrialSpec, plan
 from palmcast.trials.errors import TrialsError
 from palmcast.trials.movie import FrameRecorder
 from palmcast.trials.policies import Observation, Policy
 from palmcast.trials.results import TrialResult
+from palmcast.trials.scene_flow import FlowParams
 from palmcast.world.robot import FINGER_OPEN, STOW_Q, RobotScene, SceneParams
 from palmcast.world.success import state_scalars
 
@@ -47,16 +48,20 @@ from palmcast.world.success import state_scalars
 DEFAULT_TABLE_XY: tuple[tuple[float, float], tuple[float, float]] = ((-0.25, 1.15), (-0.85, 0.75))
 
 
+def _fixed_camera() -> SceneParams:
+    return SceneParams(randomize_camera=False)
+
+
 @dataclass(frozen=True)
 class TrialsConfig:
-    """The trials stage's parameters (validated; unknown keys are an error).
+    """The trials stage's parameters (``trials`` in ``pipeline.yaml``), typed once by :meth:`from_params`.
 
     ``suites``: which suites to run (default: `design.DEFAULT_METHOD_SUITES`), one
     list for every method or ``{method: [suite, ...]}`` for some;
-    ``scene``: `SceneParams` fields (the camera is fixed — ``randomize_camera``
-    false — because one calibration serves every trial, as in the paper);
-    ``execute``: `ExecuteParams` fields (``ik``: `IKParams` fields);
-    ``scene_flow``: `palmcast.trials.scene_flow.FlowParams` fields plus ``gain``;
+    ``scene``: the robot world (`SceneParams`; the camera is fixed —
+    ``randomize_camera`` false — because one calibration serves every trial, as in the paper);
+    ``execute``: the deploy path (`ExecuteParams`, with ``ik``: `IKParams`);
+    ``scene_flow``: the scene-flow baseline (`palmcast.trials.scene_flow.FlowParams`);
     ``examples``: how many trials per cell to draw (initial image + predicted path);
     ``record``: how many trials per cell to save as rerun recordings;
     ``clips``: how many trials per cell to save as short GIFs of the robot camera
@@ -67,9 +72,9 @@ class TrialsConfig:
     table3_trials: int = 10
     seed: int = 0
     suites: tuple[str, ...] | dict[str, tuple[str, ...]] | None = None
-    scene: dict[str, Any] = field(default_factory=dict)
-    execute: dict[str, Any] = field(default_factory=dict)
-    scene_flow: dict[str, Any] = field(default_factory=dict)
+    scene: SceneParams = field(default_factory=_fixed_camera)
+    execute: ExecuteParams = field(default_factory=ExecuteParams)
+    scene_flow: FlowParams = field(default_factory=FlowParams)
     table_xy: tuple[tuple[float, float], tuple[float, float]] = DEFAULT_TABLE_XY
     examples: int = 1
     record: int = 0  # trials per cell to save as rerun recordings (.rrd; not byte-stable)
@@ -79,24 +84,22 @@ class TrialsConfig:
     shards: int = 1  # read by the engine (``shards: trials.shards``); the runner ignores it
 
     def __post_init__(self) -> None:
-        if self.trials_per_cell < 1 or self.table3_trials < 1:
+        # messages start with the field's name: palmcast.config.build prefixes "trials."
+        for name in ("trials_per_cell", "table3_trials", "threads"):
+            if getattr(self, name) < 1:
+                raise TrialsError(f"{name}: {getattr(self, name)} must be >= 1")
+        if self.clips < 0:
+            raise TrialsError(f"clips: {self.clips} must be >= 0")
+        if self.clip_fps <= 0:
+            raise TrialsError(f"clip_fps: {self.clip_fps} must be > 0")
+        if self.scene.randomize_camera:
             raise TrialsError(
-                f"trials params: trials_per_cell={self.trials_per_cell} and table3_trials="
-                f"{self.table3_trials} must be >= 1"
-            )
-        if self.threads < 1:
-            raise TrialsError(f"trials params: threads={self.threads} must be >= 1")
-        if self.clips < 0 or self.clip_fps <= 0:
-            raise TrialsError(f"trials params: clips={self.clips} must be >= 0 and clip_fps={self.clip_fps} > 0")
-        if self.scene.get("randomize_camera", False):
-            raise TrialsError(
-                "trials params: scene.randomize_camera must be false: the trials use the one calibrated camera"
+                "scene.randomize_camera: must be false (the trials use the one calibrated camera)"
             )
 
     @classmethod
-    def from_params(cls, params: dict[str, Any]) -> TrialsConfig:
-        """From the stage's params (plain JSON)."""
-        check_keys(cls, params, TrialsError, "trials params")
+    def from_params(cls, params: Mapping[str, Any], where: str = "trials") -> TrialsConfig:
+        """From the stage's params (plain JSON found at parameter path ``where``)."""
         p = dict(params)
         if isinstance(p.get("suites"), dict):
             p["suites"] = {str(m): tuple(v) for m, v in p["suites"].items()}
@@ -105,17 +108,9 @@ class TrialsConfig:
         if "table_xy" in p:
             (a, b), (c, d) = p["table_xy"]
             p["table_xy"] = ((float(a), float(b)), (float(c), float(d)))
-        return cls(**p)
-
-    def scene_params(self) -> SceneParams:
-        """The robot world's parameters (fixed camera)."""
-        return SceneParams(**{"randomize_camera": False, **self.scene})
-
-    def execute_params(self) -> ExecuteParams:
-        """Deploy parameters (nested IK parameters)."""
-        p = dict(self.execute)
-        ik = IKParams(**p.pop("ik", {}))
-        return ExecuteParams(ik=ik, **p)
+        if isinstance(p.get("scene"), Mapping):
+            p["scene"] = {"randomize_camera": False, **p["scene"]}
+        return build(cls, p, where, TrialsError)
 
     def specs(self, method: str) -> list[TrialSpec]:
         """The method's trial plan (``suites``: one list for every method, or a per-method mapping)."""
@@ -199,7 +194,7 @@ def run_trial(
 ) -> TrialRecord:
     """One trial from scene build to score."""
     t0, c0 = time.perf_counter(), time.process_time()
-    scene = RobotScene.make(spec.task, spec.seed, cfg.scene_params(), preset=spec.cell.scene)
+    scene = RobotScene.make(spec.task, spec.seed, cfg.scene, preset=spec.cell.scene)
     check_calibration(scene, calib)
     obs = observe(scene, spec, calib, policy.needs_goal)
     h = np.asarray(policy.act(obs), float)
@@ -209,7 +204,7 @@ def run_trial(
                 task=spec.task, seed=spec.seed)
     recorder = FrameRecorder(scene, cfg.clip_fps) if spec.index < cfg.clips else None
     try:
-        ex = execute_trajectory(scene, h, calib, cfg.execute_params(), obs.depth, spec.cell.criterion, ik, recorder)
+        ex = execute_trajectory(scene, h, calib, cfg.execute, obs.depth, spec.cell.criterion, ik, recorder)
     except DeployInputError as e:
         # A trajectory the camera model cannot deploy (s <= 0, a ray that misses the table, NaN):
         # the robot does not move, so the trial fails without contact.
@@ -241,7 +236,7 @@ def run_trials(
     on_record: Callable[[TrialRecord], None] | None = None,
 ) -> tuple[list[TrialResult], list[tuple[float, float]]]:
     """Run ``specs`` in order; returns the results and each trial's (wall, CPU) seconds."""
-    ik = PandaIK(cfg.execute_params().ik)
+    ik = PandaIK(cfg.execute.ik)
     results, seconds = [], []
     items = progress(specs) if progress else specs
     for spec in items:

@@ -42,7 +42,9 @@ class SceneFlowError(TrialsError):
 
 @dataclass(frozen=True)
 class FlowParams:
-    """Thresholds of the scene-flow baseline (metres and pixels)."""
+    """The scene-flow baseline's parameters (``trials.scene_flow``): thresholds of
+    :func:`estimate` (metres and pixels), and the trajectory's ``horizon`` (rows) and
+    ``gain`` (the fraction of the found motion the TCP follows) of :func:`scene_flow_trajectory`."""
 
     min_motion: float = 0.01  # m: smaller 3D displacements are background / noise
     max_motion: float = 0.6  # m: larger ones are mismatches
@@ -53,12 +55,19 @@ class FlowParams:
     inlier_frac: float = 0.5
     inlier_abs: float = 0.01  # m
     open_kernel: int = 3  # px: morphological opening of the moving mask
+    horizon: int = 7  # trajectory rows, as the learned policies' T
+    gain: float = 1.0
 
     def __post_init__(self) -> None:
+        # messages start with the field's name: palmcast.config.build prefixes the path (trials.scene_flow.)
         if not 0 < self.min_motion < self.max_motion:
-            raise SceneFlowError(f"scene_flow.py: need 0 < min_motion < max_motion, got {self.min_motion}, {self.max_motion}")
-        if self.fb_tolerance <= 0 or self.min_region < 1 or self.open_kernel < 1:
-            raise SceneFlowError("scene_flow.py: fb_tolerance must be > 0, min_region and open_kernel >= 1")
+            raise SceneFlowError(f"min_motion: need 0 < min_motion < max_motion, got {self.min_motion}, {self.max_motion}")
+        for name, low in (("fb_tolerance", 0.0), ("gain", 0.0)):
+            if not getattr(self, name) > low:
+                raise SceneFlowError(f"{name}: {getattr(self, name)} must be > {low:g}")
+        for name, low in (("min_region", 1), ("open_kernel", 1), ("horizon", 2)):
+            if getattr(self, name) < low:
+                raise SceneFlowError(f"{name}: {getattr(self, name)} must be >= {low}")
 
 
 @dataclass(frozen=True)

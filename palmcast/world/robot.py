@@ -89,12 +89,12 @@ class SceneParams:
     timestep: float = 0.004
 
     def __post_init__(self) -> None:
-        if self.width < 16 or self.height < 16:
-            raise RobotWorldError(
-                f"robot.py: image size {self.width}x{self.height} too small; need >= 16x16"
-            )
+        # messages start with the field's name: palmcast.config.build prefixes the path (trials.scene.)
+        for name in ("width", "height"):
+            if getattr(self, name) < 16:
+                raise RobotWorldError(f"{name}: {getattr(self, name)} px is too small; need >= 16")
         if not 10.0 <= self.fovy <= 120.0:
-            raise RobotWorldError(f"robot.py: fovy={self.fovy} outside [10, 120] degrees")
+            raise RobotWorldError(f"fovy: {self.fovy} is outside [10, 120] degrees")
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ NEW = {"depth_rule": "surface", "surface_rows": 3, "grasp_at": "reach"}
 
 def test_human_shaped_rows_start_in_front_and_end_on_the_oracle():
     cfg = TrialsConfig.from_params({"scene": {"width": 320, "height": 240}})
-    scene = RobotScene.make("open_top_drawer", 3, cfg.scene_params())
+    scene = RobotScene.make("open_top_drawer", 3, cfg.scene)
     calib = true_calibration(scene)
     h = human_shaped_trajectory(scene, calib, horizon=7, approach_rows=2)
     o = oracle_trajectory(scene, calib, horizon=5)

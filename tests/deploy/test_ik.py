@@ -52,7 +52,7 @@ def test_joint_limits_respected(ik: PandaIK) -> None:
 
 
 def test_bad_params_and_targets() -> None:
-    with pytest.raises(IKError, match="ik.py: IKParams.position_fraction"):
+    with pytest.raises(IKError, match="^position_fraction: 0.0 must be > 0$"):
         IKParams(position_fraction=0.0)
     ik = PandaIK()
     with pytest.raises(IKError, match="target must be"):

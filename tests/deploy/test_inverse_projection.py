@@ -85,9 +85,9 @@ def test_depth_at_takes_nearest_valid() -> None:
 def test_bad_inputs_name_the_file() -> None:
     calib = _calib()
     with pytest.raises(DeployInputError, match="inverse_projection.py.*\\(T, 8\\)"):
-        inverse_project(np.zeros((7, 6)), calib)
+        inverse_project(np.zeros((7, 6)), calib, "table")
     h = np.tile([0.5, 0.5, 0.1, 0, 0, 0, 0, 0], (7, 1))
-    with pytest.raises(DeployInputError, match="unknown depth rule"):
+    with pytest.raises(DeployInputError, match="depth_rule: 'guess' is not one of surface, table, depth"):
         inverse_project(h, calib, "guess")
     with pytest.raises(DeployInputError, match="needs a depth image"):
         inverse_project(h, calib, "depth")
@@ -148,9 +148,17 @@ def test_execute_params_refuse_unknown_grasp_and_negative_surface_rows() -> None
     from palmcast.deploy.execute import ExecuteParams
 
     assert ExecuteParams(depth_rule="surface", surface_rows=3, grasp_at="reach").grasp_at == "reach"
-    with pytest.raises(DeployInputError, match="grasp_at='sometimes'; valid: first, reach"):
+    with pytest.raises(DeployInputError, match="grasp_at: 'sometimes' is not one of first, reach"):
         ExecuteParams(grasp_at="sometimes")
-    with pytest.raises(DeployInputError, match="surface_rows=-1"):
+    with pytest.raises(DeployInputError, match="surface_rows: -1 must be an int >= 0"):
         ExecuteParams(surface_rows=-1)
-    with pytest.raises(DeployInputError, match="valid: table, depth, surface"):
+    with pytest.raises(DeployInputError, match="depth_rule: 'wall' is not one of surface, table, depth"):
         ExecuteParams(depth_rule="wall")
+
+
+def test_execute_defaults_are_the_study_deploy_setting() -> None:
+    # one default per parameter: the study's (pipeline.yaml states the same values for readers)
+    from palmcast.deploy.execute import ExecuteParams
+
+    d = ExecuteParams()
+    assert (d.depth_rule, d.surface_rows, d.grasp_at) == ("surface", 3, "reach")

@@ -16,14 +16,17 @@ from palmcast.trials.policies import OraclePolicy  # noqa: E402
 from palmcast.trials.runner import TrialsConfig, run_trial  # noqa: E402
 from palmcast.world.robot import RobotScene  # noqa: E402
 
-# pipeline.yaml's trials params: 320x240, the fixed camera (TrialsConfig's default)
-CFG = TrialsConfig(scene={"width": 320, "height": 240})
+# pipeline.yaml's trials scene: 320x240, the fixed camera (TrialsConfig's default); the deploy
+# setting this regression test was written against (depth at the first row's pixel, grasp at
+# row 1: the oracle's script starts at the contact)
+CFG = TrialsConfig.from_params({"scene": {"width": 320, "height": 240},
+                                "execute": {"depth_rule": "depth", "surface_rows": 0, "grasp_at": "first"}})
 N_TRIALS = 20
 
 
 @pytest.fixture(scope="module")
 def ik() -> PandaIK:
-    return PandaIK(CFG.execute_params().ik)
+    return PandaIK(CFG.execute.ik)
 
 
 def _progress(rec) -> float:
@@ -42,7 +45,7 @@ def test_oracle_reaches_the_goal_in_90_percent(cell_key: str, ik: PandaIK) -> No
     wins, progress = [], []
     for i in range(N_TRIALS):
         spec = TrialSpec(cell, i, cell.tasks[i % len(cell.tasks)], trial_seed(CFG.seed, cell, i))
-        scene = RobotScene.make(spec.task, spec.seed, CFG.scene_params(), preset=cell.scene)
+        scene = RobotScene.make(spec.task, spec.seed, CFG.scene, preset=cell.scene)
         rec = run_trial("oracle", spec, OraclePolicy(), true_calibration(scene), CFG, ik)
         wins.append(rec.result.success)
         progress.append(round(_progress(rec), 2))

@@ -6,12 +6,15 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from palmcast.deploy.errors import DeployInputError  # noqa: E402
-from palmcast.deploy.execute import execute_trajectory  # noqa: E402
+from palmcast.deploy.execute import ExecuteParams, execute_trajectory  # noqa: E402
 from palmcast.deploy.ik import PandaIK  # noqa: E402
 from palmcast.trials.oracle import oracle_trajectory, true_calibration  # noqa: E402
 from palmcast.world.robot import TASKS, RobotScene, SceneParams  # noqa: E402
 
 SMALL = SceneParams(width=160, height=120)
+# The deploy setting these tests were written against: depth at the first row's pixel, grasp at
+# row 1 (the oracle's script starts at the contact; the study's defaults serve human-shaped forecasts).
+AT_CONTACT = ExecuteParams(depth_rule="depth", surface_rows=0, grasp_at="first")
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +27,7 @@ def _oracle_trial(task: str, seed: int, params: SceneParams, ik: PandaIK) -> boo
     _, depth = scene.render_rgbd()
     calib = true_calibration(scene)
     h = oracle_trajectory(scene, calib)
-    return execute_trajectory(scene, h, calib, depth_image=depth, ik=ik).success
+    return execute_trajectory(scene, h, calib, AT_CONTACT, depth_image=depth, ik=ik).success
 
 
 def _random_rows(rng: np.random.Generator, horizon: int = 7) -> np.ndarray:
@@ -52,7 +55,7 @@ def test_random_trajectories_rarely_succeed(ik: PandaIK) -> None:
             _, depth = scene.render_rgbd()
             calib = true_calibration(scene)
             try:
-                r = execute_trajectory(scene, _random_rows(rng), calib, depth_image=depth, ik=ik)
+                r = execute_trajectory(scene, _random_rows(rng), calib, AT_CONTACT, depth_image=depth, ik=ik)
                 wins.append(r.success)
             except DeployInputError:
                 wins.append(False)
@@ -66,7 +69,7 @@ def test_execution_is_deterministic(ik: PandaIK) -> None:
         _, depth = scene.render_rgbd()
         calib = true_calibration(scene)
         r = execute_trajectory(
-            scene, oracle_trajectory(scene, calib), calib, depth_image=depth, ik=ik
+            scene, oracle_trajectory(scene, calib), calib, AT_CONTACT, depth_image=depth, ik=ik
         )
         out.append((r.final_state.as_vector(), r.tcp_path))
     np.testing.assert_array_equal(out[0][0], out[1][0])
@@ -82,13 +85,13 @@ def test_oracle_at_least_90_percent_per_task_fixed_camera(ik: PandaIK) -> None:
 
 
 def test_relative_orientation_starts_at_the_default_grasp() -> None:
-    from palmcast.deploy.execute import ExecuteParams, default_grasp, tcp_targets
+    from palmcast.deploy.execute import default_grasp, tcp_targets
 
     scene = RobotScene.make("open_top_drawer", 0, SMALL)
     _, depth = scene.render_rgbd()
     calib = true_calibration(scene)
     h = oracle_trajectory(scene, calib)
-    _, rot = tcp_targets(scene, h, calib, ExecuteParams(orientation="relative"), depth)
+    _, rot = tcp_targets(scene, h, calib, ExecuteParams(depth_rule="depth", orientation="relative"), depth)
     np.testing.assert_allclose(rot[0], default_grasp("drawers"), atol=1e-9)
     for r in rot:
         np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-9)

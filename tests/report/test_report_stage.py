@@ -84,7 +84,10 @@ def test_deploy_difference_follows_the_params():
     from palmcast.report.render import deploy_difference
 
     assert deploy_difference(None) == []
-    (line,) = deploy_difference({})  # the deploy defaults
+    (line,) = deploy_difference({})  # the deploy defaults (ExecuteParams): the study's setting
+    assert "depth rule `surface`" in line and "one of the first 3 rows" in line
+    assert "closes at the first waypoint that comes within grasp distance" in line
+    (line,) = deploy_difference({"depth_rule": "depth", "grasp_at": "first"})
     assert "depth rule `depth`" in line and "closes only at the first waypoint" in line
     (line,) = deploy_difference({"depth_rule": "table"})
     assert "the paper's rule" in line

@@ -17,15 +17,15 @@ from palmcast.world.robot import RobotScene  # noqa: E402
 def _record(cfg: TrialsConfig, index: int):
     cell = cell_by_key("table1/drawer")
     spec = TrialSpec(cell, index, cell.tasks[0], trial_seed(cfg.seed, cell, index))
-    scene = RobotScene.make(spec.task, spec.seed, cfg.scene_params(), preset=cell.scene)
+    scene = RobotScene.make(spec.task, spec.seed, cfg.scene, preset=cell.scene)
     return run_trial("oracle", spec, OraclePolicy(), true_calibration(scene), cfg)
 
 
 def test_first_trials_of_a_cell_are_recorded_at_clip_fps_and_written_byte_stable(tmp_path):
-    cfg = TrialsConfig(scene={"width": 160, "height": 120}, clips=1, clip_fps=4.0)
+    cfg = TrialsConfig.from_params({"scene": {"width": 160, "height": 120}, "clips": 1, "clip_fps": 4.0})
     rec = _record(cfg, 0)
     assert rec.frames and rec.frames[0].shape == (60, 80, 3)  # half size
-    dt = rec.observation.scene.model.opt.timestep * cfg.execute_params().control_every
+    dt = rec.observation.scene.model.opt.timestep * cfg.execute.control_every
     sim_seconds = len(rec.execution.tcp_path) * dt
     assert abs(len(rec.frames) - sim_seconds * cfg.clip_fps) <= 2  # one frame per 1/fps simulated seconds
     assert np.abs(rec.frames[-1].astype(int) - rec.frames[0].astype(int)).mean() > 1  # the arm moved

@@ -70,11 +70,11 @@ def test_random_trials_rows_and_shards_merge_byte_identically(tmp_path, inputs):
 def test_missing_inputs_and_bad_params_say_what_to_do(tmp_path, inputs):
     with pytest.raises(TrialsError, match=r"trials\[random\]\.inputs\.labels: not bound"):
         stage.run(_ctx(tmp_path, {"calibration": inputs["calibration"]}))
-    with pytest.raises(TrialsError, match="unknown trials params \\['trails'\\]"):
+    with pytest.raises(TrialsError, match=r"^trials: unknown parameter \['trails'\]; valid: "):
         stage.run(_ctx(tmp_path, inputs, params={**PARAMS, "trails": 3}))
     with pytest.raises(TrialsError, match="valid methods"):
         stage.run(_ctx(tmp_path, inputs, variant="ours"))
-    with pytest.raises(TrialsError, match="randomize_camera must be false"):
+    with pytest.raises(TrialsError, match=r"^trials\.scene\.randomize_camera: must be false"):
         stage.run(_ctx(tmp_path, inputs, params={**PARAMS, "scene": {"randomize_camera": True}}))
 
 
