@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from palmcast.calibration.errors import BoardDetectionError, CalibrationInputError
-from palmcast.config import strict_from_dict
+from palmcast.config import build
 
 DICTIONARIES = ("DICT_4X4_50", "DICT_4X4_100", "DICT_5X5_50", "DICT_5X5_100", "DICT_6X6_50")
 
@@ -32,18 +32,14 @@ class BoardSpec:
     dictionary: str = "DICT_4X4_50"
 
     def __post_init__(self) -> None:
-        if self.squares_x < 3 or self.squares_y < 3:
-            raise CalibrationInputError(
-                f"board: squares must be at least 3x3, got {self.squares_x}x{self.squares_y}"
-            )
+        # messages start with the field's name: palmcast.config.build prefixes the path (calibrate.board.)
+        for name in ("squares_x", "squares_y"):
+            if getattr(self, name) < 3:
+                raise CalibrationInputError(f"{name}: {getattr(self, name)} squares; the board needs at least 3x3")
         if not 0.0 < self.marker < self.square:
-            raise CalibrationInputError(
-                f"board: need 0 < marker ({self.marker}) < square ({self.square}) metres"
-            )
+            raise CalibrationInputError(f"marker: need 0 < marker ({self.marker}) < square ({self.square}) metres")
         if self.dictionary not in DICTIONARIES:
-            raise CalibrationInputError(
-                f"board: unknown dictionary {self.dictionary!r}; valid: {', '.join(DICTIONARIES)}"
-            )
+            raise CalibrationInputError(f"dictionary: {self.dictionary!r} is not one of {', '.join(DICTIONARIES)}")
 
     @property
     def size(self) -> tuple[float, float]:
@@ -56,9 +52,9 @@ class BoardSpec:
         return (self.squares_x - 1) * (self.squares_y - 1)
 
     @classmethod
-    def from_dict(cls, values: dict) -> BoardSpec:
-        """Build from a dict (e.g. a stage's params); unknown keys are an error."""
-        return strict_from_dict(cls, values, CalibrationInputError, "board keys")
+    def from_dict(cls, values: dict, where: str = "board") -> BoardSpec:
+        """Build from a dict found at parameter path ``where`` (e.g. a stage's params); unknown keys are an error."""
+        return build(cls, values, where, CalibrationInputError)
 
     def to_dict(self) -> dict:
         """Plain JSON types."""

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from palmcast.errors import PalmcastError
 
-class CalibrationError(Exception):
+
+class CalibrationError(PalmcastError):
     """Root of every error raised by `palmcast.calibration`."""
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 
 from palmcast.calibration.errors import CalibrationGateError, CalibrationInputError
-from palmcast.config import strict_from_dict
+from palmcast.config import build
 
 
 @dataclass(frozen=True)
@@ -29,14 +29,12 @@ class Thresholds:
         for f in fields(self):
             value = getattr(self, f.name)
             if not isinstance(value, int | float) or not value > 0:
-                raise CalibrationInputError(
-                    f"thresholds.{f.name} must be a positive number, got {value!r}"
-                )
+                raise CalibrationInputError(f"{f.name}: must be a positive number, got {value!r}")
 
     @classmethod
-    def from_dict(cls, values: dict) -> Thresholds:
-        """From params; unknown keys are an error that lists the valid ones."""
-        return strict_from_dict(cls, values, CalibrationInputError, "thresholds keys")
+    def from_dict(cls, values: dict, where: str = "thresholds") -> Thresholds:
+        """From params found at parameter path ``where``; unknown keys are an error that lists the valid ones."""
+        return build(cls, values, where, CalibrationInputError)
 
     def to_dict(self) -> dict[str, float]:
         """Plain JSON types."""

@@ -27,7 +27,7 @@ from palmcast.calibration.extrinsics import (
 )
 from palmcast.calibration.intrinsics import calibrate_intrinsics, intrinsics_error
 from palmcast.calibration.table_plane import check_table_plane
-from palmcast.config import strict_from_dict
+from palmcast.config import build
 
 FORMAT_VERSION = 1
 
@@ -84,9 +84,9 @@ class Settings:
     table_stride: int = 2
 
     @classmethod
-    def from_dict(cls, values: dict) -> Settings:
-        """From params; unknown keys are an error that lists the valid ones."""
-        return strict_from_dict(cls, values, CalibrationInputError, "settings keys")
+    def from_dict(cls, values: dict, where: str = "settings") -> Settings:
+        """From params found at parameter path ``where``; unknown keys are an error that lists the valid ones."""
+        return build(cls, values, where, CalibrationInputError)
 
 
 @dataclass

@@ -170,7 +170,8 @@ def calibrate_folder(folder: Path, params: dict) -> tuple[Calibration, GateResul
     if unknown:
         raise CalibrationInputError(f"calibrate.{unknown[0]}: unknown with source 'folder'; "
                                     f"valid: {', '.join(FOLDER_KEYS)}")
-    board = BoardSpec.from_dict(params["board"]) if "board" in params else read_board_spec(folder)
-    thresholds = Thresholds.from_dict(params.get("thresholds") or {})
-    calibration = calibrate(load_capture(folder), board, Settings.from_dict(params.get("settings") or {}))
+    board = BoardSpec.from_dict(params["board"], "calibrate.board") if "board" in params else read_board_spec(folder)
+    thresholds = Thresholds.from_dict(params.get("thresholds") or {}, "calibrate.thresholds")
+    settings = Settings.from_dict(params.get("settings") or {}, "calibrate.settings")
+    calibration = calibrate(load_capture(folder), board, settings)
     return calibration, evaluate(calibration.figures, thresholds), thresholds

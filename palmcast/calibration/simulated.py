@@ -30,7 +30,7 @@ from palmcast.calibration.charuco import BoardSpec
 from palmcast.calibration.errors import CalibrationInputError
 from palmcast.calibration.gate import GateResult, Thresholds, evaluate
 from palmcast.calibration.procedure import Calibration, Settings, calibrate, truth_figures, verify
-from palmcast.config import check_keys
+from palmcast.config import build
 
 SCENES = ("robot", "minimal")
 
@@ -60,37 +60,37 @@ class SimConfig:
     thresholds: Thresholds = field(default_factory=Thresholds)
 
     def __post_init__(self) -> None:
+        # messages start with the field's name: palmcast.config.build prefixes the path (calibrate.)
         if self.scene not in SCENES:
-            raise CalibrationInputError(f"scene {self.scene!r} unknown; valid: {', '.join(SCENES)}")
-        if self.width < 16 or self.height < 16 or not 10.0 <= self.fovy <= 120.0:
-            raise CalibrationInputError(f"image {self.width}x{self.height} at fovy {self.fovy}: need "
-                                        "at least 16x16 pixels and fovy in [10, 120] degrees")
+            raise CalibrationInputError(f"scene: {self.scene!r} is not one of {', '.join(SCENES)}")
+        for name in ("width", "height"):
+            if getattr(self, name) < 16:
+                raise CalibrationInputError(f"{name}: {getattr(self, name)} px is too small; need >= 16")
+        if not 10.0 <= self.fovy <= 120.0:
+            raise CalibrationInputError(f"fovy: {self.fovy} is outside [10, 120] degrees")
         if self.views < self.settings.min_views:
             raise CalibrationInputError(
-                f"views={self.views} is below settings.min_views={self.settings.min_views}"
+                f"views: {self.views} is below settings.min_views={self.settings.min_views}"
             )
         lo, hi = self.view_distance
         if not 0.05 < lo < hi:
-            raise CalibrationInputError(f"view_distance must be [near, far] with 0.05 < near < far, "
+            raise CalibrationInputError(f"view_distance: must be [near, far] with 0.05 < near < far, "
                                         f"got {list(self.view_distance)}")
 
     @classmethod
     def from_params(cls, params: dict) -> SimConfig:
         """From a stage's params (plain JSON); unknown keys are an error listing the valid ones."""
-        check_keys(cls, params, CalibrationInputError, "calibrate params")
         p = dict(params)
         p.pop("source", None)
-        nested = {"board": BoardSpec.from_dict, "settings": Settings.from_dict,
-                  "thresholds": Thresholds.from_dict}
-        for key, make in nested.items():
-            if key in p:
-                p[key] = make(p[key] or {})
+        for key in ("board", "settings", "thresholds"):
+            if key in p and p[key] is None:
+                p[key] = {}
         for key in ("view_distance", "verify_shift_m", "verify_turn_deg"):
             if key in p:
                 p[key] = tuple(float(v) for v in p[key])
         if "known_tilts_deg" in p:
             p["known_tilts_deg"] = tuple((float(a), float(b)) for a, b in p["known_tilts_deg"])
-        return cls(**p)
+        return build(cls, p, "calibrate", CalibrationInputError)
 
 
 @dataclass

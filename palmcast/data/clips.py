@@ -24,9 +24,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from palmcast.config import check_keys
+from palmcast.config import build, one_of
 from palmcast.data.epic import Segment, VideoInfo, frame_to_time
 from palmcast.data.video import BACKENDS, SOURCES, VideoError, find_source, open_reader
+from palmcast.errors import PalmcastError
 
 INDEX_COLUMNS = (
     "clip_id", "narration_id", "participant_id", "video_id", "split", "verb", "noun", "verb_class",
@@ -37,7 +38,7 @@ REJECTION_COLUMNS = ("reason", "narration_id", "video_id", "detail")
 SPLIT_ORDER = {"train": 0, "validation": 1, "test": 2}
 
 
-class ClipError(ValueError):
+class ClipError(PalmcastError, ValueError):
     """Bad clip parameters, or no usable clip at all."""
 
 
@@ -56,38 +57,35 @@ class ClipConfig:
     image_size: tuple[int, int] | None = None  # (W, H); None keeps the native size
 
     def __post_init__(self) -> None:
+        # messages start with the field's name: palmcast.config.build prefixes the path (clip.)
         if not (self.seconds > 0 and math.isfinite(self.seconds)):
-            raise ClipError(f"clip param seconds={self.seconds!r} must be a positive number")
+            raise ClipError(f"seconds: {self.seconds!r} must be a positive number")
         if self.T < 2:
-            raise ClipError(f"clip param T={self.T!r} must be an integer >= 2")
+            raise ClipError(f"T: {self.T!r} must be an integer >= 2")
         if not (self.offset >= 0 and math.isfinite(self.offset)):
-            raise ClipError(f"clip param offset={self.offset!r} must be >= 0 seconds")
-        if self.source not in SOURCES:
-            raise ClipError(f"clip param source={self.source!r}; valid: {list(SOURCES)}")
-        if self.backend not in BACKENDS:
-            raise ClipError(f"clip param backend={self.backend!r}; valid: {list(BACKENDS)}")
+            raise ClipError(f"offset: {self.offset!r} must be >= 0 seconds")
+        for name, valid in (("source", SOURCES), ("backend", BACKENDS)):
+            problem = one_of(name, getattr(self, name), tuple(valid))
+            if problem:
+                raise ClipError(problem)
         bad = [s for s in self.splits if s not in SPLIT_ORDER]
         if bad or not self.splits:
-            raise ClipError(f"clip param splits={list(self.splits)!r}; valid: {list(SPLIT_ORDER)}")
+            raise ClipError(f"splits: {list(self.splits)!r}; valid: {', '.join(SPLIT_ORDER)}")
         if self.image_size is not None and (len(self.image_size) != 2 or min(self.image_size) < 8):
-            raise ClipError(f"clip param image_size={self.image_size!r} must be null or [W, H] >= 8")
+            raise ClipError(f"image_size: {list(self.image_size)!r} must be null or [W, H] >= 8")
 
     @classmethod
     def from_params(cls, params: dict) -> ClipConfig:
         """Build from a stage's params dict; unknown keys are an error naming the valid ones."""
-        params = {k: v for k, v in params.items() if k != "shards"}  # the engine's shard count
-        check_keys(cls, params, ClipError, "clip params")
-        p = dict(params)
+        p = {k: v for k, v in params.items() if k != "shards"}  # the engine's shard count
         for key in ("verbs", "nouns", "splits"):
             if key in p:
                 if isinstance(p[key], str) or not isinstance(p[key], list | tuple):
-                    raise ClipError(f"clip param {key}={p[key]!r} must be a list of strings")
+                    raise ClipError(f"clip.{key}: {p[key]!r} must be a list of strings")
                 p[key] = tuple(str(v) for v in p[key])
         if p.get("image_size") is not None:
             p["image_size"] = tuple(int(v) for v in p["image_size"])
-        if "T" in p and (isinstance(p["T"], bool) or not isinstance(p["T"], int)):
-            raise ClipError(f"clip param T={p['T']!r} must be an integer >= 2")
-        return cls(**p)
+        return build(cls, p, "clip", ClipError)
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from palmcast.errors import PalmcastError
+
 FULL_COLUMNS = (
     "narration_id",
     "participant_id",
@@ -50,7 +52,7 @@ _TIMESTAMP = re.compile(r"^(\d{1,2}):(\d{2}):(\d{2}(?:\.\d+)?)$")
 _RESOLUTION = re.compile(r"^(\d+)x(\d+)$")
 
 
-class EpicError(ValueError):
+class EpicError(PalmcastError, ValueError):
     """An EPIC-KITCHENS annotation file that is missing or malformed."""
 
 

@@ -28,6 +28,8 @@ import av
 import cv2
 import numpy as np
 
+from palmcast.errors import PalmcastError
+
 FRAME_NAME = re.compile(r"^frame_(\d{10})\.jpg$")
 SOURCES = ("videos", "rgb_frames")
 BACKENDS = ("av", "cv2")
@@ -35,7 +37,7 @@ VIDEO_EXTENSIONS = (".MP4", ".mp4")
 _NONE = -(10**9)  # "nothing decoded since the last seek"
 
 
-class VideoError(ValueError):
+class VideoError(PalmcastError, ValueError):
     """A video or frame source that is missing, unsafe or cannot be decoded."""
 
 

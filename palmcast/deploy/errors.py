@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from palmcast.errors import PalmcastError
+
 __all__ = ["DeployError", "DeployInputError", "IKError"]
 
 
-class DeployError(Exception):
+class DeployError(PalmcastError):
     """Root of every error raised by ``palmcast.deploy``."""
 
 

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from palmcast.errors import PalmcastError
 from palmcast.forecast.train import prepare_targets
 from palmcast.geometry.so3 import exp_so3
 
@@ -26,7 +27,7 @@ METRICS = ("ade_best", "ade_mean", "fde_best", "fde_mean", "start_best", "start_
            "rot_best_deg", "rot_mean_deg", "spread")
 
 
-class EvaluationError(ValueError):
+class EvaluationError(PalmcastError, ValueError):
     """Inputs the evaluation cannot score; the message says what shapes are valid."""
 
 

@@ -37,12 +37,13 @@ import torch.nn.functional as F
 from torch import nn
 
 from palmcast.config import strict_from_dict
+from palmcast.errors import PalmcastError
 from palmcast.geometry.deltas import from_deltas
 
 CHECKPOINT_FORMAT = "palmcast.forecast.model/1"
 
 
-class ModelError(ValueError):
+class ModelError(PalmcastError, ValueError):
     """A model config, input or checkpoint that cannot be used; the message says what is valid."""
 
 

@@ -24,13 +24,14 @@ import numpy as np
 import torch
 
 from palmcast.config import strict_from_dict
+from palmcast.errors import PalmcastError
 from palmcast.forecast.model import ModelConfig, ModelError, TrajectoryModel
 from palmcast.geometry.deltas import to_deltas
 
 STATE_FORMAT = "palmcast.train_state/1"
 
 
-class TrainError(ValueError):
+class TrainError(PalmcastError, ValueError):
     """Training data or settings that cannot be used; the message says what is valid."""
 
 

@@ -13,8 +13,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from palmcast.errors import PalmcastError
 
-class GeometryError(ValueError):
+
+class GeometryError(PalmcastError, ValueError):
     """A geometric input that has the wrong shape or is not finite."""
 
 

@@ -26,6 +26,8 @@ import numpy as np
 from numpy._core import multiarray as _multiarray
 from numpy._core import numeric as _numeric
 
+from palmcast.errors import PalmcastError
+
 NAMINGS = ("video", "epic")
 HANDS = ("right_hand", "left_hand")
 _VIDEO_NAME = re.compile(r"^(\d{5,})_prediction_result\.pkl$")
@@ -43,7 +45,7 @@ _ALLOWED[("numpy", "dtype")] = np.dtype
 _ALLOWED[("_codecs", "encode")] = __import__("_codecs").encode  # protocol-2 bytes
 
 
-class FrankMocapError(ValueError):
+class FrankMocapError(PalmcastError, ValueError):
     """A FrankMocap output that is missing, truncated or violates the format."""
 
 

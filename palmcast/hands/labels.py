@@ -27,6 +27,7 @@ from palmcast.data.egomotion import (
     rotation_from_homography,
     scale_homography,
 )
+from palmcast.errors import PalmcastError
 from palmcast.hands.frankmocap import (
     FrameHands,
     FrankMocapError,
@@ -44,7 +45,7 @@ HAND_CHOICES = ("right", "left", "auto")
 REQUIRED_INDEX_COLUMNS = ("clip_id", "video_id", "frame_numbers", "frames", "width", "height")
 
 
-class LabelError(ValueError):
+class LabelError(PalmcastError, ValueError):
     """Bad label parameters or an unreadable clip index."""
 
 

@@ -16,12 +16,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from palmcast.errors import PalmcastError
 from palmcast.geometry import delta
 
 REASONS = ("hand_never_visible", "too_many_missing", "gap_too_long", "implausible_jump")
 
 
-class TrajectoryError(ValueError):
+class TrajectoryError(PalmcastError, ValueError):
     """Bad trajectory parameters or poses of the wrong shape."""
 
 

@@ -24,12 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
+from palmcast.errors import PalmcastError
 from palmcast.geometry import angle_deg, exp_so3
 
 _ARRAYS = ("palm_world", "palm_rot_world", "palm_cam", "palm_rot_cam", "joints_cam", "cam_to_world")
 
 
-class TruthError(ValueError):
+class TruthError(PalmcastError, ValueError):
     """A ground-truth folder that is missing or malformed."""
 
 

@@ -22,10 +22,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from palmcast.errors import PalmcastError
+
 HEADS = ("linear", "conv")
 
 
-class ProbeError(ValueError):
+class ProbeError(PalmcastError, ValueError):
     """An argument or input the contact probe cannot use; the message says what is valid."""
 
 

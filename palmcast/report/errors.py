@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from palmcast.errors import PalmcastError
 
-class ReportError(Exception):
+
+class ReportError(PalmcastError):
     """A report input is missing or malformed; the message names the file and what is valid."""

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from palmcast.errors import PalmcastError
 
-class TrialsError(Exception):
+
+class TrialsError(PalmcastError):
     """A trial plan, policy or results table is invalid; the message says what is valid."""

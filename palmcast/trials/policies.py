@@ -151,7 +151,8 @@ class RandomPolicy:
         if key not in self._mask_cache:
             vs, us = np.nonzero(table_region(calib, self.table_xy))
             if us.size == 0:
-                raise TrialsError("policies.py: no pixel of the image shows the table; check table_xy and the calibration")
+                raise TrialsError("trials.table_xy: no pixel of the image shows the table there; "
+                                 "check trials.table_xy and the calibration")
             self._mask_cache = {key: np.stack([us, vs], axis=1)}
         return self._mask_cache[key]
 

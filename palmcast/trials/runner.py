@@ -154,8 +154,8 @@ def observe(scene: RobotScene, spec: TrialSpec, calib: CameraCalibration, needs_
     if needs_goal:
         if not spec.uses_goal:
             raise TrialsError(
-                f"runner.py: cell {spec.cell.key} gives no goal image, but this policy needs one; "
-                "run goal-conditioned methods on goal cells (tables 2 and 3)"
+                f"trials.suites: cell {spec.cell.key} gives no goal image, but this policy needs one; "
+                "run goal-conditioned methods on goal cells (suites table2 and table3)"
             )
         goal_rgb, goal_depth = scene.render_goal_rgbd()
     return Observation(rgb, depth, calib, spec.task, spec.seed, goal_rgb, goal_depth, scene)
@@ -165,8 +165,8 @@ def check_calibration(scene: RobotScene, calib: CameraCalibration) -> None:
     """The calibration must describe this scene's camera image size."""
     if tuple(calib.image_size) != tuple(scene.image_size):
         raise TrialsError(
-            f"runner.py: calibration image size {calib.image_size} differs from the scene's {scene.image_size}; "
-            "calibrate the camera the trials use (same scene.width/height)"
+            f"trials.scene.width/height: the scene's image size {scene.image_size} differs from the calibration's "
+            f"{calib.image_size}; set calibrate.width/height and trials.scene.width/height alike"
         )
 
 

@@ -66,6 +66,8 @@ from typing import Any, Literal
 import mujoco
 import numpy as np
 
+from palmcast.errors import PalmcastError
+
 __all__ = [
     "OBJECT_KINDS",
     "BowlParams",
@@ -102,7 +104,7 @@ _ELLIPSOID = mujoco.mjtGeom.mjGEOM_ELLIPSOID
 _QUAT_FRONT = (np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0)
 
 
-class WorldError(Exception):
+class WorldError(PalmcastError):
     """Root of the errors raised by ``palmcast.world``."""
 
 

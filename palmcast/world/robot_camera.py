@@ -34,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from palmcast.errors import PalmcastError
+
 __all__ = [
     "AZIMUTH_RANGE",
     "DISTANCE_RANGE",
@@ -51,7 +53,7 @@ __all__ = [
 ]
 
 
-class RobotCameraError(ValueError):
+class RobotCameraError(PalmcastError, ValueError):
     """A camera pose or range given to this module is invalid."""
 
 

@@ -67,9 +67,11 @@ def test_nan_figure_fails():
 
 
 def test_bad_thresholds_and_figures_are_one_line_errors():
-    with pytest.raises(CalibrationInputError, match="thresholds.position_m must be a positive"):
+    with pytest.raises(CalibrationInputError, match="^position_m: must be a positive number, got -1.0$"):
         Thresholds(position_m=-1.0)
-    with pytest.raises(CalibrationInputError, match=r"unknown thresholds keys \['pos'\]; valid"):
+    with pytest.raises(CalibrationInputError, match=r"^thresholds\.position_m: must be a positive number"):
+        Thresholds.from_dict({"position_m": -1.0})
+    with pytest.raises(CalibrationInputError, match=r"^thresholds: unknown parameter \['pos'\]; valid"):
         Thresholds.from_dict({"pos": 0.01})
     with pytest.raises(CalibrationInputError, match="unknown figures"):
         evaluate({"wobble": 1.0}, Thresholds())

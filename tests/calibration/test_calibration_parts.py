@@ -31,7 +31,7 @@ def test_board_spec_validation_and_image():
     assert board_image(spec, 1000).shape == (200, 280)
     with pytest.raises(CalibrationInputError, match=r"need 0 < marker \(0.05\) < square"):
         BoardSpec(marker=0.05)
-    with pytest.raises(CalibrationInputError, match="unknown dictionary 'DICT_9X9'; valid"):
+    with pytest.raises(CalibrationInputError, match="^dictionary: 'DICT_9X9' is not one of DICT_"):
         BoardSpec(dictionary="DICT_9X9")
 
 

@@ -70,9 +70,13 @@ def test_folder_source(tmp_path, rig, board):
     ("params", "message"),
     [
         ({"source": "camera"}, r"calibrate.source: 'camera' is not one of robot, minimal, folder"),
-        ({"source": "minimal", "viewz": 3}, r"unknown calibrate params \['viewz'\]"),
-        ({"source": "minimal", "views": 3}, r"views=3 is below settings.min_views=6"),
-        ({"source": "minimal", "thresholds": {"px": 1}}, r"unknown thresholds keys \['px'\]"),
+        ({"source": "minimal", "viewz": 3}, r"^calibrate: unknown parameter \['viewz'\]; valid: "),
+        ({"source": "minimal", "views": 3}, r"^calibrate\.views: 3 is below settings.min_views=6$"),
+        ({"source": "minimal", "thresholds": {"px": 1}}, r"^calibrate\.thresholds: unknown parameter \['px'\]"),
+        ({"source": "minimal", "thresholds": {"position_m": -1}},
+         r"^calibrate\.thresholds\.position_m: must be a positive number, got -1$"),
+        ({"source": "minimal", "board": {"dictionary": "DICT_9"}},
+         r"^calibrate\.board\.dictionary: 'DICT_9' is not one of "),
         ({"source": "folder"}, r"calibrate.inputs.images: source 'folder' needs it bound"),
     ],
 )

@@ -131,12 +131,14 @@ def test_nothing_usable_fails_with_reasons(epic: tuple[Path, Path], tmp_path: Pa
 
 
 def test_bad_params_name_the_valid_ones() -> None:
-    with pytest.raises(ClipError, match=r"unknown clip params \['fps'\]; valid"):
+    with pytest.raises(ClipError, match=r"^clip: unknown parameter \['fps'\]; valid"):
         ClipConfig.from_params({"fps": 30})
-    with pytest.raises(ClipError, match="source='frames'; valid"):
+    with pytest.raises(ClipError, match="^clip.source: 'frames' is not one of videos, rgb_frames$"):
         ClipConfig.from_params({"source": "frames"})
-    with pytest.raises(ClipError, match="T=1"):
+    with pytest.raises(ClipError, match="^clip.T: 1 must be an integer >= 2$"):
         ClipConfig.from_params({"T": 1})
+    with pytest.raises(ClipError, match="^clip.T: 2.5 is not an int$"):
+        ClipConfig.from_params({"T": 2.5})
 
 
 def test_engine_shard_count_in_params_is_accepted() -> None:

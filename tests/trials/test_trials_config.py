@@ -63,3 +63,16 @@ def test_nested_mappings_become_typed_values():
 def test_bad_values_name_the_parameter_path(params, error, message):
     with pytest.raises(error, match=message):
         TrialsConfig.from_params(params)
+
+
+def test_a_calibration_of_another_size_names_the_params_to_align():
+    from palmcast.trials.oracle import true_calibration
+    from palmcast.trials.runner import check_calibration
+    from palmcast.world.robot import RobotScene
+
+    small = RobotScene.make("open_door", 0, SceneParams(width=160, height=120, randomize_camera=False))
+    other = RobotScene.make("open_door", 0, SceneParams(width=200, height=150, randomize_camera=False))
+    check_calibration(small, true_calibration(small))
+    with pytest.raises(TrialsError, match=r"^trials\.scene\.width/height: the scene's image size \(160, 120\) "
+                                          r"differs from the calibration's \(200, 150\); set calibrate\.width/height"):
+        check_calibration(small, true_calibration(other))
