@@ -324,7 +324,7 @@ def _manipulation(kit, scratch, st, task, info, side, rng):  # noqa: ANN001, ANN
 
         p, r = frame_at(0.0)
         sx, sy, sz = r[:, 0], r[:, 1], r[:, 2]
-        knob = getattr(info.params, "handle_shape", "bar") == "knob"
+        knob = getattr(getattr(info.params, "handle", None), "shape", "bar") == "knob"
         if kind == "door" and task.opens:
             n = sy if side == "right" else -sy
             f = -sz

@@ -15,7 +15,7 @@ reflections (:func:`render_flags` applies them to a scene).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import mujoco
@@ -137,25 +137,25 @@ def sample_layout(rng: np.random.Generator) -> KitchenLayout:
     params = {
         "drawers": ob.DrawersParams(
             width=0.40 * sz(), depth=0.36, drawer_height=0.13 * sz(0.9, 1.15),
-            carcass_rgba=_jitter_rgba(rng, _pick(rng, _WOODS)), front_rgba=_jitter_rgba(rng, _pick(rng, _WOODS)),
-            handle_rgba=_pick(rng, _METALS), handle_shape=handle(),
+            carcass=ob.Finish(_jitter_rgba(rng, _pick(rng, _WOODS))), front=ob.Finish(_jitter_rgba(rng, _pick(rng, _WOODS))),
+            handle=replace(ob.DrawersParams.handle, rgba=_pick(rng, _METALS), shape=handle()),
         ),
         "door": ob.DoorParams(
             width=0.38 * sz(), height=0.46 * sz(0.9, 1.1), hinge_side="left" if rng.random() < 0.5 else "right",
-            carcass_rgba=_jitter_rgba(rng, _pick(rng, _WOODS)), door_rgba=_jitter_rgba(rng, _pick(rng, _WOODS)),
-            handle_rgba=_pick(rng, _METALS), handle_shape=handle(),
+            carcass=ob.Finish(_jitter_rgba(rng, _pick(rng, _WOODS))), door=ob.Finish(_jitter_rgba(rng, _pick(rng, _WOODS))),
+            handle=replace(ob.DoorParams.handle, rgba=_pick(rng, _METALS), shape=handle()),
         ),
         "toaster": ob.ToasterParams(
             width=0.38 * sz(0.92, 1.08), height=0.23 * sz(0.9, 1.1),
-            body_rgba=_jitter_rgba(rng, _pick(rng, ((0.2, 0.2, 0.22, 1.0), (0.75, 0.75, 0.78, 1.0), (0.6, 0.1, 0.1, 1.0)))),
-            door_rgba=_jitter_rgba(rng, (0.55, 0.56, 0.58, 1.0)), handle_rgba=_pick(rng, _METALS),
+            body=ob.Finish(_jitter_rgba(rng, _pick(rng, ((0.2, 0.2, 0.22, 1.0), (0.75, 0.75, 0.78, 1.0), (0.6, 0.1, 0.1, 1.0))))),
+            door=ob.Finish(_jitter_rgba(rng, (0.55, 0.56, 0.58, 1.0))), handle=replace(ob.ToasterParams.handle, rgba=_pick(rng, _METALS)),
         ),
         "bowl": ob.BowlParams(
-            radius=0.085 * sz(), rgba=_jitter_rgba(rng, _pick(rng, ((0.9, 0.88, 0.8, 1.0), (0.2, 0.4, 0.7, 1.0), (0.8, 0.3, 0.2, 1.0)))),
+            radius=0.085 * sz(), finish=ob.Finish(_jitter_rgba(rng, _pick(rng, ((0.9, 0.88, 0.8, 1.0), (0.2, 0.4, 0.7, 1.0), (0.8, 0.3, 0.2, 1.0))))),
             n_fruit=int(rng.integers(2, 5)),
         ),
         "veggies": ob.VeggiesParams(
-            board_size=(0.34 * sz(), 0.24 * sz()), board_rgba=_jitter_rgba(rng, (0.78, 0.60, 0.38, 1.0)),
+            board_size=(0.34 * sz(), 0.24 * sz()), board=ob.Finish(_jitter_rgba(rng, (0.78, 0.60, 0.38, 1.0))),
             n_pieces=int(rng.integers(4, 7)),
         ),
     }  # fmt: skip

@@ -128,8 +128,10 @@ def test_errors_name_the_problem_and_valid_choices() -> None:
         ob.build_object(spec, "door", "d", ob.Placement(), state={"hinge": 3.0})
     with pytest.raises(ob.ObjectError, match="no articulation 'lid'"):
         ob.build_object(spec, "toaster", "t", ob.Placement(), state={"lid": 0.1})
-    with pytest.raises(ob.ObjectError, match="handle_shape"):
-        ob.DrawersParams(handle_shape="hook")  # type: ignore[arg-type]
+    with pytest.raises(ob.ObjectError, match="Handle.shape: 'hook' is not one of bar, knob"):
+        ob.DrawersParams(handle=ob.Handle(shape="hook"))  # type: ignore[arg-type]
+    with pytest.raises(ob.ObjectError, match="Handle.length=0.0 must be > 0"):
+        ob.Handle(length=0.0)
     with pytest.raises(ob.ObjectError, match="needs DoorParams"):
         ob.build_object(spec, "door", "d2", ob.Placement(), ob.BowlParams())
     assert issubclass(ob.ObjectError, ob.WorldError)
