@@ -90,10 +90,8 @@ class SceneFlowPolicy:
     name = "scene_flow"
     needs_goal = True
 
-    def __init__(self, params: FlowParams | None = None, horizon: int = 7, gain: float = 1.0):
+    def __init__(self, params: FlowParams | None = None):
         self.params = params or FlowParams()
-        self.horizon = horizon
-        self.gain = gain
 
     def act(self, obs: Observation) -> np.ndarray:
         flow = estimate(
@@ -104,7 +102,7 @@ class SceneFlowPolicy:
             obs.calibration.K,
             self.params,
         )
-        return scene_flow_trajectory(flow, obs.calibration, self.horizon, self.gain)
+        return scene_flow_trajectory(flow, obs.calibration, self.params.horizon, self.params.gain)
 
 
 def table_region(calib: CameraCalibration, table_xy: tuple[tuple[float, float], tuple[float, float]]) -> np.ndarray:
@@ -153,7 +151,8 @@ class RandomPolicy:
         if key not in self._mask_cache:
             vs, us = np.nonzero(table_region(calib, self.table_xy))
             if us.size == 0:
-                raise TrialsError("policies.py: no pixel of the image shows the table; check table_xy and the calibration")
+                raise TrialsError("trials.table_xy: no pixel of the image shows the table there; "
+                                 "check trials.table_xy and the calibration")
             self._mask_cache = {key: np.stack([us, vs], axis=1)}
         return self._mask_cache[key]
 
