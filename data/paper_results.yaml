@@ -1,4 +1,4 @@
-# The paper's reported results, read from its source (shared/seeds/000_05b46579c7162372.txt):
+# The paper's reported results, read from the paper's text and tables:
 # Bharadhwaj, Gupta, Tulsiani, Kumar, "Zero-Shot Robot Manipulation from Passive Human Videos".
 # Percentages are success rates over 20 real-robot trials per cell unless noted.
 source: "Zero-Shot Robot Manipulation from Passive Human Videos (Bharadhwaj et al.), Tables 1-3, Fig. doorfine, Analysis of failures"

@@ -2,7 +2,7 @@
 
 Videos encode each frame's 0-based index as a 12-bit block code (readable after
 lossy compression) over a textured background, so a test can tell which frame a
-reader returned. Pickles follow FORMATS.md key for key.
+reader returned. Pickles follow docs/formats.md key for key.
 """
 
 from __future__ import annotations
@@ -172,7 +172,7 @@ PALM = [0, 5, 9, 13, 17]
 
 def hand_prediction(palm_px: tuple[float, float], s: float, t: tuple[float, float], rotvec: np.ndarray,
                     crop: float = 120.0, left: bool = False) -> dict:
-    """A detected hand dict whose palm centre projects to ``palm_px`` (FORMATS.md projection)."""
+    """A detected hand dict whose palm centre projects to ``palm_px`` (docs/formats.md projection)."""
     r = Rotation.from_rotvec(rotvec).as_matrix()
     joints = canonical_joints().astype(np.float64)
     if left:
@@ -220,7 +220,7 @@ def mocap_dict(image_path: str, right: dict | None, left: dict | None) -> dict:
 
 
 def pickle_name(frame: int, naming: str) -> str:
-    """``video``: 0-based ``{N-1:05d}``; ``epic``: ``frame_{N:010d}`` (FORMATS.md)."""
+    """``video``: 0-based ``{N-1:05d}``; ``epic``: ``frame_{N:010d}`` (docs/formats.md)."""
     stem = f"{frame - 1:05d}" if naming == "video" else f"frame_{frame:010d}"
     return f"{stem}_prediction_result.pkl"
 

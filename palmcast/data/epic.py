@@ -2,7 +2,7 @@
 
 Reads ``EPIC_100_train.csv`` / ``EPIC_100_validation.csv`` (15 columns), the
 8-column test file (``EPIC_100_test_timestamps.csv``) and
-``EPIC_100_video_info.csv`` exactly as the dataset ships them (FORMATS.md).
+``EPIC_100_video_info.csv`` exactly as the dataset ships them (docs/formats.md).
 Every problem is one :class:`EpicError` line naming the file, the row and what
 is wrong.
 

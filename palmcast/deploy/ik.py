@@ -37,7 +37,7 @@ __all__ = ["IKParams", "IKResult", "PandaIK", "rotation_angle"]
 
 @dataclass(frozen=True)
 class IKParams:
-    """IK knobs; defaults follow SIM-NOTES (dt 0.01-ish steps, posture cost 1e-3, damping 1e-3)."""
+    """IK knobs: the paper's 10% / 20% tolerances, mink integration step, posture cost 1e-3 and damping 1e-3 (docs/robot.md, "IK")."""
 
     position_fraction: float = 0.10
     orientation_fraction: float = 0.20

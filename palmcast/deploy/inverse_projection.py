@@ -1,6 +1,6 @@
 """Predicted palm trajectory rows ``h`` → 3D palm poses in the camera and robot-base frames.
 
-A row is ``h_t = (x, y, s, tx, ty, α, β, γ)`` (FORMATS.md): ``(x, y)`` the palm
+A row is ``h_t = (x, y, s, tx, ty, α, β, γ)`` (docs/formats.md): ``(x, y)`` the palm
 centre in image coordinates normalised by ``(W, H)``, ``s`` the hand's image
 scale, ``(α, β, γ)`` the hand rotation (axis-angle) in the OpenCV camera frame.
 
@@ -128,7 +128,7 @@ class PalmPath:
 
 
 def image_scale(depth: np.ndarray, fx: float, width: int) -> np.ndarray:
-    """The label-space hand scale at camera depth ``Z``: ``s = 2 f_x / (Z W)`` (FORMATS.md's ``s·crop/W``)."""
+    """The label-space hand scale at camera depth ``Z``: ``s = 2 f_x / (Z W)`` (docs/formats.md's ``s·crop/W``)."""
     return 2.0 * fx / (np.asarray(depth, float) * width)
 
 

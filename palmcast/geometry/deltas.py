@@ -1,4 +1,4 @@
-"""The palm-pose delta operators ⊖ and ⊕ (FORMATS.md, "Hand-trajectory conventions").
+"""The palm-pose delta operators ⊖ and ⊕ (docs/formats.md, "Hand-trajectory conventions").
 
 A pose is h = (x, y, s, tx, ty, α, β, γ): palm centre, image scale, weak-perspective
 translation, axis-angle rotation w = (α, β, γ) with R = exp(w). The delta

@@ -1,4 +1,4 @@
-"""Hand labels: FrankMocap outputs -> palm trajectories h_1..h_T (FORMATS.md)."""
+"""Hand labels: FrankMocap outputs -> palm trajectories h_1..h_T (docs/formats.md)."""
 
 from palmcast.hands.frankmocap import (
     FrameHands,

@@ -90,7 +90,7 @@ def safe_load(path: Path) -> Any:
 
 @dataclass(frozen=True)
 class HandObservation:
-    """One detected hand, the fields the palm pose needs (FORMATS.md)."""
+    """One detected hand, the fields the palm pose needs (docs/formats.md)."""
 
     camera: np.ndarray  # (3,) weak perspective (s, tx, ty)
     joints_img: np.ndarray  # (21, 3) x, y in original-image pixels

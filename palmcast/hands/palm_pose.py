@@ -1,4 +1,4 @@
-"""The paper's palm pose h_t from one FrankMocap hand (FORMATS.md, last section).
+"""The paper's palm pose h_t from one FrankMocap hand (docs/formats.md, last section).
 
 .. math::
     (x_t, y_t) = \\mathcal{H}_{1\\leftarrow t}(\\bar u, \\bar v) / (W, H), \\quad

@@ -1,6 +1,6 @@
 """Write EPIC-KITCHENS-100 annotation files: ``EPIC_100_train.csv``, ``EPIC_100_validation.csv``, ``EPIC_100_video_info.csv``.
 
-Columns, order and formats as the dataset ships them (FORMATS.md):
+Columns, order and formats as the dataset ships them (docs/formats.md):
 ``narration_timestamp`` ``HH:MM:SS.mmm``, ``start/stop_timestamp`` ``HH:MM:SS.ss``,
 1-based ``start/stop_frame = max(1, floor(t · fps))``, ``all_nouns`` and
 ``all_noun_classes`` as Python list literals (the csv module quotes them).

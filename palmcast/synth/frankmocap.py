@@ -2,7 +2,7 @@
 
 Given the 21 true joints in the OpenCV camera frame ``J`` (21, 3), the true
 canonical hand rotation ``R`` (camera axes) and intrinsics ``K``, the writer
-plays FrankMocap's part (FORMATS.md):
+plays FrankMocap's part (docs/formats.md):
 
 - the detector box is the joints' pixel bounding box, enlarged and jittered;
   the crop is the square of side ``crop`` around its centre, ``ratio = 224/crop``;

@@ -1,6 +1,6 @@
 """The policies a trial can run; each maps what it observes to trajectory rows ``h`` (T, 8).
 
-Every policy returns rows in the label space of FORMATS.md, so all of them go
+Every policy returns rows in the label space of docs/formats.md, so all of them go
 through the same deploy path (inverse projection, IK, physics):
 
 - `ModelPolicy`: the learned model. The rendered initial image (and, goal-conditioned,

@@ -10,7 +10,7 @@ joint on the forearm, and mirrors it for a left hand.
 ``thbase`` (CMC), ``thhub`` (MCP), ``thdistal`` (IP), ``S_thtip``; for index
 (``ff``), middle (``mf``), ring (``rf``) and little (``lf``) fingers the
 ``<f>knuckle`` (MCP), ``<f>middle`` (PIP), ``<f>distal`` (DIP) body origins and
-the ``S_<f>tip`` site. Palm centre = mean of joints 0, 5, 9, 13, 17 (FORMATS.md).
+the ``S_<f>tip`` site. Palm centre = mean of joints 0, 5, 9, 13, 17 (docs/formats.md).
 
 **Hand frame** (what FrankMocap's global hand rotation means). The canonical,
 zero-rotation right hand follows MANO's template as we understand it: fingers

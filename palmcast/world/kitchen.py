@@ -9,8 +9,8 @@ bowl and the board at the two ends (x ≈ ±0.93), clear of everything that open
 :class:`KitchenLayout` from a seeded generator; :func:`build_kitchen` turns it
 (plus a hand) into a compiled model. Same layout => same model.
 
-Rendering settings follow SIM-NOTES: no shadows, ``offsamples = 0``, no
-reflections (:func:`render_flags` applies them to a scene).
+Rendering is kept cheap for software OpenGL: no shadows (they cost about 25× on
+llvmpipe), ``offsamples = 0``, no reflections (:func:`render_flags` applies them to a scene).
 """
 
 from __future__ import annotations
@@ -310,6 +310,6 @@ def _darker(c: RGBA, f: float = 0.7) -> RGBA:
 
 
 def render_flags(scene: mujoco.MjvScene) -> None:
-    """Cheap rendering (SIM-NOTES): shadows and reflections off. Call after ``update_scene``."""
+    """Cheap rendering (see the module docstring): shadows and reflections off. Call after ``update_scene``."""
     scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
     scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False

@@ -36,7 +36,7 @@ def test_pickle_joints_reproject_onto_the_rendered_hand(tiny_world: dict[str, Pa
             ).hand(v["hand"])
             assert obs is not None
             px_err.append(np.linalg.norm(obs.joints_img[:, :2] - px[frame - 1], axis=1))
-            # metric inverse of the weak-perspective camera (FORMATS.md)
+            # metric inverse of the weak-perspective camera (docs/formats.md)
             s, tx, ty = obs.camera
             crop = obs.crop
             z0 = 2 * k[0, 0] / (s * crop)
