@@ -279,6 +279,12 @@ def entry(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("palmcast: interrupted", file=sys.stderr)
         return 130
+    except OSError as e:  # disk full, permissions, a name too long: one line naming the file
+        if isinstance(e, BrokenPipeError):
+            raise
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"palmcast: {where}{e.strerror or e}", file=sys.stderr)
+        return 1
     except BrokenPipeError:  # `palmcast dag | head`
         import os
 

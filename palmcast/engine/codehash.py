@@ -23,7 +23,6 @@ the stage declares the modules in ``imports:``; with a string literal
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from dataclasses import dataclass, field
@@ -31,7 +30,22 @@ from pathlib import Path
 from typing import Any
 
 from palmcast.engine.errors import CodeAnalysisError
-from palmcast.engine.hashing import RACY_NS, digest_bytes
+from palmcast.engine.hashing import digest_bytes, settled
+from palmcast.engine.jsonio import is_str_map, read_cache, write_cache
+
+CODE_CACHE_VERSION = 2  # 2: ctime_ns added to the stat signature
+
+
+def _valid_code_entry(e: Any) -> bool:
+    # [size, mtime_ns, inode, ctime_ns, module, digest, imports, dynamic]
+    return (isinstance(e, list) and len(e) == 8 and all(isinstance(x, int) for x in e[:4])
+            and isinstance(e[4], str) and isinstance(e[5], str)
+            and all(isinstance(x, list) and all(isinstance(y, str) for y in x) for x in e[6:]))
+
+
+def _valid_package_map(m: Any) -> bool:
+    return is_str_map(m, lambda v: isinstance(v, list) and all(
+        isinstance(x, list) and len(x) == 2 and all(isinstance(y, str) for y in x) for x in v))
 
 DYNAMIC_CALLS = frozenset(
     {"__import__", "import_module", "spec_from_file_location", "run_module", "run_path", "load_module"}
@@ -114,41 +128,32 @@ class CodeAnalyser:
     @property
     def cache(self) -> dict[str, list]:
         if self._cache is None:
-            self._cache = {}
-            if self.cache_path is not None:
-                try:
-                    data = json.loads(self.cache_path.read_bytes())
-                    if data.get("v") == 1:
-                        self._cache = data["files"]
-                except (OSError, ValueError, KeyError):
-                    pass
+            data = read_cache(self.cache_path, lambda d: isinstance(d, dict) and (
+                d.get("v") != CODE_CACHE_VERSION or is_str_map(d["files"], _valid_code_entry)))
+            self._cache = data["files"] if isinstance(data, dict) and data.get("v") == CODE_CACHE_VERSION else {}
         return self._cache
 
     def save(self) -> None:
         if not self.dirty or self.cache_path is None:
             return
-        self.cache_path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.cache_path.with_name(f"{self.cache_path.name}.{os.getpid()}.tmp")
-        tmp.write_bytes(json.dumps({"v": 1, "files": self.cache}, separators=(",", ":")).encode())
-        os.replace(tmp, self.cache_path)
+        write_cache(self.cache_path, {"v": CODE_CACHE_VERSION, "files": self.cache})
         self.dirty = False
 
     def _file_info(self, rel: str, module: str, is_package: bool) -> tuple[str, list[str], list[str]]:
         full = os.path.join(self.root, rel)
         st = os.stat(full)
         e = self.cache.get(rel)
-        if e is not None and e[0] == st.st_size and e[1] == st.st_mtime_ns and e[2] == st.st_ino and e[3] == module:
-            return e[4], e[5], e[6]
+        if (e is not None and e[0] == st.st_size and e[1] == st.st_mtime_ns and e[2] == st.st_ino
+                and e[3] == st.st_ctime_ns and e[4] == module):
+            return e[5], e[6], e[7]
         with open(full, "rb") as f:
             src = f.read()
         if rel.endswith(".py"):
             info = analyse_source(src, rel, module, is_package)
         else:  # compiled extension inside the project: hash its bytes
             info = (digest_bytes(src), [], [])
-        import time
-
-        if time.time_ns() - st.st_mtime_ns > RACY_NS:
-            self.cache[rel] = [st.st_size, st.st_mtime_ns, st.st_ino, module, *info]
+        if settled(st):
+            self.cache[rel] = [st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns, module, *info]
             self.dirty = True
         return info
 
@@ -257,14 +262,10 @@ class PackageIndex:
         if self._map is not None:
             return self._map
         stamp = self._path_stamp()
-        if self.cache_path is not None:
-            try:
-                data = json.loads(self.cache_path.read_bytes())
-                if data.get("v") == 1 and data["stamp"] == stamp and data["python"] == sys.version:
-                    self._map = data["map"]
-                    return self._map
-            except (OSError, ValueError, KeyError):
-                pass
+        data = read_cache(self.cache_path, lambda d: isinstance(d, dict) and (d.get("v") != 1 or _valid_package_map(d["map"])))
+        if isinstance(data, dict) and data.get("v") == 1 and data.get("stamp") == stamp and data.get("python") == sys.version:
+            self._map = data["map"]
+            return self._map
         import importlib.metadata as md
 
         versions: dict[str, str] = {}
@@ -276,11 +277,7 @@ class PackageIndex:
         for top, dists in md.packages_distributions().items():
             m[top] = sorted({(d, versions.get(d, "?")) for d in dists})  # type: ignore[assignment]
         self._map = {k: [list(x) for x in v] for k, v in m.items()}
-        if self.cache_path is not None:
-            self.cache_path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = self.cache_path.with_name(f"{self.cache_path.name}.{os.getpid()}.tmp")
-            tmp.write_text(json.dumps({"v": 1, "stamp": stamp, "python": sys.version, "map": self._map}))
-            os.replace(tmp, self.cache_path)
+        write_cache(self.cache_path, {"v": 1, "stamp": stamp, "python": sys.version, "map": self._map})
         return self._map
 
     def versions(self, tops: set[str]) -> dict[str, str]:

@@ -24,6 +24,11 @@ def _show(v: Any) -> str:
     return json.dumps(v) if not isinstance(v, str) else repr(v)
 
 
+def _same(a: Any, b: Any) -> bool:
+    """Equal as the key sees them: by canonical JSON, so 1, 1.0 and true differ (Python's == says not)."""
+    return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+
+
 def diff(old: dict[str, Any], new: dict[str, Any], params_prefix: str = "") -> list[str]:
     """Human-readable differences between two key-component records, most telling first."""
     causes: list[str] = []
@@ -35,7 +40,7 @@ def diff(old: dict[str, Any], new: dict[str, Any], params_prefix: str = "") -> l
             causes.append(f"param {k} added: {_show(np_[k])}")
         elif k not in np_:
             causes.append(f"param {k} removed (was {_show(op[k])})")
-        elif op[k] != np_[k]:
+        elif not _same(op[k], np_[k]):
             causes.append(f"param {k} changed: {_show(op[k])} -> {_show(np_[k])}")
     oc, nc = old.get("code", {}), new.get("code", {})
     for f in sorted(set(oc) | set(nc)):
@@ -88,16 +93,19 @@ def explain_all(plan: Plan, keyed: dict[str, Keyed], store: Store) -> dict[str, 
     latest = store.latest(plan.profile)
     out: dict[str, dict[str, Any]] = {}
     for name, k in keyed.items():
-        if store.complete(k.key):
+        damage = store.damage(k.key) if store.complete(k.key) else None
+        if store.complete(k.key) and damage is None:
             out[name] = {"state": "up-to-date", "key": k.key, "causes": []}
             continue
         prev = latest.get(name)
-        if prev is None:
+        if damage is not None:
+            causes = [f"artifact damaged: {damage}"]
+        elif prev is None:
             causes = [f"never built in profile '{plan.profile}'"]
         elif prev["key"] == k.key:
             causes = [f"artifact {k.key} is missing from the store (removed, or its build never finished)"]
         else:
-            causes = diff(prev.get("components", {}), k.components, params_prefix(plan, name)) or ["key changed"]
+            causes = diff(prev.get("components") or {}, k.components, params_prefix(plan, name)) or ["key changed"]
         out[name] = {"state": "stale", "key": k.key, "causes": causes}
     return out
 

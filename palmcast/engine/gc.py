@@ -6,7 +6,9 @@ from __future__ import annotations
 import json
 from typing import TYPE_CHECKING, Any
 
+from palmcast.engine.jsonio import is_str_map, warn
 from palmcast.engine.keys import shard_key
+from palmcast.engine.lease import protected
 from palmcast.engine.store import rmtree
 
 if TYPE_CHECKING:
@@ -31,16 +33,26 @@ def live_keys(project: Project, keep_last: int) -> set[str]:
         try:
             rec = json.loads(r.read_text())
         except (OSError, ValueError):
+            rec = None
+        if not valid_record(rec):
+            warn(r, "damaged run record ignored by gc")
             continue
         prof = rec.get("profile", "")
         if per_profile.get(prof, 0) >= keep_last:
             continue
         per_profile[prof] = per_profile.get(prof, 0) + 1
-        for st in rec.get("stages", {}).values():
+        for st in rec["stages"].values():
             keep.add(st.get("key", ""))
             for u in (st.get("units") or {}).values():
                 keep.add(u.get("key", ""))
     return keep
+
+
+def valid_record(rec: Any) -> bool:
+    """Whether a run record has the shape gc reads (``stages``: name -> {key, units})."""
+    return (isinstance(rec, dict) and isinstance(rec.get("profile", ""), str)
+            and is_str_map(rec.get("stages"), lambda s: isinstance(s, dict) and isinstance(s.get("key", ""), str)
+                           and (s.get("units") is None or is_str_map(s["units"], lambda u: isinstance(u, dict) and isinstance(u.get("key", ""), str)))))
 
 
 def current_keys(project: Project) -> set[str]:
@@ -72,11 +84,20 @@ def orphaned_scratch(project: Project, keep: set[str]) -> list[str]:
 def collect(project: Project, keep_last: int = 1, dry_run: bool = False) -> tuple[list[str], int, list[str]]:
     """Remove (or list, with ``dry_run``) every unreferenced artifact and orphaned scratch directory;
     returns (removed artifact keys, kept artifact count, removed scratch keys)."""
+    store = project.store
+    with protected(store) as leased:  # a running plan's keys stay, and no run starts meanwhile
+        return _collect(project, keep_last, dry_run, leased)
+
+
+def _collect(project: Project, keep_last: int, dry_run: bool, leased: set[str] | None) -> tuple[list[str], int, list[str]]:
     from filelock import Timeout
 
     store = project.store
     keep = live_keys(project, keep_last)
     all_keys = store.keys()
+    if leased is None:
+        return [], len(all_keys), []
+    keep |= leased
     dead = [k for k in all_keys if k not in keep]
     scratch = orphaned_scratch(project, keep)
     if not dry_run:

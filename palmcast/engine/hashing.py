@@ -5,8 +5,10 @@
 - A directory's digest is BLAKE3 over the canonical JSON of
   ``[[relpath, size, digest], ...]`` sorted by POSIX relative path, so it
   depends on names and contents only (not on mtimes, owners or walk order).
-- The stat cache maps ``path -> (size, mtime_ns, inode, digest)``; a file whose
-  stat matches is not read again. A touched but unchanged file is re-hashed
+- The stat cache maps ``path -> (size, mtime_ns, inode, ctime_ns, digest)``; a
+  file whose stat matches is not read again. The ctime is what catches an edit
+  whose size and mtime were restored (``cp -p``, ``touch -r``): no user call can
+  set it back. A touched but unchanged file is re-hashed
   once, gets the same digest, and so never causes a rerun. Entries whose mtime
   is too close to "now" are not cached (a later write within the same
   timestamp tick could otherwise go unseen; git calls this "racy").
@@ -22,8 +24,25 @@ from typing import Any
 
 import blake3
 
+from palmcast.engine.jsonio import is_str_map, read_cache, write_cache
+
 MMAP_THRESHOLD = 4 << 20  # bytes; below this, one read() is cheaper than mmap
 RACY_NS = 100_000_000  # 0.1 s: entries younger than this are not cached
+STAT_CACHE_VERSION = 2  # 2: ctime_ns added
+
+
+def stat_sig(st: os.stat_result) -> tuple[int, int, int, int]:
+    """What the caches compare: (size, mtime_ns, inode, ctime_ns)."""
+    return (st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns)
+
+
+def settled(st: os.stat_result) -> bool:
+    """Whether a file's stat is old enough to be cached (not "racy")."""
+    return time.time_ns() - st.st_mtime_ns > RACY_NS
+
+
+def _valid_entry(e: Any) -> bool:
+    return isinstance(e, list) and len(e) == 5 and all(isinstance(x, int) for x in e[:4]) and isinstance(e[4], str)
 
 
 def canonical_json(obj: Any) -> bytes:
@@ -71,7 +90,7 @@ def walk_files(root: Path, follow_links: bool = True) -> list[tuple[str, os.stat
 
 
 class StatCache:
-    """Persistent ``path -> (size, mtime_ns, inode, digest)`` map (JSON file)."""
+    """Persistent ``path -> (size, mtime_ns, inode, ctime_ns, digest)`` map (JSON file)."""
 
     def __init__(self, path: Path | None) -> None:
         self.path = path
@@ -82,14 +101,10 @@ class StatCache:
     @property
     def entries(self) -> dict[str, list[Any]]:
         if self._entries is None:
-            self._entries = {}
-            if self.path is not None:
-                try:
-                    data = json.loads(self.path.read_bytes())
-                    if data.get("v") == 1:
-                        self._entries = data["entries"]
-                except (OSError, ValueError, KeyError):
-                    pass  # a missing or damaged cache only costs re-hashing
+            # a missing, old or damaged cache only costs re-hashing
+            data = read_cache(self.path, lambda d: isinstance(d, dict) and (d.get("v") != STAT_CACHE_VERSION
+                              or is_str_map(d["entries"], _valid_entry)))
+            self._entries = data["entries"] if isinstance(data, dict) and data.get("v") == STAT_CACHE_VERSION else {}
         return self._entries
 
     def digest(self, path: str, st: os.stat_result | None = None) -> str:
@@ -97,12 +112,12 @@ class StatCache:
         if st is None:
             st = os.stat(path)
         e = self.entries.get(path)
-        if e is not None and e[0] == st.st_size and e[1] == st.st_mtime_ns and e[2] == st.st_ino:
-            return e[3]
+        if e is not None and e[0] == st.st_size and e[1] == st.st_mtime_ns and e[2] == st.st_ino and e[3] == st.st_ctime_ns:
+            return e[4]
         d = hash_file(path, st.st_size)
         self.hashed_bytes += st.st_size
-        if time.time_ns() - st.st_mtime_ns > RACY_NS:
-            self.entries[path] = [st.st_size, st.st_mtime_ns, st.st_ino, d]
+        if settled(st):
+            self.entries[path] = [*stat_sig(st), d]
             self.dirty = True
         return d
 
@@ -126,8 +141,8 @@ class StatCache:
                         continue
                     st = e.stat()
                     c = entries.get(e.path)
-                    if c is not None and c[0] == st.st_size and c[1] == st.st_mtime_ns and c[2] == st.st_ino:
-                        out.append([rel + e.name, st.st_size, c[3]])
+                    if c is not None and c[0] == st.st_size and c[1] == st.st_mtime_ns and c[2] == st.st_ino and c[3] == st.st_ctime_ns:
+                        out.append([rel + e.name, st.st_size, c[4]])
                     else:
                         out.append([rel + e.name, st.st_size, self.digest(e.path, st)])
         out.sort(key=lambda t: t[0])
@@ -140,11 +155,8 @@ class StatCache:
         return self.digest(os.fspath(p))
 
     def save(self) -> None:
-        """Write the cache back (atomically) if anything was added."""
+        """Write the cache back (atomically) if anything was added; a failed write is a warning."""
         if not self.dirty or self.path is None:
             return
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(f"{self.path.name}.{os.getpid()}.tmp")
-        tmp.write_bytes(json.dumps({"v": 1, "entries": self.entries}, separators=(",", ":")).encode())
-        os.replace(tmp, self.path)
+        write_cache(self.path, {"v": STAT_CACHE_VERSION, "entries": self.entries})
         self.dirty = False

@@ -67,7 +67,7 @@ class KeyMaker:
         if _is_magic(pattern):
             hits = sorted(glob.glob(os.fspath(base), recursive=True))
             if not hits:
-                raise SpecError(f"stage {inst.name}: input '{name}': the glob {pattern!r} matches no file")
+                raise SpecError(f"{inst.at('inputs', name)}: stage {inst.name}: input '{name}': the glob {pattern!r} matches no file")
             entries = []
             for h in hits:
                 rel = os.path.relpath(h, self.root)
@@ -76,13 +76,18 @@ class KeyMaker:
             shown = prefix if prefix.is_absolute() else self.root / prefix
             return (shown if shown.is_dir() else shown.parent), digest_json(entries)
         if not base.exists():
-            raise SpecError(f"stage {inst.name}: input '{name}': {pattern} does not exist (create it, or bind the input to another path in the profile)")
+            raise SpecError(f"{inst.at('inputs', name)}: stage {inst.name}: input '{name}': {pattern} does not exist (create it, or bind the input to another path in the profile)")
         return base, self.stat.path_digest(base)
 
     def closure(self, inst: Instance) -> CodeClosure:
         ck = (inst.entry_file, tuple(inst.imports))
         c = self._closures.get(ck)
         if c is None:
+            from palmcast.engine.paths import inside
+
+            if not inside(os.fspath(self.root), os.fspath(self.root / inst.entry_file)):
+                raise CodeAnalysisError(f"{inst.at('entry')}: {inst.entry_file} resolves outside the project "
+                                        "(a symlink?); stage code must lie inside the project")
             c = self.code.closure(inst.entry_file, inst.imports)
             if c.dynamic and not inst.imports:
                 raise CodeAnalysisError(
@@ -94,16 +99,19 @@ class KeyMaker:
 
     def deps(self, inst: Instance) -> dict[str, str]:
         out: dict[str, str] = {}
-        for d in inst.deps:
-            full = os.fspath(self.root / d)
+        root = os.fspath(self.root)
+        for n, d in enumerate(inst.deps):
+            full = os.fspath(self.root / d)  # an absolute d stays itself
             hits = sorted(glob.glob(full, recursive=True)) if _is_magic(d) else ([full] if os.path.exists(full) else [])
             if not hits:
-                raise SpecError(f"stage {inst.name}: deps {d!r} matches no file under {self.root}")
+                raise SpecError(f"{inst.at('deps', str(n))}: stage {inst.name}: deps {d!r} matches no file under {self.root}")
             for h in hits:
                 p = Path(h)
                 files = [p] if p.is_file() else [p / rel for rel, _ in _walk(p)]
                 for f in files:
-                    out[f.relative_to(self.root).as_posix()] = self.stat.digest(os.fspath(f))
+                    rel = os.path.relpath(f, root)
+                    name = Path(rel).as_posix() if rel != ".." and not rel.startswith("../") else os.fspath(f)  # absolute deps keep their path
+                    out[name] = self.stat.digest(os.fspath(f))
         return out
 
     def key(self, inst: Instance, upstream: dict[str, str]) -> Keyed:

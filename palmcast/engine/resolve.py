@@ -10,12 +10,15 @@ picks instances by name or glob plus everything upstream. Every problem is a
 from __future__ import annotations
 
 import copy
+import posixpath
 import re
-from pathlib import Path
 from typing import Any
 
 from palmcast.engine.errors import SpecError
-from palmcast.engine.spec import BIND_RE, REF_RE, InputRef, Instance, Plan, Spec, suggest
+from palmcast.engine.paths import DEFAULT_PUBLISH_ROOTS, path_problem, publish_problem, publish_root_problem
+from palmcast.engine.spec import BIND_RE, MAX_INSTANCES, MAX_SHARDS, REF_RE, InputRef, Instance, Plan, Spec, suggest
+
+_TEMPLATE = re.compile(r"\{([^{}]*)\}")
 
 
 def deep_merge(base: Any, over: Any) -> Any:
@@ -125,6 +128,9 @@ def resolve(spec: Spec, profile: str | None, overrides: list[str] | dict[str, An
         v = variants[t]
         return [t] if v is None else [f"{t}[{x}]" for x in v]
 
+    total = sum(len(variants[t] or (None,)) for t in templates)
+    if total > MAX_INSTANCES:
+        raise spec.error(("stages",), f"{total} stage instances after foreach expansion; at most {MAX_INSTANCES} are supported")
     all_names = {n for t in templates for n in instance_names(t)}
     used_bindings: set[str] = set()
     for t, s in templates.items():
@@ -138,7 +144,44 @@ def resolve(spec: Spec, profile: str | None, overrides: list[str] | dict[str, An
             if m is None or m["stage"] not in spec.stages or m["inp"] not in spec.stages[m["stage"]]["inputs"]:
                 raise spec.error(("profiles", _binding_owner(spec, chain, b), "inputs", b), f"binds unknown input '{b}'" + suggest(b, set(valid)))
     plan.instances = _toposort(spec, plan.instances)
+    _check_publish_roots(spec, plan)
     return plan
+
+
+def publish_roots(spec: Spec) -> list[str]:
+    return list(spec.data.get("publish_roots") or DEFAULT_PUBLISH_ROOTS)
+
+
+def _check_publish_roots(spec: Spec, plan: Plan) -> None:
+    """A publish root may not be where the plan's code, deps or data live."""
+    if not any(i.publish for i in plan.instances.values()):
+        return
+    claimed: set[str] = set()
+    for i in plan.instances.values():
+        for p in (i.entry_file, *i.deps, *(r.path for r in i.inputs.values() if r.path)):
+            if p and not p.startswith("/"):
+                claimed.add(p.split("/")[0])
+    for n, r in enumerate(publish_roots(spec)):
+        problem = publish_root_problem(r, claimed)
+        if problem:
+            raise spec.error(("publish_roots", str(n)), problem)
+
+
+def substitute(template: str, names: dict[str, str]) -> str | None:
+    """``template`` with each ``{name}`` replaced from the closed set ``names``; None if it
+    holds anything else in braces (an unknown name, a format spec, attribute access) or a
+    stray brace. Unlike ``str.format`` this evaluates nothing and cannot be made to pad."""
+    parts: list[str] = []
+    pos = 0
+    for m in _TEMPLATE.finditer(template):
+        if m[1] not in names:
+            return None
+        parts.extend((template[pos:m.start()], names[m[1]]))
+        pos = m.end()
+    parts.append(template[pos:])
+    if any("{" in p or "}" in p for p in parts[::2]):
+        return None
+    return "".join(parts)
 
 
 def _binding_owner(spec: Spec, chain: list[str], b: str) -> str:
@@ -182,8 +225,9 @@ def _instance(spec, plan, t, s, variant, vparams, bindings, used, templates, var
             continue  # unbound: optional, absent from ctx.inputs
         keys = (*where, "inputs", inp)
         if value.startswith(("data/", "/")) or value in ("data",):
-            if ".." in Path(value).parts:
-                raise spec.error(keys, f"external input {value!r} must not contain '..'")
+            problem = path_problem(value, absolute_ok=True)
+            if problem:
+                raise spec.error(keys, f"external input: {problem}")
             inputs[inp] = InputRef(path=value)
             continue
         m = REF_RE.match(value)
@@ -222,12 +266,19 @@ def _instance(spec, plan, t, s, variant, vparams, bindings, used, templates, var
     # entry
     entry = s.get("entry") or f"stages/{t}.py"
     entry_file, _, fn = entry.partition(":")
+    problem = path_problem(entry_file, absolute_ok=False)
+    if problem:
+        raise spec.error((*where, "entry"), f"stage code must lie inside the project: {problem}")
+    for n, d in enumerate(s.get("deps") or []):
+        problem = path_problem(d, absolute_ok=True)
+        if problem:
+            raise spec.error((*where, "deps", str(n)), problem)
     # shards
     sh = s.get("shards")
     if isinstance(sh, str):
         found, n = get_path(plan.params, sh)
-        if not found or not isinstance(n, int) or isinstance(n, bool) or n < 1:
-            raise spec.error((*where, "shards"), f"parameter '{sh}' must be an integer >= 1 in profile '{plan.profile}', got {n!r}" if found else f"profile '{plan.profile}' has no parameter '{sh}'" + suggest(sh, set(_leaf_paths(plan.params))))
+        if not found or not isinstance(n, int) or isinstance(n, bool) or n < 1 or n > MAX_SHARDS:
+            raise spec.error((*where, "shards"), f"parameter '{sh}' must be an integer >= 1 (at most {MAX_SHARDS}) in profile '{plan.profile}', got {n!r}" if found else f"profile '{plan.profile}' has no parameter '{sh}'" + suggest(sh, set(_leaf_paths(plan.params))))
         sh = n
     # publish
     pub = s.get("publish")
@@ -242,13 +293,13 @@ def _instance(spec, plan, t, s, variant, vparams, bindings, used, templates, var
                 raise spec.error((*where, "publish", o), f"unknown output '{o}'" + suggest(o, set(s["outputs"])))
         publish = dict(pub)
     for o, p in list(publish.items()):
-        try:
-            p2 = p.format(profile=plan.profile, variant=variant or "", stage=t)
-        except (KeyError, IndexError, ValueError):
-            raise spec.error((*where, "publish"), f"{p!r}: only {{profile}}, {{variant}} and {{stage}} may be substituted") from None
-        if p2.startswith("/") or ".." in Path(p2).parts or p2.split("/")[0] in ("artifacts", "runs", ".palmcast", ".git"):
-            raise spec.error((*where, "publish"), f"{p2!r}: expected a relative path in the work tree outside artifacts/, runs/, .git/")
-        publish[o] = p2
+        p2 = substitute(p, {"profile": plan.profile, "variant": variant or "", "stage": t})
+        if p2 is None:
+            raise spec.error((*where, "publish"), f"{p!r}: only {{profile}}, {{variant}} and {{stage}} may be substituted (no format specs)")
+        problem = publish_problem(p2, publish_roots(spec))
+        if problem:
+            raise spec.error((*where, "publish"), problem)
+        publish[o] = posixpath.normpath(p2)
     return Instance(
         name=t if variant is None else f"{t}[{variant}]",
         template=t,
@@ -264,6 +315,10 @@ def _instance(spec, plan, t, s, variant, vparams, bindings, used, templates, var
         shards=sh,
         publish=publish,
         line=spec.line(*where),
+        spec_name=spec.path.name,
+        key_lines={**{f"inputs.{i}": spec.line(*where, "inputs", i) for i in s["inputs"]},
+                   **{f"deps.{n}": spec.line(*where, "deps", str(n)) for n in range(len(s.get("deps") or []))},
+                   "entry": spec.line(*where, "entry")},
     )
 
 

@@ -171,18 +171,22 @@ class Runner:
     # ------------------------------------------------------------ planning
 
     def prepare(self, forced: set[str]) -> None:
+        from palmcast.engine.lease import take_lease
+
         store = self.p.store
+        self.lease = take_lease(self, store, plan_keys(self.keyed))  # gc keeps these until the run ends
         why = None
         for name, k in self.keyed.items():
             inst = k.instance
             force = name in forced
-            if store.complete(k.key) and not force:
+            damage = None if force or not store.complete(k.key) else self._damage(k)
+            if store.complete(k.key) and not force and damage is None:
                 self.actions[name] = {"action": "reused", "reason": "up to date", "key": k.key}
                 self.final[name] = None
                 continue
-            if why is None:
+            if why is None and damage is None:
                 why = explain_all(self.plan, self.keyed, store)
-            reason = "forced (--force)" if force else why[name]["causes"][0]
+            reason = "forced (--force)" if force else f"rebuilding a damaged artifact: {damage}" if damage else why[name]["causes"][0]
             self.actions[name] = {"action": "run", "reason": reason, "key": k.key}
             deps = [u for u in (self.final[x] for x in inst.upstream) if u is not None]
             if inst.shards:
@@ -190,7 +194,7 @@ class Runner:
                 shard_ids = []
                 for i in range(n):
                     sk = shard_key(k.key, i, n)
-                    if store.complete(sk) and not force:
+                    if store.complete(sk) and not force and store.damage(sk) is None:
                         continue
                     uid = f"{name}#shard-{i}-of-{n}"
                     self.units[uid] = Unit(uid, name, "shard", sk, list(deps), (i, n), force)
@@ -202,16 +206,29 @@ class Runner:
                 self.units[uid] = Unit(uid, name, "stage", k.key, deps, None, force)
             self.final[name] = uid
 
+    def _damage(self, k: Keyed) -> str | None:
+        """Why a complete artifact may not be reused: the cheap check (sizes, mtimes), and
+        for an output that is published, every file's digest (it is about to be copied)."""
+        from palmcast.engine.integrity import published_damage
+
+        d = self.p.store.damage(k.key)
+        for out in k.instance.publish:
+            d = d or published_damage(self.p.store, k.key, out, self.p.keymaker.stat)
+        return d
+
     def job(self, u: Unit) -> dict[str, Any]:
         k = self.keyed[u.instance]
         inst = k.instance
         store = self.p.store
         inputs: dict[str, str] = {}
+        sources: dict[str, dict[str, Any]] = {}  # where each input's recorded digests are (integrity.py)
         for n, ref in inst.inputs.items():
             if ref.stage is not None:
                 inputs[n] = os.fspath(store.path(self.keyed[ref.stage].key) / (ref.output or ""))
+                sources[n] = {"key": self.keyed[ref.stage].key, "output": ref.output}
             else:
                 inputs[n] = os.fspath(k.input_paths[n])
+                sources[n] = {"digest": k.components["inputs"][n]["digest"]}
         shard_outputs = []
         if u.kind == "merge":
             n = inst.shards or 0
@@ -228,6 +245,7 @@ class Runner:
             "params": inst.params,
             "variant": inst.variant,
             "inputs": inputs,
+            "input_sources": sources,
             "outputs": inst.outputs,
             "shard": list(u.shard) if u.shard else None,
             "shard_outputs": shard_outputs,
@@ -390,6 +408,24 @@ class Runner:
 
     # ------------------------------------------------------------ after
 
+    def _publish(self, name: str, action: dict[str, Any]) -> bool:
+        """Copy the stage's published outputs into the work tree after checking every file's
+        digest against the manifest; False (and the stage marked failed) on a mismatch."""
+        from palmcast.engine.integrity import published_damage
+        from palmcast.engine.paths import inside
+
+        k = self.keyed[name]
+        for out, dest in k.instance.publish.items():
+            target = self.p.root / dest
+            problem = published_damage(self.p.store, k.key, out, self.p.keymaker.stat)
+            if problem is None and not inside(os.fspath(self.p.root), os.fspath(target.parent)):
+                problem = f"{dest} resolves outside the project (a symlink?)"
+            if problem:
+                action.update(action="failed", error=f"not published to {dest}: {problem}; the next run rebuilds it")
+                return False
+            publish_output(self.p.store.path(k.key) / out, target, self.p.keymaker.stat)
+        return True
+
     def summarise(self, status: str, started: str, t0: float) -> dict[str, Any]:
         store = self.p.store
         stages: dict[str, Any] = {}
@@ -415,9 +451,11 @@ class Runner:
         if latest:
             store.update_latest(self.plan.profile, latest)
         for name in latest:
-            inst = self.keyed[name].instance
-            for out, dest in inst.publish.items():
-                publish_output(store.path(self.keyed[name].key) / out, self.p.root / dest, self.p.keymaker.stat)
+            if not self._publish(name, stages[name]):
+                status = "failed"
+        release = getattr(self, "lease", None)
+        if release is not None:
+            release()
         return {
             "id": self.id,
             "profile": self.plan.profile,
@@ -434,11 +472,20 @@ class Runner:
         }
 
 
+def plan_keys(keyed: dict[str, Keyed]) -> set[str]:
+    """Every unit key of a plan: its stages and their shards."""
+    out: set[str] = set()
+    for k in keyed.values():
+        out.add(k.key)
+        out.update(shard_key(k.key, i, k.instance.shards) for i in range(k.instance.shards or 0))
+    return out
+
+
 def write_record(project: Project, record: dict[str, Any]) -> Path:
     d = project.root / "runs"
     d.mkdir(exist_ok=True)
     p = d / f"{record['id']}.json"
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(json.dumps(record, indent=1, sort_keys=True))
-    os.replace(tmp, p)
+    from palmcast.engine.jsonio import write_atomic
+
+    write_atomic(p, json.dumps(record, indent=1, sort_keys=True))
     return p

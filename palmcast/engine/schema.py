@@ -10,9 +10,11 @@ from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator
 
-Name = Annotated[str, StringConstraints(pattern=r"^[a-z][a-z0-9_-]*$")]
-OutputName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z_][A-Za-z0-9_-]*$")]
-Variant = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")]
+from palmcast.engine.spec import MAX_NAME, MAX_SHARDS, MAX_VARIANTS
+
+Name = Annotated[str, StringConstraints(pattern=r"^[a-z][a-z0-9_-]*$", max_length=MAX_NAME)]
+OutputName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z_][A-Za-z0-9_-]*$", max_length=MAX_NAME)]
+Variant = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", max_length=MAX_NAME)]
 ParamPath = Annotated[str, StringConstraints(pattern=r"^[A-Za-z_][A-Za-z0-9_-]*(\.[A-Za-z_][A-Za-z0-9_-]*)*$")]
 Entry = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9_./-]+\.py(:[A-Za-z_][A-Za-z0-9_]*)?$")]
 
@@ -31,8 +33,9 @@ class StageSpec(Strict):
     outputs: list[OutputName] = Field(min_length=1)
     deps: list[str] = Field(default_factory=list)
     imports: list[ParamPath] = Field(default_factory=list)
-    foreach: dict[Variant, dict[str, Any]] | list[Variant] | Name | None = None
-    shards: Annotated[int, Field(ge=1)] | ParamPath | None = None
+    foreach: (Annotated[dict[Variant, dict[str, Any]], Field(max_length=MAX_VARIANTS)]
+              | Annotated[list[Variant], Field(max_length=MAX_VARIANTS)] | Name | None) = None
+    shards: Annotated[int, Field(ge=1, le=MAX_SHARDS)] | ParamPath | None = None
     profiles: list[Name] | None = None
     publish: str | dict[OutputName, str] | None = None
 
@@ -67,5 +70,6 @@ class PipelineSpec(Strict):
 
     version: Annotated[int, Field(ge=1, le=1)] = 1
     default_profile: Name | None = None
+    publish_roots: list[str] | None = None  # directories publish may write below (default [reports])
     profiles: dict[Name, ProfileSpec] = Field(min_length=1)
     stages: dict[Name, StageSpec] = Field(min_length=1)

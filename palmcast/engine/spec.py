@@ -11,7 +11,6 @@ no-op ``run`` import neither yaml nor pydantic. ``resolve.py`` turns it into a
 from __future__ import annotations
 
 import json
-import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,8 +18,15 @@ from typing import Any
 
 from palmcast.engine.errors import SpecError
 from palmcast.engine.hashing import digest_bytes
+from palmcast.engine.jsonio import is_str_map, read_cache, write_cache
 
 SPEC_CACHE_VERSION = 1
+# Bounds on what one spec may ask for: names become file names (a path component is at
+# most 255 bytes), and shard and variant counts are work the planner does before any check.
+MAX_NAME = 64
+MAX_SHARDS = 10_000
+MAX_VARIANTS = 10_000
+MAX_INSTANCES = 100_000
 REF_RE = re.compile(r"^(?P<stage>[a-z][a-z0-9_-]*)(\[(?P<var>[^\]]+)\])?\.(?P<out>[A-Za-z_][A-Za-z0-9_-]*)$")
 BIND_RE = re.compile(r"^(?P<stage>[a-z][a-z0-9_-]*)(\[(?P<var>[^\]]+)\])?\.(?P<inp>[A-Za-z_][A-Za-z0-9_-]*)$")
 
@@ -63,6 +69,13 @@ class Instance:
     shards: int | None
     publish: dict[str, str]
     line: int
+    spec_name: str = "pipeline.yaml"
+    key_lines: dict[str, int] = field(default_factory=dict)  # "inputs.x", "deps.0" -> line in the spec
+
+    def at(self, *keys: str) -> str:
+        """``pipeline.yaml:LINE: stages.T.KEY`` for messages about one of this stage's keys."""
+        k = ".".join(keys)
+        return f"{self.spec_name}:{self.key_lines.get(k, self.line)}: stages.{self.template}.{k}"
 
     @property
     def upstream(self) -> list[str]:
@@ -120,21 +133,53 @@ class Plan:
 # ---------------------------------------------------------------- loading
 
 
+def _valid_validated(d: Any) -> bool:
+    """Whether cached validation output has the shape resolve.py reads (a damaged cache is rebuilt)."""
+    return (isinstance(d, dict)
+            and is_str_map(d.get("profiles"), lambda p: isinstance(p, dict) and isinstance(p.get("params"), dict)
+                           and is_str_map(p.get("inputs"), lambda v: v is None or isinstance(v, str)))
+            and is_str_map(d.get("stages"), lambda s: isinstance(s, dict) and isinstance(s.get("outputs"), list)
+                           and is_str_map(s.get("inputs"), lambda v: v is None or isinstance(v, str))
+                           and isinstance(s.get("deps"), list) and isinstance(s.get("imports"), list)))
+
+
+def _valid_spec_cache(c: Any) -> bool:
+    return (isinstance(c, dict) and (c.get("v") != SPEC_CACHE_VERSION or (
+        _valid_validated(c["data"]) and isinstance(c["lines"], list)
+        and all(isinstance(k, list) and all(isinstance(x, str) for x in k) and isinstance(v, int) for k, v in c["lines"]))))
+
+
+def _valid_shape_cache(c: Any) -> bool:
+    return isinstance(c, dict) and (c.get("v") != SPEC_CACHE_VERSION or _valid_validated(c["data"]))
+
+
+def _yaml_line(e: Any) -> int:
+    mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)
+    return mark.line + 1 if mark is not None else 1
+
+
 def _yaml_tree(text: str, fname: str) -> tuple[Any, dict[tuple[str, ...], int]]:
     import yaml
 
     try:
         node = yaml.compose(text, Loader=yaml.CSafeLoader if hasattr(yaml, "CSafeLoader") else yaml.SafeLoader)
     except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        line = mark.line + 1 if mark is not None else 1
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
-        raise SpecError(f"{fname}:{line}: YAML syntax error: {problem}") from None
+        raise SpecError(f"{fname}:{_yaml_line(e)}: YAML syntax error: {problem}") from None
     if node is None:
         raise SpecError(f"{fname}:1: the file is empty (expected a mapping with 'profiles' and 'stages')")
     lines: dict[tuple[str, ...], int] = {(): 1}
+    seen_nodes: set[int] = set()
 
     def walk(n: Any, path: tuple[str, ...]) -> None:
+        # The composer turns an alias into a second reference to the anchored node; refusing
+        # those keeps a nested alias bomb ("billion laughs") from expanding in this walk or later.
+        if isinstance(n, yaml.CollectionNode):
+            if id(n) in seen_nodes:
+                where = ".".join(path)
+                raise SpecError(f"{fname}:{n.start_mark.line + 1}: {where + ': ' if where else ''}YAML aliases (*name) "
+                                "are not supported; write the value out (or use a profile's extends)")
+            seen_nodes.add(id(n))
         if isinstance(n, yaml.MappingNode):
             seen: set[str] = set()
             for k, v in n.value:
@@ -152,9 +197,24 @@ def _yaml_tree(text: str, fname: str) -> tuple[Any, dict[tuple[str, ...], int]]:
     walk(node, ())
     try:
         data = yaml.load(text, Loader=yaml.CSafeLoader if hasattr(yaml, "CSafeLoader") else yaml.SafeLoader)
-    except yaml.YAMLError as e:  # pragma: no cover - compose succeeded
-        raise SpecError(f"{fname}:1: YAML error: {e}") from None
+    except yaml.YAMLError as e:  # e.g. a !!python/object tag, which the safe loader refuses
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise SpecError(f"{fname}:{_yaml_line(e)}: YAML error: {problem}") from None
     return data, lines
+
+
+_UNION_TAG = re.compile(r"^(constrained-str|str|int|float|bool|none|any|[a-z_-]+\[.*\])$")
+
+
+def _file_loc(loc: tuple[str, ...], lines: dict[tuple[str, ...], int]) -> tuple[str, ...]:
+    """A pydantic error location as a key path of the file: union-member tags such as
+    ``dict[constrained-str,dict[str,any]]`` and the ``[key]`` marker are dropped."""
+    out: list[str] = []
+    for x in loc:
+        if (*out, x) not in lines and (x == "[key]" or _UNION_TAG.match(x)):
+            continue
+        out.append(x)
+    return tuple(out)
 
 
 def _validate(data: Any, lines: dict[tuple[str, ...], int], path: Path) -> dict[str, Any]:
@@ -169,8 +229,11 @@ def _validate(data: Any, lines: dict[tuple[str, ...], int], path: Path) -> dict[
         model = schema.PipelineSpec.model_validate(data)
     except ValidationError as e:
         msgs: dict[tuple[str, ...], list[str]] = {}
+        branch_locs: set[tuple[str, ...]] = set()  # where a union branch failed only on the value's type
         for err in e.errors():
-            loc = tuple(str(x) for x in err["loc"])
+            loc = _file_loc(tuple(str(x) for x in err["loc"]), lines)
+            if err["type"].endswith("_type") and len(loc) < len(err["loc"]):
+                branch_locs.add(loc)
             # drop union-member tags such as 'int' / 'constrained-str' that are not in the file
             while loc and loc not in lines and len(loc) > 1 and loc[:-1] in lines and err["type"] != "extra_forbidden" and err["type"] != "missing":
                 loc = loc[:-1]
@@ -186,7 +249,8 @@ def _validate(data: Any, lines: dict[tuple[str, ...], int], path: Path) -> dict[
                 msgs.setdefault(spec_loc, []).append(msg)
                 continue
             else:
-                msg = err["msg"].replace("Input should", "expected").replace("String should", "expected a string to")
+                msg = err["msg"].replace("Input should be", "expected").replace("Input should", "expected")
+                msg = msg.replace("String should", "expected a string to")
                 if err["type"] == "string_pattern_mismatch":
                     msg = f"invalid name {err['input']!r}: {msg}"
             msgs.setdefault(loc, []).append(msg)
@@ -200,6 +264,10 @@ def _validate(data: Any, lines: dict[tuple[str, ...], int], path: Path) -> dict[
                         miss.remove(f"missing required key '{near}'")
                         if not miss:
                             del msgs[loc[:-1]]
+        # `foreach: {"a/b": {}}`: the bad key is the problem, not "expected a list" from another branch
+        for loc in branch_locs:
+            if loc in msgs and any(k != loc and k[: len(loc)] == loc for k in msgs):
+                del msgs[loc]
         first_loc = sorted(msgs, key=lambda k: spec.line(*k))
         out = []
         for loc in first_loc:
@@ -217,13 +285,9 @@ def load_spec(path: Path, cache_dir: Path | None) -> Spec:
         raise SpecError(f"{path}: cannot read the pipeline file ({e.strerror}); run in the project root or pass -C DIR") from None
     digest = digest_bytes(raw)
     cache_file = cache_dir / f"{digest}.json" if cache_dir is not None else None
-    if cache_file is not None:
-        try:
-            c = json.loads(cache_file.read_bytes())
-            if c.get("v") == SPEC_CACHE_VERSION:
-                return Spec(path, c["data"], {tuple(k): v for k, v in c["lines"]}, digest)
-        except (OSError, ValueError, KeyError):
-            pass
+    c = read_cache(cache_file, _valid_spec_cache)
+    if c is not None and c.get("v") == SPEC_CACHE_VERSION:
+        return Spec(path, c["data"], {tuple(k): v for k, v in c["lines"]}, digest)
     try:
         text = raw.decode()
     except UnicodeDecodeError as e:
@@ -232,14 +296,15 @@ def load_spec(path: Path, cache_dir: Path | None) -> Spec:
     shape = _shape_digest(data)
     shape_file = cache_dir / f"shape-{shape}.json" if cache_dir is not None and shape is not None else None
     validated = None
-    if shape_file is not None:
+    c = read_cache(shape_file, _valid_shape_cache)
+    if c is not None and c.get("v") == SPEC_CACHE_VERSION:
         try:
-            c = json.loads(shape_file.read_bytes())
-            if c.get("v") == SPEC_CACHE_VERSION:
-                validated = c["data"]
-                for name, prof in validated["profiles"].items():
-                    prof["params"] = data["profiles"][name].get("params", {})
-        except (OSError, ValueError, KeyError, AttributeError):
+            validated = c["data"]
+            for name, prof in validated["profiles"].items():
+                prof["params"] = data["profiles"][name].get("params", {})
+            if set(validated["profiles"]) != set(data["profiles"]):
+                validated = None
+        except (KeyError, AttributeError, TypeError):
             validated = None
     if validated is None:
         validated = _validate(data, lines, path)
@@ -251,10 +316,7 @@ def load_spec(path: Path, cache_dir: Path | None) -> Spec:
 
 
 def _write_json(p: Path, obj: Any) -> None:
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f"{p.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj))
-    os.replace(tmp, p)
+    write_cache(p, obj)  # a cache: disk full here must not stop the command
 
 
 def _shape_digest(data: Any) -> str | None:

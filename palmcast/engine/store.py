@@ -24,6 +24,32 @@ from pathlib import Path
 from typing import Any
 
 from palmcast.engine.errors import StoreError
+from palmcast.engine.jsonio import is_str_map, warn, write_atomic
+
+
+def manifest_problem(m: Any, key: str) -> str | None:
+    """What is wrong with the shape of a manifest (None when it has the shape the engine reads)."""
+    if not isinstance(m, dict):
+        return f"expected a JSON object, got {type(m).__name__}"
+    if m.get("key") != key:
+        return f"names key {m.get('key')!r}"
+    outs = m.get("outputs")
+    if not isinstance(outs, dict):
+        return "'outputs' is not a mapping"
+    for name, o in outs.items():
+        if not isinstance(o, dict) or o.get("type") not in ("file", "dir") or not isinstance(o.get("digest"), str):
+            return f"output {name!r} is not a file or dir record"
+        if o["type"] == "file" and not isinstance(o.get("size"), int):
+            return f"output {name!r} has no size"
+        if o["type"] == "dir" and not is_str_map(o.get("files"), lambda v: isinstance(v, list) and len(v) == 2
+                                                 and isinstance(v[0], int) and isinstance(v[1], str)):
+            return f"output {name!r} has no file list"
+    return None
+
+
+def _valid_latest(d: Any) -> bool:
+    return is_str_map(d, lambda e: isinstance(e, dict) and isinstance(e.get("key"), str)
+                      and isinstance(e.get("components", {}), dict))
 
 
 def fsync_tree(root: Path) -> None:
@@ -90,11 +116,37 @@ class Store:
     def manifest(self, key: str) -> dict[str, Any]:
         p = self.path(key) / "manifest.json"
         try:
-            return json.loads(p.read_bytes())
+            m = json.loads(p.read_bytes())
         except OSError:
             raise StoreError(f"{p}: no such artifact (run the stage first)") from None
         except ValueError as e:
-            raise StoreError(f"{p}: corrupt manifest ({e}); run `palmcast verify` and rerun the stage with --force") from None
+            raise StoreError(f"{p}: corrupt manifest ({e}); `palmcast run` rebuilds the stage") from None
+        problem = manifest_problem(m, key)
+        if problem:
+            raise StoreError(f"{p}: corrupt manifest ({problem}); `palmcast run` rebuilds the stage")
+        return m
+
+    def damage(self, key: str) -> str | None:
+        """Why the complete artifact ``key`` may not be reused, from what is cheap to check:
+        its manifest's shape, and each output file's size (and mtime, where recorded)
+        against the manifest. None when it passes (``verify`` re-hashes every byte)."""
+        base = self.path(key)
+        try:
+            m = self.manifest(key)
+        except StoreError as e:
+            return str(e).split("; ")[0]
+        mtimes = m.get("mtimes") if isinstance(m.get("mtimes"), dict) else {}
+        for name, o in m["outputs"].items():
+            files = {name: o["size"]} if o["type"] == "file" else {f"{name}/{rel}": v[0] for rel, v in o["files"].items()}
+            for rel, size in files.items():
+                mtime = mtimes.get(rel)
+                try:
+                    st = os.stat(base / rel)
+                except OSError:
+                    return f"{base / rel}: missing"
+                if st.st_size != size or (mtime is not None and st.st_mtime_ns != mtime):
+                    return f"{base / rel}: {'size' if st.st_size != size else 'mtime'} differs from the manifest"
+        return None
 
     def lock(self, key: str) -> Any:
         """A per-key inter-process lock (filelock over flock; released by the kernel if the holder dies)."""
@@ -178,10 +230,18 @@ class Store:
         return self.base / "latest" / f"{profile}.json"
 
     def latest(self, profile: str) -> dict[str, Any]:
+        """The profile's latest index; a missing or damaged one reads as empty (it is rebuilt by runs)."""
+        f = self.latest_file(profile)
         try:
-            return json.loads(self.latest_file(profile).read_bytes())
-        except (OSError, ValueError):
+            d = json.loads(f.read_bytes())
+        except FileNotFoundError:
             return {}
+        except (OSError, ValueError):
+            d = None
+        if not _valid_latest(d):
+            warn(f, "damaged latest index ignored; the next run rewrites it")
+            return {}
+        return d
 
     def latest_profiles(self) -> list[str]:
         d = self.base / "latest"
@@ -201,9 +261,7 @@ class Store:
         with FileLock(os.fspath(f) + ".lock"):
             cur = self.latest(profile)
             cur.update(entries)
-            tmp = f.with_name(f"{f.name}.{os.getpid()}.tmp")
-            tmp.write_text(json.dumps(cur, sort_keys=True, indent=1))
-            os.replace(tmp, f)
+            write_atomic(f, json.dumps(cur, sort_keys=True, indent=1))
             links = f.parent / profile
             links.mkdir(exist_ok=True)
             for stage, e in entries.items():
@@ -212,5 +270,10 @@ class Store:
                 tmpl = links / f".{stage}.{os.getpid()}.tmp"
                 if os.path.lexists(tmpl):
                     os.unlink(tmpl)
-                os.symlink(target, tmpl)
-                os.replace(tmpl, link)
+                try:
+                    os.symlink(target, tmpl)
+                    os.replace(tmpl, link)
+                except OSError:
+                    if os.path.lexists(tmpl):
+                        os.unlink(tmpl)
+                    raise

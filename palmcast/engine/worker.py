@@ -18,6 +18,7 @@ point (tests of crash safety); the points are listed in ``KILL_POINTS``.
 
 from __future__ import annotations
 
+import errno
 import json
 import logging
 import os
@@ -30,6 +31,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+_STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS})
 KILL_POINTS = ("locked", "tmp", "stage", "outputs", "hashed", "manifest", "fsynced", "published")
 
 
@@ -80,6 +82,16 @@ def hash_outputs(tmp: Path, outputs: list[str], unit: str) -> dict[str, Any]:
     return out
 
 
+def output_mtimes(tmp: Path, outputs: dict[str, Any]) -> dict[str, int]:
+    """``{"out" or "out/rel": mtime_ns}``: what a reuse checks cheaply (``Store.damage``)."""
+    out: dict[str, int] = {}
+    for o, rec in outputs.items():
+        for rel in [""] if rec["type"] == "file" else rec["files"]:
+            name = f"{o}/{rel}" if rel else o
+            out[name] = os.stat(tmp / name).st_mtime_ns
+    return out
+
+
 def execute(job: dict[str, Any]) -> dict[str, Any]:
     """Build the unit described by ``job`` (see runner.unit_job) and return the result record."""
     root = Path(job["root"])
@@ -89,7 +101,7 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
     key = job["key"]
     if job.get("verify_into"):
         return _verify_build(job, store)
-    if store.complete(key) and not job.get("force"):
+    if not job.get("force") and store.complete(key) and store.damage(key) is None:
         return {"status": "reused", "key": key}
     lock = store.lock(key)
     t_wait = time.monotonic()
@@ -98,8 +110,9 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
     tmp: Path | None = None
     try:
         _hook("locked")
-        if store.complete(key) and not job.get("force"):
+        if not job.get("force") and store.complete(key) and store.damage(key) is None:
             return {"status": "reused", "key": key, "waited_s": round(waited, 3)}
+        replace = bool(job.get("force")) or store.complete(key)  # a damaged artifact is swapped out
         store.clean_tmp(key)
         tmp = store.new_tmp(key)
         _hook("tmp")
@@ -107,7 +120,19 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
         # (training checkpoints each epoch there); it goes once the key is published.
         work = store.scratch(key)
         started, t0 = _now(), time.monotonic()
+        from palmcast.engine.integrity import InputSnapshot
+
+        given = dict(job["inputs"])
+        for i, so in enumerate(job.get("shard_outputs") or []):
+            given.update({f"shard {i} {o}": p for o, p in so.items()})
+        snapshot = InputSnapshot(given)
         metrics = run_stage(job, tmp, work)
+        changed = snapshot.modified(job.get("input_sources") or {}, store)
+        if changed:
+            from palmcast.engine.errors import StageError
+
+            raise StageError(f"{job['unit']}: the stage modified its {changed}; stages must not write their inputs "
+                             "(a damaged upstream artifact is rebuilt by the next run)")
         _hook("outputs")
         outputs = hash_outputs(tmp, job["outputs"], job["unit"])
         _hook("hashed")
@@ -115,6 +140,7 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
         manifest.update(
             key=key,
             outputs=outputs,
+            mtimes=output_mtimes(tmp, outputs),
             metrics=metrics,
             started=started,
             ended=_now(),
@@ -127,7 +153,7 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
         _hook("manifest")
         make_read_only(tmp)
         _hook("fsynced")
-        store.publish(tmp, key, replace=bool(job.get("force")))
+        store.publish(tmp, key, replace=replace)
         tmp = None
         _hook("published")
         rmtree(work)
@@ -233,14 +259,16 @@ def serve(job: dict[str, Any], result_fd: int) -> int:
         res, code = {"status": "interrupted", "key": job["key"]}, 130
     except BaseException as e:  # the stage may raise anything; report it, never crash silently
         tb = traceback.format_exc()
-        try:
-            with open(job["log"], "a") as f:
-                f.write(tb)
-        except OSError:
-            pass
         from palmcast.engine.errors import EngineError
 
-        msg = str(e) if isinstance(e, EngineError) else f"{type(e).__name__}: {e}"
+        full = isinstance(e, OSError) and e.errno in _STORAGE_ERRNOS
+        if not full:  # a full disk is one line, not a traceback in the log's tail
+            try:
+                with open(job["log"], "a") as f:
+                    f.write(tb)
+            except OSError:
+                pass
+        msg = str(e) if isinstance(e, EngineError) else f"{e.filename}: {e.strerror}" if full and e.filename else f"{type(e).__name__}: {e}"
         res, code = {"status": "failed", "key": job["key"], "error": msg, "traceback": tb[-4000:]}, 1
     os.write(result_fd, (json.dumps(res) + "\n").encode())
     return code

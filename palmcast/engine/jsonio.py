@@ -1,0 +1,88 @@
+"""JSON files the engine keeps: disposable caches and the records it must not lose.
+
+Caches (stat, code, packages, spec) are an optimisation: one that cannot be read,
+or that holds valid JSON of the wrong shape, is discarded with one warning line
+and rebuilt; one that cannot be written (disk full, read-only tree) is skipped
+with one warning line. Records (run records, the latest index, manifests) are
+written atomically: a failed write leaves the previous file and no ``.tmp``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+_warned: set[str] = set()
+
+
+def warn(path: Path | str, problem: str) -> None:
+    """One ``palmcast: warning:`` line per file and process."""
+    key = os.fspath(path)
+    if key in _warned:
+        return
+    _warned.add(key)
+    print(f"palmcast: warning: {key}: {problem}", file=sys.stderr)
+
+
+def read_cache(path: Path | None, valid: Callable[[Any], bool]) -> Any | None:
+    """The cache at ``path`` if it exists and ``valid`` accepts it; None otherwise.
+
+    A missing file is silent; an unreadable or wrong-shaped one is reported once
+    and treated as missing (the caller rebuilds it).
+    """
+    if path is None:
+        return None
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        warn(path, f"cache unreadable ({e.strerror}); rebuilding it")
+        return None
+    try:
+        data = json.loads(raw)
+        ok = valid(data)
+    except (ValueError, TypeError, KeyError, IndexError, AttributeError):
+        ok = False
+    if not ok:
+        warn(path, "damaged cache discarded; rebuilding it")
+        return None
+    return data
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and one rename; on failure
+    remove the temporary file and re-raise (the old file, if any, is untouched)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def write_cache(path: Path | None, obj: Any) -> bool:
+    """Best-effort cache write: a failure is one warning line, never an error."""
+    if path is None:
+        return False
+    try:
+        write_atomic(path, json.dumps(obj, separators=(",", ":")))
+        return True
+    except OSError as e:
+        warn(path, f"cache not saved ({e.strerror}); the next command recomputes it")
+        return False
+
+
+def is_str_map(d: Any, value: Callable[[Any], bool]) -> bool:
+    """Whether ``d`` is a dict of str -> values that ``value`` accepts."""
+    return isinstance(d, dict) and all(isinstance(k, str) and value(v) for k, v in d.items())
