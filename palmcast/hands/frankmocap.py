@@ -31,15 +31,46 @@ HANDS = ("right_hand", "left_hand")
 _VIDEO_NAME = re.compile(r"^(\d{5,})_prediction_result\.pkl$")
 _EPIC_NAME = re.compile(r"^frame_(\d{10})_prediction_result\.pkl$")
 
+# A crafted shape (``numpy.ndarray((2**40,), "u1")``) would allocate before any check; real
+# FrankMocap arrays are kilobytes (an image crop at most a few MB).
+MAX_ARRAY_BYTES = 1 << 30
+
+
+def _bounded_ndarray(shape: Any, dtype: Any = float, *args: Any, **kwargs: Any) -> np.ndarray:
+    """``numpy.ndarray`` as a pickle calls it, refusing arrays over ``MAX_ARRAY_BYTES``
+    (also the class ``_bounded_reconstruct`` is handed in a real pickle)."""
+    dims = (shape,) if isinstance(shape, int) else tuple(shape)
+    if all(isinstance(d, int) for d in dims):
+        size = math.prod(max(d, 0) for d in dims) * np.dtype(dtype).itemsize
+        if size > MAX_ARRAY_BYTES:
+            raise ValueError(f"an array of shape {dims} ({size} bytes) exceeds the {MAX_ARRAY_BYTES}-byte bound")
+    return np.ndarray(shape, dtype, *args, **kwargs)
+
+
+def _plain_dtype(*args: Any) -> np.dtype:
+    """``numpy.dtype`` as a pickle calls it, refusing object dtypes: an object array's
+    ``__setstate__`` allocates its shape before checking the data (a second bomb)."""
+    d = np.dtype(*args)
+    if d.hasobject:
+        raise ValueError("object arrays are not part of the format")
+    return d
+
+
+def _bounded_reconstruct(subtype: Any, shape: Any, dtype: Any) -> np.ndarray:
+    if subtype is not _bounded_ndarray:
+        raise ValueError(f"_reconstruct of {subtype!r}: only numpy.ndarray is part of the format")
+    return _bounded_ndarray(shape, dtype)
+
+
 # (module, name) -> object: every global a FrankMocap pickle may reference.
 _ALLOWED: dict[tuple[str, str], Any] = {}
 for _mod in ("numpy.core.multiarray", "numpy._core.multiarray"):
-    _ALLOWED[(_mod, "_reconstruct")] = _multiarray._reconstruct
+    _ALLOWED[(_mod, "_reconstruct")] = _bounded_reconstruct
     _ALLOWED[(_mod, "scalar")] = _multiarray.scalar
 for _mod in ("numpy.core.numeric", "numpy._core.numeric"):
     _ALLOWED[(_mod, "_frombuffer")] = _numeric._frombuffer
-_ALLOWED[("numpy", "ndarray")] = np.ndarray
-_ALLOWED[("numpy", "dtype")] = np.dtype
+_ALLOWED[("numpy", "ndarray")] = _bounded_ndarray
+_ALLOWED[("numpy", "dtype")] = _plain_dtype
 _ALLOWED[("_codecs", "encode")] = __import__("_codecs").encode  # protocol-2 bytes
 
 
