@@ -161,6 +161,15 @@ def _yaml_line(e: Any) -> int:
 def _yaml_tree(text: str, fname: str) -> tuple[Any, dict[tuple[str, ...], int]]:
     import yaml
 
+    loader = yaml.CSafeLoader if hasattr(yaml, "CSafeLoader") else yaml.SafeLoader
+    if "*" in text:  # refuse aliases before anything expands them (a nested alias bomb)
+        try:
+            for ev in yaml.parse(text, Loader=loader):
+                if isinstance(ev, yaml.AliasEvent):
+                    raise SpecError(f"{fname}:{ev.start_mark.line + 1}: YAML aliases (*{ev.anchor}) are not supported; "
+                                    "write the value out (or share parameters with a profile's extends)")
+        except yaml.YAMLError:
+            pass  # reported with its line by compose below
     try:
         node = yaml.compose(text, Loader=yaml.CSafeLoader if hasattr(yaml, "CSafeLoader") else yaml.SafeLoader)
     except yaml.YAMLError as e:
@@ -169,17 +178,8 @@ def _yaml_tree(text: str, fname: str) -> tuple[Any, dict[tuple[str, ...], int]]:
     if node is None:
         raise SpecError(f"{fname}:1: the file is empty (expected a mapping with 'profiles' and 'stages')")
     lines: dict[tuple[str, ...], int] = {(): 1}
-    seen_nodes: set[int] = set()
 
     def walk(n: Any, path: tuple[str, ...]) -> None:
-        # The composer turns an alias into a second reference to the anchored node; refusing
-        # those keeps a nested alias bomb ("billion laughs") from expanding in this walk or later.
-        if isinstance(n, yaml.CollectionNode):
-            if id(n) in seen_nodes:
-                where = ".".join(path)
-                raise SpecError(f"{fname}:{n.start_mark.line + 1}: {where + ': ' if where else ''}YAML aliases (*name) "
-                                "are not supported; write the value out (or use a profile's extends)")
-            seen_nodes.add(id(n))
         if isinstance(n, yaml.MappingNode):
             seen: set[str] = set()
             for k, v in n.value:
