@@ -127,7 +127,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(json.dumps(record, indent=1, sort_keys=True))
     built = sum(1 for a in record["stages"].values() if a["action"] == "built")
     reused = sum(1 for a in record["stages"].values() if a["action"] == "reused")
-    if status == "ok":
+    if record["status"] == "ok":
         rep.line(f"ok: {built} built, {reused} reused in {record['duration_s']:.2f} s (record {project.rel(path)})")
     for n, a in record["stages"].items():
         if a["action"] == "failed":

@@ -23,15 +23,26 @@ def publish_output(src: Path, dest: Path, stat: StatCache) -> bool:
             return False
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = dest.with_name(f".{dest.name}.{os.urandom(4).hex()}.tmp")
-    if src.is_dir():
-        shutil.copytree(src, tmp, copy_function=shutil.copyfile)
-    else:
-        shutil.copyfile(src, tmp)
+    try:
+        if src.is_dir():
+            shutil.copytree(src, tmp, copy_function=shutil.copyfile)
+        else:
+            shutil.copyfile(src, tmp)
+    except BaseException:  # disk full mid-copy: leave the old destination and no partial copy
+        _remove(tmp)
+        raise
     if os.path.lexists(dest):
         old = dest.with_name(f".{dest.name}.{os.urandom(4).hex()}.old")
         os.rename(dest, old)
         os.rename(tmp, dest)
-        rmtree(old) if old.is_dir() and not old.is_symlink() else os.unlink(old)
+        _remove(old)
     else:
         os.rename(tmp, dest)
     return True
+
+
+def _remove(p: Path) -> None:
+    if p.is_dir() and not p.is_symlink():
+        rmtree(p)
+    elif os.path.lexists(p):
+        os.unlink(p)

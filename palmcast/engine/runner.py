@@ -187,6 +187,7 @@ class Runner:
             if why is None and damage is None:
                 why = explain_all(self.plan, self.keyed, store)
             reason = "forced (--force)" if force else f"rebuilding a damaged artifact: {damage}" if damage else why[name]["causes"][0]
+            user_force, force = force, force or damage is not None  # a damaged one is replaced, not reused
             self.actions[name] = {"action": "run", "reason": reason, "key": k.key}
             deps = [u for u in (self.final[x] for x in inst.upstream) if u is not None]
             if inst.shards:
@@ -194,10 +195,10 @@ class Runner:
                 shard_ids = []
                 for i in range(n):
                     sk = shard_key(k.key, i, n)
-                    if store.complete(sk) and not force and store.damage(sk) is None:
+                    if store.complete(sk) and not user_force and store.damage(sk) is None:
                         continue
                     uid = f"{name}#shard-{i}-of-{n}"
-                    self.units[uid] = Unit(uid, name, "shard", sk, list(deps), (i, n), force)
+                    self.units[uid] = Unit(uid, name, "shard", sk, list(deps), (i, n), user_force or store.complete(sk))
                     shard_ids.append(uid)
                 uid = f"{name}#merge"
                 self.units[uid] = Unit(uid, name, "merge", k.key, deps + shard_ids, None, force)

@@ -268,7 +268,12 @@ def serve(job: dict[str, Any], result_fd: int) -> int:
                     f.write(tb)
             except OSError:
                 pass
-        msg = str(e) if isinstance(e, EngineError) else f"{e.filename}: {e.strerror}" if full and e.filename else f"{type(e).__name__}: {e}"
+        if isinstance(e, EngineError):
+            msg = str(e)
+        elif full:
+            msg = f"{e.filename}: {e.strerror}" if e.filename else f"{e.strerror} (while building {job['unit']})"
+        else:
+            msg = f"{type(e).__name__}: {e}"
         res, code = {"status": "failed", "key": job["key"], "error": msg, "traceback": tb[-4000:]}, 1
     os.write(result_fd, (json.dumps(res) + "\n").encode())
     return code

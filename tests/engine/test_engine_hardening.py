@@ -1,0 +1,197 @@
+"""Issue 19: the stat caches see ctime, damaged caches and artifacts are recovered from,
+stages cannot corrupt their inputs, and gc leaves a running plan's artifacts alone."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+from engine_helpers import built, cli, env, run, write, write_spec
+
+from palmcast.engine.store import Store
+
+
+def _status(root, *args):
+    code, out, err = cli(root, "status", "--json", *args)
+    assert code == 0, err
+    return {n: s["state"] for n, s in json.loads(out)["stages"].items()}
+
+
+def _edit_keeping_size_and_mtime(p, old, new):
+    assert len(old) == len(new)
+    st = p.stat()
+    text = p.read_text()
+    assert old in text
+    p.write_text(text.replace(old, new))
+    os.utime(p, ns=(st.st_atime_ns, st.st_mtime_ns))  # as `cp -p` / `touch -r` leave it
+    assert p.stat().st_size == st.st_size and p.stat().st_mtime_ns == st.st_mtime_ns
+
+
+EDITS = [  # (file, old, new, a stage that must go stale)
+    ("data/in.txt", "input-v1", "input-v2", "gen"),  # an external input
+    ("stages/leaf.py", 'count("leaf")', 'count("lefa")', "leaf"),  # a stage module
+    ("lib/deep.py", "-deep1", "-deep2", "mid"),  # an imported helper
+    ("data/template.txt", "T={}", "U={}", "gen"),  # a deps file
+]
+
+
+@pytest.mark.parametrize("rel,old,new,stage", EDITS, ids=[e[0] for e in EDITS])
+def test_in_place_edit_with_size_and_mtime_restored_is_seen(proj, rel, old, new, stage):
+    assert set(_status(proj).values()) == {"up-to-date"}  # warms the stat and code caches
+    assert set(_status(proj).values()) == {"up-to-date"}
+    _edit_keeping_size_and_mtime(proj / rel, old, new)
+    assert _status(proj)[stage] == "stale"
+    assert stage in built(run(proj))
+
+
+def _key(root, stage):
+    return Store(root).latest("smoke")[stage]["key"]
+
+
+DAMAGED = [  # (what, how to damage it) -> every command still works
+    ("statcache", lambda r: (r / ".palmcast/statcache.json").write_text('{"v": 2, "entries": {"x": 3}}')),
+    ("statcache-list", lambda r: (r / ".palmcast/statcache.json").write_text("[]")),
+    ("codecache", lambda r: (r / ".palmcast/codecache.json").write_text('{"v": 2, "files": []}')),
+    ("codecache-entry", lambda r: (r / ".palmcast/codecache.json").write_text('{"v": 2, "files": {"stages/gen.py": 5}}')),
+    ("spec-cache", lambda r: [p.write_text('{"v": 1, "data": [], "lines": {}}') for p in (r / ".palmcast/spec").glob("*.json")]),
+    ("packages", lambda r: (r / ".palmcast/packages.json").write_text('{"v": 1, "map": []}')),
+    ("latest", lambda r: (r / "artifacts/latest/smoke.json").write_text('{"gen": []}')),
+    ("run-record", lambda r: (r / "runs/99999999T000000000000Z-1.json").write_text('{"profile": "smoke", "stages": []}')),
+]
+
+
+@pytest.mark.parametrize("what,damage", DAMAGED, ids=[d[0] for d in DAMAGED])
+def test_damaged_caches_and_records_are_discarded_with_one_warning(proj, what, damage):
+    damage(proj)
+    for args in (["status"], ["show", "gen"], ["run", "-q"], ["verify"], ["gc", "--dry-run"], ["run", "-q", "--force", "side"]):
+        code, out, err = cli(proj, *args)
+        assert code == 0, (args, err)
+        assert "Traceback" not in err and all(line.startswith("palmcast: warning: ") for line in err.splitlines()), err
+    code, out, err = cli(proj, "status")
+    assert "stale" not in out  # rebuilt caches agree with the store
+
+
+@pytest.mark.parametrize("manifest", ["[]", '{"key": "K", "outputs": {"out": 7}}', '{"key": "K", "outputs": []}', "{not json"])
+def test_damaged_manifest_is_corrupt_to_verify_and_absent_to_run(proj, manifest):
+    key = _key(proj, "leaf")
+    m = Store(proj).path(key) / "manifest.json"
+    os.chmod(m, 0o644)
+    m.write_text(manifest.replace("K", key))
+    code, out, err = cli(proj, "verify")
+    assert code == 1 and f"CORRUPT  {m}: corrupt manifest" in err and "Traceback" not in err
+    code, out, err = cli(proj, "show", "leaf")
+    assert code == 1 and len(err.strip().splitlines()) == 1 and "corrupt manifest" in err
+    assert _status(proj)["leaf"] == "stale"
+    rec = run(proj)
+    assert rec["_code"] == 0 and built(rec) == {"leaf"}, rec["_err"]
+    assert "damaged" in rec["stages"]["leaf"]["reason"]
+    assert cli(proj, "verify")[0] == 0
+
+
+def test_a_resized_artifact_file_is_rebuilt_on_reuse(proj):
+    key = _key(proj, "mid")
+    f = Store(proj).path(key) / "out"
+    os.chmod(f, 0o644)
+    with open(f, "a") as fh:
+        fh.write("tampered")
+    rec = run(proj)
+    assert rec["_code"] == 0 and "mid" in built(rec)
+    assert "size differs from the manifest" in rec["stages"]["mid"]["reason"]
+    assert cli(proj, "verify")[0] == 0
+
+
+STAGE = """
+def run(ctx):
+    d = ctx.outputs["out"]
+    d.mkdir()
+    (d / "a.txt").write_text("A" * ctx.params["n"])
+"""
+
+
+def _publishing(root):
+    write_spec(root, {"profiles": {"smoke": {"params": {"p": {"n": 3}}}},
+                      "stages": {"rep": {"entry": "stages/s.py", "params": "p", "outputs": ["out"], "publish": "reports/{profile}"}}})
+    write(root, "stages/s.py", STAGE)
+    return root
+
+
+def test_a_flipped_byte_is_never_published(tmp_path):
+    root = _publishing(tmp_path)
+    assert run(root)["_code"] == 0
+    f = Store(root).path(_key(root, "rep")) / "out" / "a.txt"
+    st = f.stat()
+    os.chmod(f, 0o644)
+    f.write_text("AAB")  # same size, mtime restored: only the digest tells
+    os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns))
+    (root / "reports/smoke/a.txt").unlink()
+    rec = run(root)
+    assert rec["_code"] == 0 and built(rec) == {"rep"}, rec["_err"]
+    assert "content differs from the manifest" in rec["stages"]["rep"]["reason"]
+    assert (root / "reports/smoke/a.txt").read_text() == "AAA"
+
+
+MODIFIER = """
+def run(ctx):
+    if ctx.name == "b":
+        with open(ctx.inputs["x"], "a") as f:
+            f.write("appended by b")
+    ctx.outputs["out"].write_text(ctx.name)
+"""
+
+
+@pytest.mark.parametrize("how", ["append", "chmod-only"])
+def test_a_stage_that_modifies_its_input_fails(tmp_path, how):
+    stage = MODIFIER if how == "append" else MODIFIER.replace(
+        'with open(ctx.inputs["x"], "a") as f:\n            f.write("appended by b")', "import os; os.chmod(ctx.inputs['x'], 0o600)")
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}},
+                          "stages": {"a": {"entry": "stages/s.py", "outputs": ["out"]},
+                                     "b": {"entry": "stages/s.py", "inputs": {"x": "a.out"}, "outputs": ["out"]}}})
+    write(tmp_path, "stages/s.py", stage)
+    rec = run(tmp_path)
+    if how == "chmod-only":  # metadata only, the bytes are the recorded ones: not a modification
+        assert rec["_code"] == 0, rec["_err"]
+        return
+    assert rec["_code"] == 1 and rec["stages"]["b"]["action"] == "failed"
+    assert "modified its input 'x'" in rec["stages"]["b"]["error"]
+    # the damaged upstream artifact is rebuilt by the next run (and b fails again, honestly)
+    rec = run(tmp_path)
+    assert "a" in built(rec) and "damaged" in rec["stages"]["a"]["reason"]
+
+
+SLOW = """
+import time
+
+def run(ctx):
+    if "x" in ctx.inputs:
+        time.sleep(ctx.params["sleep"])
+        ctx.outputs["out"].write_text(ctx.inputs["x"].read_text() + "!")
+    else:
+        ctx.outputs["out"].write_text(ctx.name)
+"""
+
+
+def test_gc_during_a_run_keeps_the_runs_fresh_artifacts(tmp_path):
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {"p": {"sleep": 2.0}}}},
+                          "stages": {"a": {"entry": "stages/s.py", "params": "p", "outputs": ["out"]},
+                                     "b": {"entry": "stages/s.py", "params": "p", "inputs": {"x": "a.out"}, "outputs": ["out"]}}})
+    write(tmp_path, "stages/s.py", SLOW)
+    p = subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(tmp_path), "run", "-q"],
+                         env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        st = Store(tmp_path)
+        while not (st.keys() and list((tmp_path / "artifacts/.tmp").glob("*"))) and time.monotonic() < deadline:
+            time.sleep(0.05)  # until a is published and b is building
+        assert st.keys(), "a was never built"
+        code, out, err = cli(tmp_path, "gc")
+        assert code == 0 and "removed 0 artifacts" in out, out + err
+        out, err = p.communicate(timeout=60)
+    finally:
+        p.kill()
+    assert p.returncode == 0, err
+    assert cli(tmp_path, "verify")[0] == 0
+    assert not list((tmp_path / "artifacts/.leases").glob("*.json"))  # released at the end
