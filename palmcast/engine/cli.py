@@ -21,7 +21,27 @@ if TYPE_CHECKING:
     from palmcast.engine.spec import Plan
 
 
+class _Formatter(argparse.HelpFormatter):
+    # argparse sizes help to the terminal with shutil.get_terminal_size, which imports shutil
+    # (and zlib, bz2, lzma) on every command, --help or not; os.get_terminal_size is enough.
+    width: int | None = None
+
+    def __init__(self, prog: str, **kw: Any) -> None:
+        if _Formatter.width is None:
+            import os
+
+            try:
+                _Formatter.width = int(os.environ.get("COLUMNS") or os.get_terminal_size().columns) - 2
+            except (OSError, ValueError):
+                _Formatter.width = 78
+        super().__init__(prog, width=kw.pop("width", None) or _Formatter.width, **kw)
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *a: Any, **kw: Any) -> None:
+        kw.setdefault("formatter_class", _Formatter)
+        super().__init__(*a, **kw)
+
     def error(self, message: str) -> None:  # one line, exit 2 (argparse's own convention)
         raise UsageError(f"{self.prog}: {message} (see {self.prog.split()[0]} --help)")
 

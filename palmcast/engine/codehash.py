@@ -31,7 +31,7 @@ from typing import Any
 
 from palmcast.engine.errors import CodeAnalysisError
 from palmcast.engine.hashing import digest_bytes, settled
-from palmcast.engine.jsonio import is_str_map, read_cache, write_cache
+from palmcast.engine.jsonio import is_str_map, read_cache, warn, write_cache
 
 CODE_CACHE_VERSION = 2  # 2: ctime_ns added to the stat signature
 
@@ -124,12 +124,15 @@ class CodeAnalyser:
         self._cache: dict[str, list] | None = None
         self.dirty = False
         self._resolved: dict[str, list[tuple[str, str, bool]] | None] = {}
+        self._root_s = os.fspath(root)
+        self._files_seen: dict[str, bool] = {}
+        self._dirs_seen: dict[str, bool] = {}
 
     @property
     def cache(self) -> dict[str, list]:
         if self._cache is None:
-            data = read_cache(self.cache_path, lambda d: isinstance(d, dict) and (
-                d.get("v") != CODE_CACHE_VERSION or is_str_map(d["files"], _valid_code_entry)))
+            data = read_cache(self.cache_path, lambda d: isinstance(d, dict) and (  # entries: checked in _file_info
+                d.get("v") != CODE_CACHE_VERSION or isinstance(d["files"], dict)))
             self._cache = data["files"] if isinstance(data, dict) and data.get("v") == CODE_CACHE_VERSION else {}
         return self._cache
 
@@ -143,6 +146,9 @@ class CodeAnalyser:
         full = os.path.join(self.root, rel)
         st = os.stat(full)
         e = self.cache.get(rel)
+        if e is not None and not _valid_code_entry(e):
+            warn(self.cache_path or rel, "damaged cache entry discarded; re-analysing")
+            e = None
         if (e is not None and e[0] == st.st_size and e[1] == st.st_mtime_ns and e[2] == st.st_ino
                 and e[3] == st.st_ctime_ns and e[4] == module):
             return e[5], e[6], e[7]
@@ -157,27 +163,40 @@ class CodeAnalyser:
             self.dirty = True
         return info
 
+    def _isfile(self, rel: str) -> bool:
+        r = self._files_seen.get(rel)
+        if r is None:
+            r = self._files_seen[rel] = os.path.isfile(os.path.join(self._root_s, rel))
+        return r
+
+    def _isdir(self, rel: str) -> bool:
+        r = self._dirs_seen.get(rel)
+        if r is None:
+            r = self._dirs_seen[rel] = os.path.isdir(os.path.join(self._root_s, rel))
+        return r
+
     def resolve(self, module: str) -> list[tuple[str, str, bool]] | None:
         """Project files executed by ``import module``: [(relpath, module, is_pkg)], or None if not a project module."""
         if module in self._resolved:
             return self._resolved[module]
+        # plain strings, not pathlib: this runs thousands of times per command (every import of every file)
         parts = module.split(".")
         files: list[tuple[str, str, bool]] = []
-        d = self.root
+        d = ""
         result: list[tuple[str, str, bool]] | None = None
         for i, p in enumerate(parts):
             name = ".".join(parts[: i + 1])
-            pkg = d / p
-            if (pkg / "__init__.py").is_file():
-                files.append((pkg.joinpath("__init__.py").relative_to(self.root).as_posix(), name, True))
-                d = pkg
+            pkg = f"{d}{p}"
+            if self._isfile(f"{pkg}/__init__.py"):
+                files.append((f"{pkg}/__init__.py", name, True))
+                d = pkg + "/"
                 if i == len(parts) - 1:
                     result = files
-            elif i == len(parts) - 1 and (d / f"{p}.py").is_file():
-                files.append(((d / f"{p}.py").relative_to(self.root).as_posix(), name, False))
+            elif i == len(parts) - 1 and self._isfile(f"{pkg}.py"):
+                files.append((f"{pkg}.py", name, False))
                 result = files
-            elif pkg.is_dir() and i < len(parts) - 1:
-                d = pkg  # namespace package directory
+            elif i < len(parts) - 1 and self._isdir(pkg):
+                d = pkg + "/"  # namespace package directory
             else:
                 break
         self._resolved[module] = result
@@ -215,7 +234,7 @@ class CodeAnalyser:
         if files is not None:
             todo.extend(files)
             return
-        if self.resolve(top) is not None or (self.root / top).is_dir():
+        if self.resolve(top) is not None or self._isdir(top):
             # `from pkg import name` where name is an attribute, not a submodule:
             # the longest resolvable prefix is already queued by its own entry.
             prefix = imp

@@ -24,7 +24,7 @@ from typing import Any
 
 import blake3
 
-from palmcast.engine.jsonio import is_str_map, read_cache, write_cache
+from palmcast.engine.jsonio import read_cache, warn, write_cache
 
 MMAP_THRESHOLD = 4 << 20  # bytes; below this, one read() is cheaper than mmap
 RACY_NS = 100_000_000  # 0.1 s: entries younger than this are not cached
@@ -102,8 +102,9 @@ class StatCache:
     def entries(self) -> dict[str, list[Any]]:
         if self._entries is None:
             # a missing, old or damaged cache only costs re-hashing
+            # entries are checked where they are used (_hit): validating 10,000 up front costs more
             data = read_cache(self.path, lambda d: isinstance(d, dict) and (d.get("v") != STAT_CACHE_VERSION
-                              or is_str_map(d["entries"], _valid_entry)))
+                              or isinstance(d["entries"], dict)))
             self._entries = data["entries"] if isinstance(data, dict) and data.get("v") == STAT_CACHE_VERSION else {}
         return self._entries
 
@@ -111,15 +112,27 @@ class StatCache:
         """Digest of file ``path`` (absolute), re-hashing only when its stat changed."""
         if st is None:
             st = os.stat(path)
-        e = self.entries.get(path)
-        if e is not None and e[0] == st.st_size and e[1] == st.st_mtime_ns and e[2] == st.st_ino and e[3] == st.st_ctime_ns:
-            return e[4]
+        e = self._hit(path, st)
+        if e is not None:
+            return e
         d = hash_file(path, st.st_size)
         self.hashed_bytes += st.st_size
         if settled(st):
             self.entries[path] = [*stat_sig(st), d]
             self.dirty = True
         return d
+
+    def _hit(self, path: str, st: os.stat_result) -> str | None:
+        """The cached digest of ``path`` if its entry matches ``st``."""
+        e = self.entries.get(path)
+        if e is None:
+            return None
+        if not _valid_entry(e):
+            warn(self.path or path, "damaged cache entry discarded; re-hashing")
+            return None
+        if e[0] == st.st_size and e[1] == st.st_mtime_ns and e[2] == st.st_ino and e[3] == st.st_ctime_ns:
+            return e[4]
+        return None
 
     def tree(self, root: Path) -> list[list[Any]]:
         """``[[relpath, size, digest], ...]`` for every file under directory ``root``, sorted by relpath.
@@ -141,7 +154,8 @@ class StatCache:
                         continue
                     st = e.stat()
                     c = entries.get(e.path)
-                    if c is not None and c[0] == st.st_size and c[1] == st.st_mtime_ns and c[2] == st.st_ino and c[3] == st.st_ctime_ns:
+                    if (c.__class__ is list and len(c) == 5 and c[0] == st.st_size and c[1] == st.st_mtime_ns
+                            and c[2] == st.st_ino and c[3] == st.st_ctime_ns and c[4].__class__ is str):
                         out.append([rel + e.name, st.st_size, c[4]])
                     else:
                         out.append([rel + e.name, st.st_size, self.digest(e.path, st)])

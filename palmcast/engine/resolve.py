@@ -15,8 +15,23 @@ import re
 from typing import Any
 
 from palmcast.engine.errors import SpecError
-from palmcast.engine.paths import DEFAULT_PUBLISH_ROOTS, path_problem, publish_problem, publish_root_problem
-from palmcast.engine.spec import BIND_RE, MAX_INSTANCES, MAX_SHARDS, REF_RE, InputRef, Instance, Plan, Spec, suggest
+from palmcast.engine.paths import (
+    DEFAULT_PUBLISH_ROOTS,
+    path_problem,
+    publish_problem,
+    publish_root_problem,
+)
+from palmcast.engine.spec import (
+    BIND_RE,
+    MAX_INSTANCES,
+    MAX_SHARDS,
+    REF_RE,
+    InputRef,
+    Instance,
+    Plan,
+    Spec,
+    suggest,
+)
 
 _TEMPLATE = re.compile(r"\{([^{}]*)\}")
 

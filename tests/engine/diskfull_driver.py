@@ -60,7 +60,7 @@ def cli(root: Path, *args: str) -> tuple[int, str, str]:
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
             code = entry(["-C", str(root), *args])
-        except BaseException as e:  # noqa: BLE001 - a crash is what this looks for
+        except BaseException:  # noqa: BLE001 - a crash is what this looks for
             import traceback
 
             err.write("Traceback (crash)\n" + traceback.format_exc())
