@@ -7,7 +7,11 @@ reads a 200 MiB external input, and prints medians over ``--repeat`` runs of:
 first run, no-op rerun, status, one-parameter change of the last stage, code
 change of the last stage, status after touching the 200 MiB input (same
 content); hashing MB/s on the 200 MiB file and on 10,000 small files; warm
-status over a 10,000-file input; engine overhead per stage. When ``dvc`` and
+status over a 10,000-file input; engine overhead per stage; and, interleaved with the
+no-op and status commands, a bare interpreter (``python -c pass``, and ``python -I -S -c
+pass`` without site or .pth files) as the baseline those are judged against (issue 19:
+no-op and status within 30 ms of ``python -c pass``). ``--study DIR`` also times a warm
+``palmcast status`` in DIR (the study itself; target 0.1 s). When ``dvc`` and
 ``snakemake`` are found (``PALMCAST_BENCH_DVC`` / ``PALMCAST_BENCH_SNAKEMAKE``,
 else ``PATH``) the same scenarios run with them in the same process and the
 ratios are printed; otherwise it says they were skipped. Not part of the tests.
@@ -125,8 +129,20 @@ def bench_palmcast(d: Path, big: Path, repeat: int) -> dict[str, float]:
         return timed(palmcast_cmd(d, "run", "-q"), d, env)
 
     r["first run"] = median(first, repeat)
-    r["no-op rerun"] = median(lambda i: timed(palmcast_cmd(d, "run", "-q"), d, env), repeat)
-    r["status"] = median(lambda i: timed(palmcast_cmd(d, "status"), d, env), repeat)
+    bare: list[float] = []
+    nosite: list[float] = []
+
+    def with_baseline(cmd: list[str]) -> Callable[[int], float]:
+        def one(i: int) -> float:  # interleaved, so load changes hit both alike
+            bare.append(timed([sys.executable, "-c", "pass"], d, env))
+            nosite.append(timed([sys.executable, "-I", "-S", "-c", "pass"], d, env))
+            return timed(cmd, d, env)
+        return one
+
+    r["no-op rerun"] = median(with_baseline(palmcast_cmd(d, "run", "-q")), repeat)
+    r["status"] = median(with_baseline(palmcast_cmd(d, "status")), repeat)
+    r["_bare"] = statistics.median(bare)
+    r["_nosite"] = statistics.median(nosite)
 
     import yaml
 
@@ -187,6 +203,19 @@ def bench_hashing(d: Path, big: Path, repeat: int) -> dict[str, float]:
     total = 10_000 * 4096
     out["hash 10,000 small files (MB/s)"] = total / median(lambda i: _t(lambda: StatCache(None).tree(many)), repeat) / 1e6
     return out
+
+
+def bench_study_status(study: Path, repeat: int) -> tuple[float, float]:
+    """Warm `palmcast status` in an existing project (the study), and a bare interpreter, interleaved."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
+    timed(palmcast_cmd(study, "status"), study, env)  # warm the caches
+    bare: list[float] = []
+
+    def one(i: int) -> float:
+        bare.append(timed([sys.executable, "-c", "pass"], study, env))
+        return timed(palmcast_cmd(study, "status"), study, env)
+
+    return median(one, repeat), statistics.median(bare)
 
 
 def bench_many_status(d: Path, repeat: int) -> float:
@@ -338,16 +367,19 @@ def main() -> None:
     ap.add_argument("--dir", type=Path, default=Path("/tmp/palmcast-bench"))
     ap.add_argument("--big-mib", type=int, default=200)
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    ap.add_argument("--study", type=Path, default=None, help="also time a warm `palmcast status` in this project")
     args = ap.parse_args()
     d: Path = args.dir
     d.mkdir(parents=True, exist_ok=True)
     big = d / "big.bin"
     make_big(big, args.big_mib)
     results: dict[str, dict[str, float]] = {}
-    print(f"benchmark: 7-stage linear pipeline, 1 MiB artifacts, {args.big_mib} MiB external input, median of {args.repeat}", flush=True)
+    print(f"benchmark: 7-stage linear pipeline, 1 MiB artifacts, {args.big_mib} MiB external input, median of {args.repeat}"
+          f"; load average at start {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs", flush=True)
     results["palmcast"] = bench_palmcast(d / "palmcast", big, args.repeat)
     hashing = bench_hashing(d, big, args.repeat)
     many_status = bench_many_status(d, args.repeat)
+    study = bench_study_status(args.study, args.repeat) if args.study else None
     for tool, env_var, fn in (("dvc", "PALMCAST_BENCH_DVC", bench_dvc), ("snakemake", "PALMCAST_BENCH_SNAKEMAKE", bench_snakemake)):
         exe = find_tool(env_var, tool)
         if exe is None:
@@ -370,19 +402,34 @@ def main() -> None:
         print(f"{k:<40} {v:,.1f}")
     print(f"{'warm status, 10,000-file input (s)':<40} {many_status:.3f}")
     print(f"{'engine overhead per stage (ms)':<40} {results['palmcast']['_overhead_per_stage'] * 1000:.1f}")
+    pc = results["palmcast"]
+    touch_rate = args.big_mib * (1 << 20) / max(pc["status after touch (200 MiB)"] - pc["status"], 1e-9) / 1e9
+    print(f"{'re-hash after touch, in status (GB/s)':<40} {touch_rate:.2f}")
+    print(f"{'bare python -c pass (s)':<40} {pc['_bare']:.3f}")
+    print(f"{'python -I -S -c pass (s, no site/.pth)':<40} {pc['_nosite']:.3f}")
+    print(f"{'no-op rerun minus bare (ms)':<40} {(pc['no-op rerun'] - pc['_bare']) * 1000:.1f}")
+    print(f"{'status minus bare (ms)':<40} {(pc['status'] - pc['_bare']) * 1000:.1f}")
+    if study:
+        print(f"{'warm status of --study (s)':<40} {study[0]:.3f}  (bare python {study[1]:.3f})")
     targets = [
-        ("hash 200 MiB >= 3 GB/s", hashing["hash 200 MiB file (GB/s)"] >= 3.0),
-        ("warm status 10,000 files <= 0.2 s", many_status <= 0.2),
-        ("overhead per stage <= 20 ms", results["palmcast"]["_overhead_per_stage"] <= 0.020),
+        ("hash 200 MiB >= 5 GB/s", hashing["hash 200 MiB file (GB/s)"] >= 5.0),
+        ("warm status 10,000 files <= 0.1 s", many_status <= 0.1),
+        ("overhead per stage <= 20 ms", pc["_overhead_per_stage"] <= 0.020),
+        ("no-op rerun within 30 ms of python -c pass", pc["no-op rerun"] - pc["_bare"] <= 0.030),
+        ("status within 30 ms of python -c pass", pc["status"] - pc["_bare"] <= 0.030),
     ]
+    if study:
+        targets.append(("warm status of the study <= 0.1 s", study[0] <= 0.1))
     if "dvc" in results:
         for s in ("no-op rerun", "status"):
             targets.append((f"{s} >= 8x faster than DVC", results["dvc"][s] / results["palmcast"][s] >= 8))
     print()
     for name, ok in targets:
         print(f"target {'met' if ok else 'MISSED'}: {name}")
+    print(f"load average at end {os.getloadavg()[0]:.1f}")
     if args.json:
-        args.json.write_text(json.dumps({"results": results, "hashing": hashing, "many_status_s": many_status}, indent=1))
+        args.json.write_text(json.dumps({"results": results, "hashing": hashing, "many_status_s": many_status,
+                                         "study_status_s": study}, indent=1))
 
 
 if __name__ == "__main__":

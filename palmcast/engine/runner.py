@@ -212,7 +212,7 @@ class Runner:
         for an output that is published, every file's digest (it is about to be copied)."""
         from palmcast.engine.integrity import published_damage
 
-        d = self.p.store.damage(k.key)
+        d = self.p.store.damage(k.key, self.p.keymaker.stat.digest)
         for out in k.instance.publish:
             d = d or published_damage(self.p.store, k.key, out, self.p.keymaker.stat)
         return d

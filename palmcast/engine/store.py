@@ -126,10 +126,12 @@ class Store:
             raise StoreError(f"{p}: corrupt manifest ({problem}); `palmcast run` rebuilds the stage")
         return m
 
-    def damage(self, key: str) -> str | None:
+    def damage(self, key: str, digest: Any = None) -> str | None:
         """Why the complete artifact ``key`` may not be reused, from what is cheap to check:
-        its manifest's shape, and each output file's size (and mtime, where recorded)
-        against the manifest. None when it passes (``verify`` re-hashes every byte)."""
+        its manifest's shape, and each output file's size and mtime against the manifest. A
+        file whose mtime alone differs (a store copied without ``-p``) is hashed and compared
+        (``digest(path, stat)``, e.g. the stat cache's, else a plain hash). None when it passes
+        (``verify`` re-hashes every byte)."""
         base = self.path(key)
         try:
             m = self.manifest(key)
@@ -137,15 +139,21 @@ class Store:
             return str(e).split("; ")[0]
         mtimes = m.get("mtimes") if isinstance(m.get("mtimes"), dict) else {}
         for name, o in m["outputs"].items():
-            files = {name: o["size"]} if o["type"] == "file" else {f"{name}/{rel}": v[0] for rel, v in o["files"].items()}
-            for rel, size in files.items():
-                mtime = mtimes.get(rel)
+            files = {name: (o["size"], o["digest"])} if o["type"] == "file" else {
+                f"{name}/{rel}": (v[0], v[1]) for rel, v in o["files"].items()}
+            for rel, (size, want) in files.items():
+                p = os.path.join(base, rel)
                 try:
-                    st = os.stat(base / rel)
+                    st = os.stat(p)
                 except OSError:
-                    return f"{base / rel}: missing"
-                if st.st_size != size or (mtime is not None and st.st_mtime_ns != mtime):
-                    return f"{base / rel}: {'size' if st.st_size != size else 'mtime'} differs from the manifest"
+                    return f"{p}: missing"
+                if st.st_size != size:
+                    return f"{p}: size differs from the manifest"
+                if mtimes.get(rel) not in (None, st.st_mtime_ns):
+                    from palmcast.engine.hashing import hash_file
+
+                    if (digest(p, st) if digest else hash_file(p, st.st_size)) != want:
+                        return f"{p}: content differs from the manifest"
         return None
 
     def lock(self, key: str) -> Any:

@@ -195,3 +195,12 @@ def test_gc_during_a_run_keeps_the_runs_fresh_artifacts(tmp_path):
     assert p.returncode == 0, err
     assert cli(tmp_path, "verify")[0] == 0
     assert not list((tmp_path / "artifacts/.leases").glob("*.json"))  # released at the end
+
+
+def test_a_store_copied_without_mtimes_is_reused_not_rebuilt(proj):
+    for p in (proj / "artifacts").rglob("*"):
+        if p.is_file() and "latest" not in p.parts:
+            os.utime(p, ns=(p.stat().st_atime_ns, p.stat().st_mtime_ns + 10**9))  # as `cp -r` leaves it
+    assert set(_status(proj).values()) == {"up-to-date"}  # mtime alone: the bytes are checked, and match
+    rec = run(proj)
+    assert rec["_code"] == 0 and not built(rec)
