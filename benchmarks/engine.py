@@ -46,6 +46,7 @@ def work(src, dst, param, salt):
         f.write(out)
 '''
 
+LAST_CPU = [0.0]  # CPU seconds of the last timed() command
 SALT = 0  # edited by the code-change scenario (the line below is rewritten)
 
 
@@ -54,9 +55,15 @@ def timed(cmd: list[str], cwd: Path, env: dict[str, str] | None = None, check: b
     # Snakemake's at install time; an editable palmcast writes its own on first use).
     env = dict(env if env is not None else os.environ)
     env.pop("PYTHONDONTWRITEBYTECODE", None)
+    import resource
+
+    c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     p = subprocess.run(cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     dt = time.perf_counter() - t
+    c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    # CPU seconds of the command (user + sys): far less sensitive to other load than wall time
+    LAST_CPU[0] = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
     if check and p.returncode != 0:
         raise SystemExit(f"benchmark: {' '.join(cmd)} failed in {cwd}:\n{p.stderr[-2000:]}")
     return dt
@@ -131,18 +138,25 @@ def bench_palmcast(d: Path, big: Path, repeat: int) -> dict[str, float]:
     r["first run"] = median(first, repeat)
     bare: list[float] = []
     nosite: list[float] = []
+    cpu: dict[str, list[float]] = {"bare": [], "nosite": [], "no-op rerun": [], "status": []}
 
-    def with_baseline(cmd: list[str]) -> Callable[[int], float]:
+    def with_baseline(name: str, cmd: list[str]) -> Callable[[int], float]:
         def one(i: int) -> float:  # interleaved, so load changes hit both alike
             bare.append(timed([sys.executable, "-c", "pass"], d, env))
+            cpu["bare"].append(LAST_CPU[0])
             nosite.append(timed([sys.executable, "-I", "-S", "-c", "pass"], d, env))
-            return timed(cmd, d, env)
+            cpu["nosite"].append(LAST_CPU[0])
+            dt = timed(cmd, d, env)
+            cpu[name].append(LAST_CPU[0])
+            return dt
         return one
 
-    r["no-op rerun"] = median(with_baseline(palmcast_cmd(d, "run", "-q")), repeat)
-    r["status"] = median(with_baseline(palmcast_cmd(d, "status")), repeat)
+    r["no-op rerun"] = median(with_baseline("no-op rerun", palmcast_cmd(d, "run", "-q")), repeat)
+    r["status"] = median(with_baseline("status", palmcast_cmd(d, "status")), repeat)
     r["_bare"] = statistics.median(bare)
     r["_nosite"] = statistics.median(nosite)
+    for k, v in cpu.items():
+        r[f"_cpu {k}"] = statistics.median(v)
 
     import yaml
 
@@ -210,12 +224,17 @@ def bench_study_status(study: Path, repeat: int) -> tuple[float, float]:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
     timed(palmcast_cmd(study, "status"), study, env)  # warm the caches
     bare: list[float] = []
+    cpu: list[float] = []
 
     def one(i: int) -> float:
         bare.append(timed([sys.executable, "-c", "pass"], study, env))
-        return timed(palmcast_cmd(study, "status"), study, env)
+        dt = timed(palmcast_cmd(study, "status"), study, env)
+        cpu.append(LAST_CPU[0])
+        return dt
 
-    return median(one, repeat), statistics.median(bare)
+    wall = median(one, repeat)
+    print(f"study status CPU s (user+sys), median: {statistics.median(cpu):.3f}", flush=True)
+    return wall, statistics.median(bare)
 
 
 def bench_many_status(d: Path, repeat: int) -> float:
@@ -403,12 +422,17 @@ def main() -> None:
     print(f"{'warm status, 10,000-file input (s)':<40} {many_status:.3f}")
     print(f"{'engine overhead per stage (ms)':<40} {results['palmcast']['_overhead_per_stage'] * 1000:.1f}")
     pc = results["palmcast"]
-    touch_rate = args.big_mib * (1 << 20) / max(pc["status after touch (200 MiB)"] - pc["status"], 1e-9) / 1e9
-    print(f"{'re-hash after touch, in status (GB/s)':<40} {touch_rate:.2f}")
+    extra = pc["status after touch (200 MiB)"] - pc["status"]
+    rate = f"{args.big_mib * (1 << 20) / extra / 1e9:.2f}" if extra > 0 else "n/a (no slower than status: noise)"
+    print(f"{'re-hash after touch, in status (GB/s)':<40} {rate}")
     print(f"{'bare python -c pass (s)':<40} {pc['_bare']:.3f}")
     print(f"{'python -I -S -c pass (s, no site/.pth)':<40} {pc['_nosite']:.3f}")
     print(f"{'no-op rerun minus bare (ms)':<40} {(pc['no-op rerun'] - pc['_bare']) * 1000:.1f}")
     print(f"{'status minus bare (ms)':<40} {(pc['status'] - pc['_bare']) * 1000:.1f}")
+    print(f"{'CPU s (user+sys), median:':<40} bare {pc['_cpu bare']:.3f}, -I -S {pc['_cpu nosite']:.3f}, "
+          f"no-op {pc['_cpu no-op rerun']:.3f}, status {pc['_cpu status']:.3f}")
+    print(f"{'CPU: no-op / status minus bare (ms)':<40} {(pc['_cpu no-op rerun'] - pc['_cpu bare']) * 1000:.1f} / "
+          f"{(pc['_cpu status'] - pc['_cpu bare']) * 1000:.1f}")
     if study:
         print(f"{'warm status of --study (s)':<40} {study[0]:.3f}  (bare python {study[1]:.3f})")
     targets = [
