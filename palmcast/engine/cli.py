@@ -299,17 +299,15 @@ def entry(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("palmcast: interrupted", file=sys.stderr)
         return 130
-    except OSError as e:  # disk full, permissions, a name too long: one line naming the file
-        if isinstance(e, BrokenPipeError):
-            raise
-        where = f"{e.filename}: " if e.filename else ""
-        print(f"palmcast: {where}{e.strerror or e}", file=sys.stderr)
-        return 1
     except BrokenPipeError:  # `palmcast dag | head`
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as e:  # disk full, permissions, a name too long: one line naming the file
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"palmcast: {where}{e.strerror or e}", file=sys.stderr)
+        return 1
     except SystemExit as e:  # --help
         return int(e.code or 0)
     finally:
