@@ -21,7 +21,27 @@ if TYPE_CHECKING:
     from palmcast.engine.spec import Plan
 
 
+class _Formatter(argparse.HelpFormatter):
+    # argparse sizes help to the terminal with shutil.get_terminal_size, which imports shutil
+    # (and zlib, bz2, lzma) on every command, --help or not; os.get_terminal_size is enough.
+    width: int | None = None
+
+    def __init__(self, prog: str, **kw: Any) -> None:
+        if _Formatter.width is None:
+            import os
+
+            try:
+                _Formatter.width = int(os.environ.get("COLUMNS") or os.get_terminal_size().columns) - 2
+            except (OSError, ValueError):
+                _Formatter.width = 78
+        super().__init__(prog, width=kw.pop("width", None) or _Formatter.width, **kw)
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *a: Any, **kw: Any) -> None:
+        kw.setdefault("formatter_class", _Formatter)
+        super().__init__(*a, **kw)
+
     def error(self, message: str) -> None:  # one line, exit 2 (argparse's own convention)
         raise UsageError(f"{self.prog}: {message} (see {self.prog.split()[0]} --help)")
 
@@ -127,7 +147,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(json.dumps(record, indent=1, sort_keys=True))
     built = sum(1 for a in record["stages"].values() if a["action"] == "built")
     reused = sum(1 for a in record["stages"].values() if a["action"] == "reused")
-    if status == "ok":
+    if record["status"] == "ok":
         rep.line(f"ok: {built} built, {reused} reused in {record['duration_s']:.2f} s (record {project.rel(path)})")
     for n, a in record["stages"].items():
         if a["action"] == "failed":
@@ -284,6 +304,10 @@ def entry(argv: list[str] | None = None) -> int:
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as e:  # disk full, permissions, a name too long: one line naming the file
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"palmcast: {where}{e.strerror or e}", file=sys.stderr)
+        return 1
     except SystemExit as e:  # --help
         return int(e.code or 0)
     finally:
