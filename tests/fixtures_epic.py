@@ -11,6 +11,7 @@ import csv
 import io
 import pickle
 import tarfile
+from collections import OrderedDict
 from fractions import Fraction
 from pathlib import Path
 
@@ -199,8 +200,9 @@ def hand_prediction(palm_px: tuple[float, float], s: float, t: tuple[float, floa
     }
 
 
-def mocap_dict(image_path: str, right: dict | None, left: dict | None) -> dict:
-    """The top-level FrankMocap hand-demo pickle; an undetected hand is ``{}``."""
+def mocap_dict(image_path: str, right: dict | None, left: dict | None) -> OrderedDict:
+    """The top-level FrankMocap hand-demo pickle, an OrderedDict as upstream's ``save_pred_to_pkl``
+    writes it; an undetected hand is ``{}`` (and ``None`` in ``hand_bbox_list``)."""
     def bbox(hand: dict | None) -> np.ndarray | None:
         ratio = (hand or {}).get("bbox_scale_ratio")
         if not isinstance(ratio, float | np.floating) or "bbox_top_left" not in hand:
@@ -208,15 +210,15 @@ def mocap_dict(image_path: str, right: dict | None, left: dict | None) -> dict:
         crop = 224.0 / float(ratio)
         return np.array([*hand["bbox_top_left"], crop, crop], np.float32)
 
-    return {
-        "demo_type": "hand",
-        "smpl_type": "smplx",
-        "image_path": image_path,
-        "body_bbox_list": [None],
-        "hand_bbox_list": [{"left_hand": bbox(left), "right_hand": bbox(right)}],
-        "save_mesh": False,
-        "pred_output_list": [{"left_hand": left or {}, "right_hand": right or {}}],
-    }
+    return OrderedDict(
+        demo_type="hand",
+        smpl_type="smplx",
+        image_path=image_path,
+        body_bbox_list=[None],
+        hand_bbox_list=[{"left_hand": bbox(left), "right_hand": bbox(right)}],
+        save_mesh=False,
+        pred_output_list=[{"left_hand": left or {}, "right_hand": right or {}}],
+    )
 
 
 def pickle_name(frame: int, naming: str) -> str:

@@ -1,23 +1,23 @@
 """FrankMocap hand-demo pickles (``--save_pred_pkl``): safe loading and lookup by frame.
 
 :class:`RestrictedUnpickler` admits only what the format needs: builtin containers
-and scalars (pickle opcodes, no imports) and numpy arrays, dtypes and scalars. Any
-other global (``os.system``, ``builtins.eval``, a class) raises
-:class:`UnsafePickleError` before anything is constructed, so a malicious file
-never runs code.
+and scalars (pickle opcodes, no imports), ``collections.OrderedDict`` (upstream's
+``save_pred_to_pkl`` pickles its top level as one; it is rebuilt from key/value pairs
+only) and numpy arrays, dtypes and scalars. Any other global (``os.system``,
+``builtins.eval``, a class) raises :class:`UnsafePickleError` before anything is
+constructed, so a malicious file never runs code.
 
-FrankMocap names each pickle after its input image: run on a video the frames are
-``00000, 00001, ...`` (0-based, EPIC frame N = ``{N-1:05d}``); run on EPIC's
-``rgb_frames`` they are ``frame_0000000001, ...`` (1-based). :func:`detect_naming`
-says which a video's folder uses; :func:`pickle_path` maps EPIC frame numbers.
+FrankMocap names each pickle after its input image (:mod:`palmcast.data.frankmocap_names`,
+shared with the smoke world's writer). :func:`detect_naming` says which naming a
+video's folder uses; :func:`pickle_path` maps EPIC frame numbers.
 """
 
 from __future__ import annotations
 
+import collections
 import io
 import math
 import pickle
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,10 +26,10 @@ import numpy as np
 from numpy._core import multiarray as _multiarray
 from numpy._core import numeric as _numeric
 
-NAMINGS = ("video", "epic")
+from palmcast.data.frankmocap_names import NAMINGS, NamingError, naming_of  # noqa: F401 - NAMINGS re-exported
+from palmcast.data.frankmocap_names import pickle_name as _pickle_name
+
 HANDS = ("right_hand", "left_hand")
-_VIDEO_NAME = re.compile(r"^(\d{5,})_prediction_result\.pkl$")
-_EPIC_NAME = re.compile(r"^frame_(\d{10})_prediction_result\.pkl$")
 
 # (module, name) -> object: every global a FrankMocap pickle may reference.
 _ALLOWED: dict[tuple[str, str], Any] = {}
@@ -41,6 +41,7 @@ for _mod in ("numpy.core.numeric", "numpy._core.numeric"):
 _ALLOWED[("numpy", "ndarray")] = np.ndarray
 _ALLOWED[("numpy", "dtype")] = np.dtype
 _ALLOWED[("_codecs", "encode")] = __import__("_codecs").encode  # protocol-2 bytes
+_ALLOWED[("collections", "OrderedDict")] = collections.OrderedDict  # upstream's top level
 
 
 class FrankMocapError(ValueError):
@@ -64,7 +65,7 @@ class RestrictedUnpickler(pickle.Unpickler):
         except KeyError:
             raise UnsafePickleError(
                 f"{self.source}: refuses to load global {module}.{name}; a FrankMocap pickle holds only "
-                "dicts, lists, strings, numbers, None and numpy arrays"
+                "(ordered) dicts, lists, strings, numbers, None and numpy arrays"
             ) from None
 
     def persistent_load(self, pid: Any) -> Any:
@@ -182,10 +183,9 @@ def detect_naming(mocap_dir: Path) -> str | None:
         return None
     found = set()
     for p in mocap_dir.iterdir():
-        if _EPIC_NAME.match(p.name):
-            found.add("epic")
-        elif _VIDEO_NAME.match(p.name):
-            found.add("video")
+        naming = naming_of(p.name)
+        if naming is not None:
+            found.add(naming)
         if len(found) == 2:
             raise FrankMocapError(
                 f"{mocap_dir}: mixes video-frame (00000_...) and EPIC (frame_0000000001_...) pickle names; "
@@ -196,11 +196,10 @@ def detect_naming(mocap_dir: Path) -> str | None:
 
 def pickle_name(frame: int, naming: str) -> str:
     """File name of EPIC frame ``frame`` (1-based) under ``naming``."""
-    if naming == "video":
-        return f"{frame - 1:05d}_prediction_result.pkl"
-    if naming == "epic":
-        return f"frame_{frame:010d}_prediction_result.pkl"
-    raise FrankMocapError(f"unknown pickle naming {naming!r}; valid: {list(NAMINGS)}")
+    try:
+        return _pickle_name(frame, naming)
+    except NamingError as e:
+        raise FrankMocapError(str(e)) from None
 
 
 def mocap_dir(root: Path, video_id: str) -> Path:

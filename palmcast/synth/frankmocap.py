@@ -5,7 +5,9 @@ canonical hand rotation ``R`` (camera axes) and intrinsics ``K``, the writer
 plays FrankMocap's part (FORMATS.md):
 
 - the detector box is the joints' pixel bounding box, enlarged and jittered;
-  the crop is the square of side ``crop`` around its centre, ``ratio = 224/crop``;
+  the crop is upstream's (``handmocap/hand_mocap_api.py``): the box padded by 30 %,
+  on integer pixels, clipped to the image, its top-left ``tl`` (int32) and side
+  ``crop = max(w, h)`` of the clipped box, ``ratio = 224/crop`` (a numpy float64);
 - the 3D joints get noise ``σ_joint`` (m) and the reference point (joint 5) a
   depth error ``σ_depth`` (relative); with ``P`` the noisy joint 5, depth
   ``Z0 = P_z``, ``s = 2 fx / (Z0 · crop)``, ``tx = P_x − (c_x − cx)·Z0/fx``,
@@ -17,12 +19,15 @@ plays FrankMocap's part (FORMATS.md):
 - ``pred_hand_pose[:, :3] = log(R · exp(ε))``, ``ε ~ N(0, σ_rot²)``; the finger
   part is an approximate MANO pose (``human_hand.finger_pose_mano``);
 - an undetected hand is ``{}`` in ``pred_output_list`` and ``None`` in
-  ``hand_bbox_list``.
+  ``hand_bbox_list``; the top level is a ``collections.OrderedDict`` with upstream's
+  key order (``save_pred_to_pkl`` in ``mocap_utils/demo_utils.py``); file names come
+  from :mod:`palmcast.data.frankmocap_names`, the rule the reader uses.
 """
 
 from __future__ import annotations
 
 import pickle
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,6 +35,9 @@ from typing import Any
 import cv2
 import numpy as np
 
+from palmcast.data.frankmocap_names import NamingError
+from palmcast.data.frankmocap_names import image_name as _image_name
+from palmcast.data.frankmocap_names import pickle_name as _pickle_name
 from palmcast.synth.errors import SynthError
 
 __all__ = [
@@ -66,16 +74,18 @@ class MocapNoise:
 
 def pickle_name(frame: int, naming: str) -> str:
     """FrankMocap's file name for EPIC frame ``frame`` (1-based): ``video`` → ``{frame-1:05d}``, ``epic`` → ``frame_{frame:010d}``."""
-    if naming == "video":
-        return f"{frame - 1:05d}_prediction_result.pkl"
-    if naming == "epic":
-        return f"frame_{frame:010d}_prediction_result.pkl"
-    raise SynthError(f"frankmocap.py: naming {naming!r}; valid: video, epic")
+    try:
+        return _pickle_name(frame, naming)
+    except NamingError as e:
+        raise SynthError(f"frankmocap.py: {e}") from None
 
 
 def image_name(frame: int, naming: str) -> str:
     """The input image FrankMocap would have read for this frame."""
-    return f"{frame - 1:05d}.jpg" if naming == "video" else f"frame_{frame:010d}.jpg"
+    try:
+        return _image_name(frame, naming)
+    except NamingError as e:
+        raise SynthError(f"frankmocap.py: {e}") from None
 
 
 def _rotvec(r: np.ndarray) -> np.ndarray:
@@ -118,9 +128,8 @@ def hand_prediction(
     centre = (lo + hi) / 2 + rng.normal(0, noise.bbox_jitter, 2) * (hi - lo).max()
     side = max(float((hi - lo).max()), 8.0) * (1.15 + noise.bbox_jitter * rng.standard_normal())
     bbox = np.array([centre[0] - side / 2, centre[1] - side / 2, side, side], np.float32)
-    crop = side * 1.3  # FrankMocap pads the detector box before cropping
-    tl = centre - crop / 2
-    ratio = CROP_SIZE / crop
+    tl, crop = _upstream_crop(bbox, image_bgr.shape[1], image_bgr.shape[0])
+    ratio = np.float64(CROP_SIZE / crop)
     jn = j + rng.normal(0, noise.joint_sigma, j.shape)  # noisy 3D joints (21, 3)
     p = jn[5].copy()
     p *= 1.0 + noise.depth_sigma * rng.standard_normal()  # depth error along the viewing ray
@@ -145,8 +154,8 @@ def hand_prediction(
         "pred_vertices_smpl": None,
         "pred_joints_smpl": local.astype(np.float32),
         "faces": _FACES.copy(),
-        "bbox_scale_ratio": float(ratio),
-        "bbox_top_left": tl.astype(np.float32),
+        "bbox_scale_ratio": ratio,
+        "bbox_top_left": tl,
         "pred_camera": np.array([s, tx, ty], np.float32),
         "img_cropped": crop_img.astype(np.uint8),
         "pred_hand_pose": pose.astype(np.float32),
@@ -157,10 +166,21 @@ def hand_prediction(
     return hand, bbox
 
 
+def _upstream_crop(bbox: np.ndarray, width: int, height: int) -> tuple[np.ndarray, int]:
+    """Upstream's crop of a detector box (xywh): squared, padded by 30 % of its side, on integer
+    pixels, clipped to the image; (top-left int32 (2,), side of the square it is padded to)."""
+    x0, y0 = (int(v) for v in bbox[:2])
+    x1, y1 = x0 + int(bbox[2]), y0 + int(bbox[3])
+    margin = int(0.3 * (y1 - y0))
+    x0, y0 = max(x0 - margin, 0), max(y0 - margin, 0)
+    x1, y1 = min(x1 + margin, width), min(y1 + margin, height)
+    return np.array([x0, y0], np.int32), max(x1 - x0, y1 - y0, 1)
+
+
 def prediction_dict(
     image_path: str, side: str, hand: dict[str, Any] | None, bbox: np.ndarray | None
 ) -> dict[str, Any]:
-    """The top-level dict FrankMocap's hand demo pickles, with one hand (``side``) or none."""
+    """The top-level OrderedDict FrankMocap's hand demo pickles, with one hand (``side``) or none."""
     if side not in ("right", "left"):
         raise SynthError(f"frankmocap.py: hand side {side!r}; valid: right, left")
     mine = f"{side}_hand"
@@ -169,15 +189,15 @@ def prediction_dict(
     if hand is not None:
         boxes[mine] = bbox
         outputs[mine] = hand
-    return {
-        "demo_type": "hand",
-        "smpl_type": "smplx",
-        "image_path": image_path,
-        "body_bbox_list": [None],
-        "hand_bbox_list": [boxes],
-        "save_mesh": False,
-        "pred_output_list": [outputs],
-    }
+    return OrderedDict(
+        demo_type="hand",
+        smpl_type="smplx",
+        image_path=image_path,
+        body_bbox_list=[None],
+        hand_bbox_list=[boxes],
+        save_mesh=False,
+        pred_output_list=[outputs],
+    )
 
 
 def write_pickle(path: Path, obj: dict[str, Any]) -> int:

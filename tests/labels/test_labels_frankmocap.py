@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import pickle
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -44,14 +45,30 @@ def test_other_globals_refused(tmp_path: Path, payload: object) -> None:
         safe_load(p)
 
 
-@pytest.mark.parametrize("protocol", [2, 3, 4, 5])
+@pytest.mark.parametrize("protocol", [0, 1, 2, 3, 4, 5])
 def test_real_format_loads_under_every_protocol(tmp_path: Path, protocol: int) -> None:
+    """As upstream writes it: OrderedDict top level (the one non-numpy global), int crop corner,
+    numpy float64 ratio, ``{}`` and ``None`` for the undetected hand."""
     hand = hand_prediction((200.0, 120.0), 1.1, (0.05, -0.02), np.array([0.2, -0.4, 0.1]))
+    hand["bbox_top_left"] = np.round(hand["bbox_top_left"]).astype(np.int32)
+    payload = mocap_dict("f.jpg", hand, None)
+    assert type(payload) is OrderedDict and payload["hand_bbox_list"][0]["left_hand"] is None
     p = tmp_path / "frame_0000000001_prediction_result.pkl"
-    p.write_bytes(pickle.dumps(mocap_dict("f.jpg", hand, None), protocol=protocol))
+    p.write_bytes(pickle.dumps(payload, protocol=protocol))
+    assert b"OrderedDict" in p.read_bytes()
+    assert type(safe_load(p)) is OrderedDict
     frame = load_prediction(p)
     assert frame.left is None  # {} means not detected
     assert np.allclose(frame.right.camera, [1.1, 0.05, -0.02], atol=1e-6)
+    assert np.array_equal(frame.right.bbox_top_left, hand["bbox_top_left"])
+
+
+def test_ordered_dict_admits_pairs_only(tmp_path: Path) -> None:
+    """Admitting OrderedDict admits nothing else: a payload hidden in its items is still refused."""
+    p = tmp_path / "x.pkl"
+    p.write_bytes(pickle.dumps(OrderedDict(pred_output_list=[os.getcwd])))
+    with pytest.raises(UnsafePickleError, match="posix.getcwd|os.getcwd"):
+        safe_load(p)
 
 
 def test_truncated_and_schema_violations_name_file_and_key(tmp_path: Path) -> None:

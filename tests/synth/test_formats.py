@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,13 @@ from palmcast.hands import frankmocap as fmr
 from palmcast.synth import epic as epic_writer
 from palmcast.synth import frankmocap as fmw
 from palmcast.synth.vocabulary import TASK_IDS, TASKS
+
+
+# upstream's save_pred_to_pkl (mocap_utils/demo_utils.py) and HandMocap.regress key orders
+UPSTREAM_KEYS = ["demo_type", "smpl_type", "image_path", "body_bbox_list", "hand_bbox_list", "save_mesh",
+                 "pred_output_list"]
+UPSTREAM_HAND_KEYS = ["pred_joints_smpl", "faces", "bbox_scale_ratio", "bbox_top_left", "pred_camera",
+                      "img_cropped", "pred_hand_pose", "pred_hand_betas", "pred_joints_img"]
 
 
 def _videos(world: dict[str, Path]) -> dict[str, dict]:
@@ -94,6 +102,9 @@ def test_every_pickle_loads_restricted_and_matches_the_schema(tiny_world: dict[s
         for frame in np.flatnonzero(pickled) + 1:
             path = fmr.pickle_path(tiny_world["hands"], vid, int(frame), naming)
             raw = fmr.safe_load(path)
+            # upstream's save_pred_to_pkl: an OrderedDict top level in its key order
+            assert type(raw) is OrderedDict and list(raw) == UPSTREAM_KEYS
+            assert b"OrderedDict" in path.read_bytes()
             assert (
                 raw["demo_type"] == "hand"
                 and raw["smpl_type"] == "smplx"
@@ -113,14 +124,19 @@ def test_every_pickle_loads_restricted_and_matches_the_schema(tiny_world: dict[s
             for key, shape, dtype in [
                 ("pred_camera", (3,), np.float32), ("pred_joints_smpl", (21, 3), np.float32),
                 ("pred_joints_img", (21, 3), np.float32), ("pred_hand_pose", (1, 48), np.float32),
-                ("pred_hand_betas", (1, 10), np.float32), ("bbox_top_left", (2,), np.float32),
+                ("pred_hand_betas", (1, 10), np.float32), ("bbox_top_left", (2,), np.int32),
                 ("img_cropped", (224, 224, 3), np.uint8),
             ]:  # fmt: skip
                 assert h[key].shape == shape and h[key].dtype == dtype, key
+            assert list(h) == UPSTREAM_HAND_KEYS  # no vertices without --save_mesh
             assert np.allclose(h["pred_joints_smpl"][5], 0.0, atol=1e-6)  # origin at joint 5
             assert h["faces"].ndim == 2 and h["faces"].shape[1] == 3
-            assert isinstance(h["bbox_scale_ratio"], float)
-            assert raw["hand_bbox_list"][0][f"{v['hand']}_hand"].shape == (4,)
+            # upstream: ratio = 224 / new_size with an integer crop side, a numpy float64 scalar
+            assert type(h["bbox_scale_ratio"]) is np.float64
+            crop = 224.0 / h["bbox_scale_ratio"]
+            assert abs(crop - round(crop)) < 1e-6 and (h["bbox_top_left"] >= 0).all()
+            box = raw["hand_bbox_list"][0][f"{v['hand']}_hand"]
+            assert box.shape == (4,) and box.dtype == np.float32
     assert namings == {"video", "epic"}  # readers must handle both
 
 
