@@ -9,7 +9,12 @@ last = the goal image:
           \\quad k = 0..T-1.
 
 Segments whose clip runs past the end of the video, missing videos and
-unreadable frames become counted :class:`Rejection` rows, never exceptions.
+unreadable frames become counted :class:`Rejection` rows, never exceptions; every
+segment read is counted by what happened to it (:class:`SegmentCounts`). Two
+segments with one clip id (narration id) in different splits are refused.
+
+``source`` is an ordered preference (``[videos, rgb_frames]``): each video is read
+from the first source that holds it, and each clip records the file it came from.
 """
 
 from __future__ import annotations
@@ -51,9 +56,10 @@ class ClipConfig:
     T: int = 7
     offset: float = 0.0  # seconds after the segment's start frame
     splits: tuple[str, ...] = ("train", "validation")
-    source: str = "videos"
+    source: tuple[str, ...] = ("videos",)  # ordered preference: the first that holds a video is read
     backend: str = "av"
     image_size: tuple[int, int] | None = None  # (W, H); None keeps the native size
+    hand_margin: int = 1  # video frames either side of each sampled frame listed for hand tracking
 
     def __post_init__(self) -> None:
         if not (self.seconds > 0 and math.isfinite(self.seconds)):
@@ -62,8 +68,14 @@ class ClipConfig:
             raise ClipError(f"clip param T={self.T!r} must be an integer >= 2")
         if not (self.offset >= 0 and math.isfinite(self.offset)):
             raise ClipError(f"clip param offset={self.offset!r} must be >= 0 seconds")
-        if self.source not in SOURCES:
-            raise ClipError(f"clip param source={self.source!r}; valid: {list(SOURCES)}")
+        bad_src = [v for v in self.source if v not in SOURCES]
+        if bad_src or not self.source or len(set(self.source)) != len(self.source):
+            shown = self.source[0] if len(self.source) == 1 else list(self.source)
+            raise ClipError(f"clip param source={shown!r}; valid: {list(SOURCES)} or an ordered list of them "
+                            "without repeats, e.g. [videos, rgb_frames]")
+        if isinstance(self.hand_margin, bool) or not isinstance(self.hand_margin, int) or self.hand_margin < 0:
+            raise ClipError(f"clip param hand_margin={self.hand_margin!r} must be an integer >= 0")
+        check_filters(self)
         if self.backend not in BACKENDS:
             raise ClipError(f"clip param backend={self.backend!r}; valid: {list(BACKENDS)}")
         bad = [s for s in self.splits if s not in SPLIT_ORDER]
@@ -83,6 +95,9 @@ class ClipConfig:
                 if isinstance(p[key], str) or not isinstance(p[key], list | tuple):
                     raise ClipError(f"clip param {key}={p[key]!r} must be a list of strings")
                 p[key] = tuple(str(v) for v in p[key])
+        if "source" in p:
+            src = p["source"]
+            p["source"] = (src,) if isinstance(src, str) else tuple(src) if isinstance(src, list | tuple) else src
         if p.get("image_size") is not None:
             p["image_size"] = tuple(int(v) for v in p["image_size"])
         if "T" in p and (isinstance(p["T"], bool) or not isinstance(p["T"], int)):
@@ -120,6 +135,22 @@ class ClipResult:
 
     rows: list[dict[str, str]] = field(default_factory=list)
     rejections: list[Rejection] = field(default_factory=list)
+    hand_frames: dict[str, list[int]] = field(default_factory=dict)  # video_id -> frames labels reads
+
+
+@dataclass
+class SegmentCounts:
+    """What happened to every segment of the annotation files (``summary.json`` → ``segments``)."""
+
+    read: int = 0  # rows of the splits in ``splits``
+    not_in_splits: int = 0  # rows of split files present but not listed in ``splits``
+    filtered_verb: int = 0
+    filtered_noun: int = 0  # passed the verb filter, not the noun filter
+    selected: int = 0  # passed both: each becomes a clip or a rejection
+    empty_narration_timestamp: int = 0  # of the rows read (allowed; counted)
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(vars(self))
 
 
 def selected(segment: Segment, cfg: ClipConfig) -> bool:
@@ -136,13 +167,43 @@ def clip_frames(start_frame: int, fps: float, cfg: ClipConfig) -> tuple[int, ...
     return tuple(f0 + int(math.floor(k * span / (cfg.T - 1) + 0.5)) for k in range(cfg.T))
 
 
-def plan_clips(segments: Iterable[Segment], infos: dict[str, VideoInfo], cfg: ClipConfig) -> tuple[list[ClipPlan], list[Rejection]]:
-    """Filter segments and choose each clip's frames; reject what cannot fit in its video."""
+def check_filters(cfg: ClipConfig) -> None:
+    """The test split has no verb or noun columns: filtering it would silently drop all of it."""
+    if "test" in cfg.splits and (cfg.verbs or cfg.nouns):
+        raise ClipError(
+            f"clip: split 'test' (EPIC_100_test_timestamps.csv, 8 columns) has no verb or noun, so filters "
+            f"verbs={list(cfg.verbs)} nouns={list(cfg.nouns)} would drop all of it; remove 'test' from "
+            "clip.splits or empty clip.verbs and clip.nouns"
+        )
+
+
+def plan_clips(segments: Iterable[Segment], infos: dict[str, VideoInfo], cfg: ClipConfig,
+               counts: SegmentCounts | None = None) -> tuple[list[ClipPlan], list[Rejection]]:
+    """Filter segments and choose each clip's frames; reject what cannot fit in its video.
+
+    ``counts`` (if given) is filled with what happened to each segment. A clip id seen twice
+    (the same narration id in two splits) is refused naming both rows.
+    """
+    counts = counts if counts is not None else SegmentCounts()
+    verbs = {v.lower() for v in cfg.verbs}
+    nouns = {n.lower() for n in cfg.nouns}
     plans: list[ClipPlan] = []
     rejections: list[Rejection] = []
+    first_row: dict[str, str] = {}
     for seg in segments:
-        if not selected(seg, cfg):
+        counts.read += 1
+        counts.empty_narration_timestamp += seg.narration_timestamp is None
+        other = first_row.setdefault(seg.narration_id, seg.source)
+        if other != seg.source:
+            raise ClipError(f"{seg.source}: clip id {seg.narration_id!r} is also the id of {other}; the two "
+                            f"clips would share frames/{seg.narration_id}/ (narration ids must be unique across splits)")
+        if verbs and seg.verb.lower() not in verbs:
+            counts.filtered_verb += 1
             continue
+        if nouns and seg.noun.lower() not in nouns:
+            counts.filtered_noun += 1
+            continue
+        counts.selected += 1
         info = infos.get(seg.video_id)
         if info is None:
             rejections.append(Rejection("no_video_info", seg.narration_id, seg.video_id,
@@ -193,17 +254,18 @@ def _row(plan: ClipPlan, frames: Sequence[str], width: int, height: int, source:
 
 
 def cut_video(plans: Sequence[ClipPlan], epic_root: Path, out_dir: Path, cfg: ClipConfig) -> ClipResult:
-    """Read and write the frames of all clips of one video (one reader, one seek per clip)."""
+    """Read and write the frames of all clips of one video (one reader, one seek per clip),
+    from the first source in ``cfg.source`` that holds the video."""
     result = ClipResult()
     if not plans:
         return result
     seg = plans[0].segment
-    path = find_source(epic_root, seg.participant_id, seg.video_id, cfg.source)
+    path = next((p for src in cfg.source if (p := find_source(epic_root, seg.participant_id, seg.video_id, src))), None)
     if path is None:
-        where = Path(epic_root) / seg.participant_id / cfg.source
+        where = " or ".join(str(Path(epic_root) / seg.participant_id / src) for src in cfg.source)
         for p in plans:
             result.rejections.append(Rejection("missing_video", p.clip_id, seg.video_id,
-                                               f"{where}: no {seg.video_id} ({cfg.source}) found"))
+                                               f"{where}: no {seg.video_id} found"))
         return result
     try:
         reader = open_reader(path, cfg.backend, fps=plans[0].info.fps)
@@ -227,8 +289,13 @@ def cut_video(plans: Sequence[ClipPlan], epic_root: Path, out_dir: Path, cfg: Cl
                 write_png(out_dir / name, _resize(img, cfg.image_size))
             h, w = images[0].shape[:2]
             result.rows.append(_row(plan, names, w, h, path.relative_to(epic_root).as_posix()))
+            wanted = result.hand_frames.setdefault(seg.video_id, [])
+            wanted += [n + d for n in plan.frame_numbers for d in range(-cfg.hand_margin, cfg.hand_margin + 1)
+                       if 1 <= n + d <= reader.num_frames]
     finally:
         reader.close()
+    for vid, frames in result.hand_frames.items():
+        result.hand_frames[vid] = sorted(set(frames))
     return result
 
 
@@ -254,8 +321,22 @@ def cut_clips(plans: Sequence[ClipPlan], epic_root: Path, out_dir: Path, cfg: Cl
         part = cut_video(by_video[vid], epic_root, out_dir, cfg)
         result.rows.extend(part.rows)
         result.rejections.extend(part.rejections)
+        result.hand_frames.update(part.hand_frames)
     result.rows = sort_rows(result.rows)
     return result
+
+
+HAND_FRAMES_DIR = "hand_frames"
+
+
+def write_hand_frames(out_dir: Path, hand_frames: dict[str, list[int]]) -> int:
+    """``hand_frames/<video_id>.txt``: the 1-based EPIC frames labels reads (one per line), so hand
+    tracking runs on those only (``python -m palmcast.data.hand_frames``); returns the frame count."""
+    folder = Path(out_dir) / HAND_FRAMES_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    for vid, frames in sorted(hand_frames.items()):
+        (folder / f"{vid}.txt").write_text("".join(f"{n}\n" for n in frames))
+    return sum(len(f) for f in hand_frames.values())
 
 
 def write_table(path: Path, columns: Sequence[str], rows: Iterable[dict[str, str]]) -> None:

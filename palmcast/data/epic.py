@@ -234,6 +234,15 @@ def read_annotations(root: Path, splits: list[str] | tuple[str, ...]) -> list[Se
     return out
 
 
+def count_rows(path: Path) -> int:
+    """Data rows of a CSV (0 if the file is absent): how many segments a split not read holds."""
+    path = Path(path)
+    if not path.is_file():
+        return 0
+    with path.open(newline="", encoding="utf-8") as f:
+        return max(0, sum(1 for _ in csv.reader(f)) - 1)
+
+
 def read_video_info(path: Path) -> dict[str, VideoInfo]:
     """``EPIC_100_video_info.csv`` -> {video_id: VideoInfo}."""
     path = Path(path)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import json
+import shutil
 from pathlib import Path
 
 import cv2
@@ -141,3 +143,57 @@ def test_bad_params_name_the_valid_ones() -> None:
 
 def test_engine_shard_count_in_params_is_accepted() -> None:
     assert ClipConfig.from_params({"shards": 2, "T": 5}).T == 5
+
+
+def test_every_segment_is_counted_and_hand_frames_listed(epic: tuple[Path, Path], tmp_path: Path) -> None:
+    out = run_stage(epic, tmp_path / "clips", PARAMS | {"hand_margin": 1})
+    summary = json.loads((out / "summary.json").read_text())
+    # 9 rows read: 2 filtered by verb (take, ...), 1 by noun (open fridge), 6 selected -> 4 clips + 3 rejected
+    assert summary["segments"] == {"read": 9, "not_in_splits": 0, "filtered_verb": 1, "filtered_noun": 1,
+                                   "selected": 7, "empty_narration_timestamp": 1}
+    assert summary["clips"] == 4 and sum(summary["rejections"].values()) == 3
+    assert summary["sources"] == {"videos": 4}
+    lists = {p.stem: [int(n) for n in p.read_text().split()] for p in (out / "hand_frames").glob("*.txt")}
+    rows = read_index(out)
+    assert set(lists) == {r["video_id"] for r in rows}
+    for r in rows:  # every sampled frame and its neighbours, inside the video
+        for n in map(int, r["frame_numbers"].split(";")):
+            assert {n - 1, n, n + 1} - {0} <= set(lists[r["video_id"]])
+    assert summary["hand_frames"] == sum(len(v) for v in lists.values())
+    assert max(lists["P01_01"]) <= VIDEOS["P01_01"][0]
+
+
+def test_source_preference_is_per_video_and_recorded(epic: tuple[Path, Path], tmp_path: Path) -> None:
+    data = tmp_path / "EPIC"  # P01_01 only as a video, P01_102 only as rgb_frames
+    shutil.copytree(epic[0] / "P01" / "videos", data / "P01" / "videos", ignore=shutil.ignore_patterns("P01_102*"))
+    write_rgb_frames(data / "P01" / "rgb_frames" / "P01_102", 120, as_tar=False)
+    out = run_stage((data, epic[1]), tmp_path / "clips", PARAMS | {"source": ["videos", "rgb_frames"]})
+    by_id = {r["clip_id"]: r["source"] for r in read_index(out)}
+    assert by_id["P01_01_0"] == "P01/videos/P01_01.MP4" and by_id["P01_102_0"] == "P01/rgb_frames/P01_102"
+    assert json.loads((out / "summary.json").read_text())["sources"] == {"rgb_frames": 1, "videos": 2}
+    with (out / "rejections.csv").open() as f:
+        missing = [r for r in csv.DictReader(f) if r["reason"] == "missing_video"]
+    assert any("P02/videos or " in r["detail"] and "P02/rgb_frames: no P02_01" in r["detail"] for r in missing)
+    with pytest.raises(ClipError, match=r"source=\['videos', 'videos'\]; valid"):
+        ClipConfig.from_params({"source": ["videos", "videos"]})
+
+
+def test_test_split_with_filters_is_one_clear_error(epic: tuple[Path, Path], tmp_path: Path) -> None:
+    with pytest.raises(ClipError, match=r"^clip: split 'test' .* has no verb or noun, so filters .* remove 'test'"):
+        run_stage(epic, tmp_path / "clips", PARAMS | {"splits": ["train", "test"]})
+
+
+def test_unread_splits_are_counted(epic: tuple[Path, Path], tmp_path: Path) -> None:
+    ann = tmp_path / "ann"
+    shutil.copytree(epic[1], ann)
+    out = run_stage((epic[0], ann), tmp_path / "clips", PARAMS | {"splits": ["train"]})
+    assert json.loads((out / "summary.json").read_text())["segments"]["not_in_splits"] == 2  # validation rows
+
+
+def test_duplicate_clip_id_across_splits_names_both_rows(epic: tuple[Path, Path], tmp_path: Path) -> None:
+    ann = tmp_path / "ann"
+    shutil.copytree(epic[1], ann)
+    write_csv(ann / "EPIC_100_validation.csv", [segment_row("P01_01_1", "P01_01", 25, 90, 59.94, "close", "door")])
+    with pytest.raises(ClipError, match=r"EPIC_100_validation.csv:2: clip id 'P01_01_1' is also the id of "
+                                        r".*EPIC_100_train.csv:3; .*share frames/P01_01_1/"):
+        run_stage((epic[0], ann), tmp_path / "clips", PARAMS)
