@@ -25,6 +25,7 @@ profiles:
       labels:
         hand: auto            # right hand when detected, else the left (un-mirrored by FrankMocap)
         egomotion: true
+        egomotion_failure: reject   # a frame pair without a homography: reject the clip, or still (camera taken as still)
         focal_px: null
         search_frames: 1
         max_gap: 2

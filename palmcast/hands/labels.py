@@ -41,6 +41,7 @@ from palmcast.hands.palm_pose import mirror_pose, palm_pose
 from palmcast.hands.trajectories import Track, TrajectoryConfig, build_track, interpolate_poses
 
 HAND_CHOICES = ("right", "left", "auto")
+EGOMOTION_FAILURES = ("reject", "still")  # a failed homography rejects the clip, or the camera is taken as still
 REQUIRED_INDEX_COLUMNS = ("clip_id", "video_id", "frame_numbers", "frames", "width", "height")
 
 
@@ -55,6 +56,7 @@ class LabelConfig:
     hand: str = "right"  # right | left | auto (the hand detected in more of the clip's frames)
     mirror_left: bool = False  # express left-hand tracks in the mirrored (right-hand) frame
     egomotion: bool = False  # map later frames into frame 1 with chained homographies
+    egomotion_failure: str = "reject"  # a pair without a homography: reject the clip | still (H = I across it)
     focal_px: float | None = None  # focal length (native pixels) to also compensate camera rotation
     image_size: tuple[int, int] | None = None  # (W, H) of the images FrankMocap saw; None: the clip's native size
     search_frames: int = 1  # a sampled frame without a detection takes it from video frames up to this far away
@@ -68,6 +70,8 @@ class LabelConfig:
     def __post_init__(self) -> None:
         if self.hand not in HAND_CHOICES:
             raise LabelError(f"labels param hand={self.hand!r}; valid: {list(HAND_CHOICES)}")
+        if self.egomotion_failure not in EGOMOTION_FAILURES:
+            raise LabelError(f"labels param egomotion_failure={self.egomotion_failure!r}; valid: {list(EGOMOTION_FAILURES)}")
         if self.focal_px is not None and not (math.isfinite(self.focal_px) and self.focal_px > 0):
             raise LabelError(f"labels param focal_px={self.focal_px!r} must be null or a positive number")
         if isinstance(self.search_frames, bool) or not isinstance(self.search_frames, int) or self.search_frames < 0:
@@ -105,6 +109,7 @@ class ClipLabel:
     from_neighbours: int = 0
     # (T, 2, 8): each frame's right and left hand box, wrist and knuckle (see hand_boxes); NaN: not detected
     boxes: np.ndarray | None = None
+    still_pairs: int = 0  # frame pairs without a homography, taken as a still camera
 
 
 @dataclass
@@ -120,6 +125,8 @@ class LabelSet:
     missing_pickles: int = 0
     from_neighbours: int = 0
     frames: int = 0
+    still_pairs: int = 0
+    still_clips: int = 0
 
 
 def read_index(path: Path) -> list[dict[str, str]]:
@@ -143,7 +150,7 @@ def _choose(frames: list[FrameHands], which: str) -> str:
 
 
 def _egomotion(row: dict[str, str], clips_dir: Path, frames: list[FrameHands], size: tuple[int, int],
-               cfg: LabelConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+               cfg: LabelConfig, causes: dict[int, str]) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Homographies (T, 3, 3) into frame 1 at label resolution, success mask, optional rotations."""
     images = []
     for rel in row["frames"].split(";"):
@@ -160,7 +167,7 @@ def _egomotion(row: dict[str, str], clips_dir: Path, frames: list[FrameHands], s
             if obs is not None:
                 boxes.append(np.array([obs.bbox_top_left[0] * sx, obs.bbox_top_left[1] * sy, obs.crop * sx, obs.crop * sy]))
         masks.append(hand_mask((ih, iw), boxes))
-    hs, ok = chain_to_first(images, EgoMotionConfig(), masks)
+    hs, ok = chain_to_first(images, EgoMotionConfig(), masks, cfg.egomotion_failure == "still", causes)
     hs = np.stack([scale_homography(h, sx, sy) for h in hs])  # (T, 3, 3) at label resolution
     rots = None
     if cfg.focal_px is not None:
@@ -214,12 +221,13 @@ def label_clip(row: dict[str, str], hands_root: Path, clips_dir: Path, naming: s
     size = cfg.image_size or (int(row["width"]), int(row["height"]))
     hs: np.ndarray | None = None
     rots = None
+    causes: dict[int, str] = {}
     if cfg.egomotion:
-        hs, ok, rots = _egomotion(row, clips_dir, frames, size, cfg)
-        if not ok.all():
-            t = int(np.argmin(ok))
+        hs, ok, rots = _egomotion(row, clips_dir, frames, size, cfg, causes)
+        if causes and cfg.egomotion_failure == "reject":
+            t = min(causes)
             return ClipLabel(cid, vid, None, hand, naming, "egomotion_failed",
-                             f"no homography between frames {numbers[t - 1]} and {numbers[t]}", missing)
+                             f"no homography between frames {numbers[t - 1]} and {numbers[t]}: {causes[t]}", missing)
     poses = np.zeros((len(numbers), 8))
     detected = np.zeros(len(numbers), dtype=bool)
     known = np.zeros(len(numbers), dtype=bool)  # detected, or filled from neighbouring video frames
@@ -249,7 +257,7 @@ def label_clip(row: dict[str, str], hands_root: Path, clips_dir: Path, naming: s
     track = build_track(poses, known, cfg.trajectory())
     track = replace(track, detected=detected)
     return ClipLabel(cid, vid, track, hand, naming, track.reason, track.detail, missing,
-                     int((known & ~detected).sum()), hand_boxes(frames, size))
+                     int((known & ~detected).sum()), hand_boxes(frames, size), len(causes))
 
 
 def hand_boxes(frames: list[FrameHands], size: tuple[int, int]) -> np.ndarray:
@@ -281,6 +289,8 @@ def label_clips(rows: list[dict[str, str]], hands_root: Path, clips_dir: Path, c
         lab = label_clip(row, hands_root, clips_dir, out.naming[vid], cfg)
         out.missing_pickles += lab.missing_pickles
         out.from_neighbours += lab.from_neighbours
+        out.still_pairs += lab.still_pairs
+        out.still_clips += lab.still_pairs > 0
         out.frames += len(row["frame_numbers"].split(";"))
         if lab.reason is not None or lab.track is None or lab.track.poses is None:
             out.rejections.append(lab)
@@ -307,4 +317,6 @@ def quality(labels: LabelSet, n_in: int) -> dict:
         "frames_interpolated": int((~det).sum()) if det.size else 0,
         "missing_pickles": labels.missing_pickles,
         "frames_from_neighbours": labels.from_neighbours,
+        "egomotion_failures": {"clips_rejected": sum(r.reason == "egomotion_failed" for r in labels.rejections),
+                               "clips_treated_still": labels.still_clips, "pairs_treated_still": labels.still_pairs},
     }

@@ -172,3 +172,25 @@ def test_missing_sampled_frame_is_taken_from_a_neighbouring_video_frame(tmp_path
     assert not valid[0, 2]  # not detected at the sampled frame itself ...
     assert np.allclose(traj[0, 2, :5], expected(2, False)[:5], atol=1e-5)  # ... but taken from frame + 1
     assert json.loads((out / "quality.json").read_text())["frames_from_neighbours"] == 1
+
+
+@pytest.mark.parametrize("failure", ["reject", "still"])
+def test_failed_homography_says_why_and_the_param_decides(tmp_path: Path, failure: str) -> None:
+    clips, hands = build(tmp_path)
+    write_png(clips / "frames" / "P01_01_0" / "3.png", np.zeros((H, W, 3), np.uint8))  # a blank frame: no features
+    out = tmp_path / "out" / "labels"
+    ctx = StageContext("labels", {"hand": "auto", "egomotion": True, "egomotion_failure": failure},
+                       {"clips": clips, "hands": hands}, {"labels": out}, tmp_path, show_progress=False)
+    labels_stage.run(ctx)
+    q = json.loads((out / "quality.json").read_text())
+    rej = (out / "rejections.csv").read_text()
+    if failure == "reject":
+        assert q["egomotion_failures"] == {"clips_rejected": 1, "clips_treated_still": 0, "pairs_treated_still": 0}
+        assert q["clips_kept"] == 1 and q["rejections"]["egomotion_failed"] == 1
+        # the cause: what each method found against min_inliers
+        assert "no homography between frames 7 and 10: tracking: 0 corners < min_inliers 12; ORB: " in rej
+    else:  # the camera is taken as still across the two pairs that touch the blank frame
+        assert q["egomotion_failures"] == {"clips_rejected": 0, "clips_treated_still": 1, "pairs_treated_still": 2}
+        assert q["clips_kept"] == 2 and "egomotion_failed" not in q["rejections"]
+    with pytest.raises(LabelError, match=r"egomotion_failure='ignore'; valid: \['reject', 'still'\]"):
+        run(tmp_path / "x", {"egomotion_failure": "ignore"})

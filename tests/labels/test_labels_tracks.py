@@ -92,8 +92,18 @@ def test_homography_chain_recovers_camera_motion() -> None:
         true = np.linalg.inv(s) @ np.array([128.0, 96.0, 1.0])
         assert np.linalg.norm(est[:2] / est[2] - true[:2]) < 0.5, t
     blank = np.zeros_like(base)
-    _, ok = chain_to_first([base, base, blank, base])
+    causes: dict[int, str] = {}
+    _, ok = chain_to_first([base, base, blank, base], causes=causes)
     assert ok.tolist() == [True, True, False, False]
+    assert list(causes) == [2] and causes[2].startswith("tracking: 0 corners < min_inliers 12; ORB: ")
+    # still: the camera is taken as still across each failed pair and the chain goes on
+    moved = cv2.warpPerspective(base, steps[0], (w, h))
+    causes = {}
+    chain, ok = chain_to_first([base, blank, base, moved], still=True, causes=causes)
+    assert sorted(causes) == [1, 2] and ok.tolist() == [True, False, False, False]
+    assert np.allclose(chain[1], np.eye(3)) and np.allclose(chain[2], np.eye(3))
+    est = chain[3] @ np.array([128.0, 96.0, 1.0])
+    assert np.linalg.norm(est[:2] / est[2] - (np.linalg.inv(steps[0]) @ [128.0, 96.0, 1.0])[:2]) < 0.5
 
 
 def test_masked_region_is_ignored_and_scaling() -> None:
