@@ -154,7 +154,7 @@ def _match(plan: Plan, pattern: str) -> list[str]:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from palmcast.engine.explain import chain, explain_all
+    from palmcast.engine.explain import chain, explain_all, summary
     from palmcast.engine.resolve import select
 
     project = _project(args)
@@ -170,7 +170,7 @@ def cmd_status(args: argparse.Namespace) -> int:
         if r["state"] == "up-to-date":
             print(f"up to date  {n}")
         else:
-            print(f"stale       {n}  ({r['causes'][0]})")
+            print(f"stale       {n}  ({summary(r['causes'])})")
             if args.explain:
                 print("\n".join(chain(report, plan, n, depth=2)))
     return 0

@@ -102,6 +102,11 @@ def explain_all(plan: Plan, keyed: dict[str, Keyed], store: Store) -> dict[str, 
     return out
 
 
+def summary(causes: list[str]) -> str:
+    """Every direct cause on one line (the ``running`` and ``stale`` lines), as ``--explain`` lists them."""
+    return "; ".join(causes)
+
+
 def chain(report: dict[str, dict[str, Any]], plan: Plan, name: str, depth: int = 0, seen: set[str] | None = None) -> list[str]:
     """The whole chain of causes of ``name``, following stale upstream stages (for ``--explain``)."""
     seen = seen if seen is not None else set()

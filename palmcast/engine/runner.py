@@ -22,7 +22,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from palmcast.engine.explain import explain_all
+from palmcast.engine.explain import explain_all, summary
 from palmcast.engine.keys import Keyed, shard_key
 from palmcast.engine.project import Project
 from palmcast.engine.publish import publish_output
@@ -182,7 +182,7 @@ class Runner:
                 continue
             if why is None:
                 why = explain_all(self.plan, self.keyed, store)
-            reason = "forced (--force)" if force else why[name]["causes"][0]
+            reason = "forced (--force)" if force else summary(why[name]["causes"])
             self.actions[name] = {"action": "run", "reason": reason, "key": k.key}
             deps = [u for u in (self.final[x] for x in inst.upstream) if u is not None]
             if inst.shards:

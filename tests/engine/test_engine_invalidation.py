@@ -363,3 +363,15 @@ def test_variant_params_merged(proj, variant):
     import json
 
     assert json.loads(out)[f"fan[{variant}]"]["params"] == {"f": {"a": 2, "b": 3}[variant]}
+
+
+def test_running_and_stale_lines_name_every_cause(proj):
+    """A parameter and an input changed together: both causes on the `running` line, as --explain lists them."""
+    set_param(proj, "gen", "n", 3)
+    replace_in(proj / "data" / "in.txt", "input-v1", "input-v2")
+    code, out, _ = cli(proj, "status", "gen")
+    assert code == 0 and "stale       gen  (param gen.n changed: 2 -> 3; input 'src' content changed" in out
+    code, out, err = cli(proj, "run", "gen")
+    assert code == 0, err
+    line = next(ln for ln in out.splitlines() if ln.startswith("running  gen"))
+    assert "param gen.n changed: 2 -> 3" in line and "input 'src' content changed" in line
