@@ -18,7 +18,8 @@ profiles:
         T: 7                  # poses per trajectory, first = o_1, last = goal
         offset: 0.0
         splits: [train, validation]
-        source: videos        # or rgb_frames
+        source: videos        # or rgb_frames, or an ordered preference [videos, rgb_frames]
+        hand_margin: 1        # list video frames this far either side for hand tracking (= labels.search_frames)
         backend: av
         image_size: null      # keep native size
         shards: 2
@@ -125,6 +126,7 @@ profiles:
       clip:
         verbs: [open, close, move, put, take]          # EPIC verb keys of the ten tasks
         nouns: [drawer, cupboard, door, oven, bowl]    # EPIC noun keys (the CSV `noun` column)
+        source: [videos, rgb_frames]                   # each video from the first that holds it (mixed downloads)
         image_size: [456, 256]
       labels: {max_step_xy: 0.35}
       features: {input_size: [224, 224]}

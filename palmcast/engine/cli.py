@@ -132,7 +132,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     for n, a in record["stages"].items():
         if a["action"] == "failed":
             unit = next((u for u in runner.units.values() if u.instance == n and u.status == "failed"), None)
-            tail = runner._tail(unit.log) if unit else ""
+            tail = runner._tail(unit.log) if unit and not unit.bad_input else ""
             print(f"palmcast: stage {n} failed: {a.get('error')}; log: {a.get('log')}", file=sys.stderr)
             if tail:
                 print("  " + tail.replace("\n", "\n  "), file=sys.stderr)

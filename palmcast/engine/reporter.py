@@ -30,8 +30,8 @@ class PlainReporter:
         self.line(f"skipped  {unit.id}  ({unit.error})")
 
     def finish(self, unit: Any, tail: str) -> None:
-        if unit.status == "failed":
-            self.line(f"FAILED   {unit.id}  {unit.error}")
+        if unit.status == "failed":  # the error itself is said once, on stderr, when the run ends
+            self.line(f"FAILED   {unit.id}  {unit.duration:.2f} s")
         elif unit.status == "reused":
             self.line(f"reused   {unit.id}  (built by a concurrent run)")
         else:

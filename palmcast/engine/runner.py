@@ -42,6 +42,7 @@ class Unit:
     force: bool = False
     status: str = "pending"  # pending running built reused failed skipped interrupted
     error: str = ""
+    bad_input: bool = False  # the stage refused its input in one line: no traceback tail
     duration: float = 0.0
     log: str = ""
 
@@ -379,6 +380,7 @@ class Runner:
         else:
             u.status = "failed"
             u.error = res.get("error") or (f"worker died from signal {-rc}" if rc < 0 else f"worker exited with status {rc}")
+            u.bad_input = bool(res.get("bad_input"))
             if not res:
                 self._clean(u.key)
         self.rep.finish(u, self._tail(u.log) if u.status == "failed" else "")

@@ -242,8 +242,12 @@ def serve(job: dict[str, Any], result_fd: int) -> int:
             pass
         from palmcast.engine.errors import EngineError
 
-        msg = str(e) if isinstance(e, EngineError) else f"{type(e).__name__}: {e}"
-        res, code = {"status": "failed", "key": job["key"], "error": msg, "traceback": tb[-4000:]}, 1
+        # bad input, said by the stage in one line (a ValueError class of its own, or the engine's
+        # contract check): reported as that line; anything else is a crash and keeps the traceback tail
+        bad_input = isinstance(e, EngineError) or (isinstance(e, ValueError) and type(e).__module__ != "builtins")
+        msg = str(e) if bad_input else f"{type(e).__name__}: {e}"
+        res = {"status": "failed", "key": job["key"], "error": msg, "bad_input": bad_input, "traceback": tb[-4000:]}
+        code = 1
     os.write(result_fd, (json.dumps(res) + "\n").encode())
     return code
 
