@@ -11,6 +11,7 @@ from pathlib import Path
 import cv2
 import pytest
 
+from palmcast.data import hand_frames
 from palmcast.data.clips import ClipConfig, ClipError, clip_frames
 from palmcast.engine import Shard, StageContext
 from stages import clip as clip_stage
@@ -197,3 +198,25 @@ def test_duplicate_clip_id_across_splits_names_both_rows(epic: tuple[Path, Path]
     with pytest.raises(ClipError, match=r"EPIC_100_validation.csv:2: clip id 'P01_01_1' is also the id of "
                                         r".*EPIC_100_train.csv:3; .*share frames/P01_01_1/"):
         run_stage((epic[0], ann), tmp_path / "clips", PARAMS)
+
+
+def test_hand_frames_tool_makes_frankmocap_input_folders(epic: tuple[Path, Path], tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture) -> None:
+    data = tmp_path / "EPIC"  # P01_01 as a video, P01_102 as an extracted rgb_frames folder
+    shutil.copytree(epic[0] / "P01" / "videos", data / "P01" / "videos", ignore=shutil.ignore_patterns("P01_102*"))
+    write_rgb_frames(data / "P01" / "rgb_frames" / "P01_102", 120, as_tar=False)
+    out = run_stage((data, epic[1]), tmp_path / "clips", PARAMS | {"source": ["videos", "rgb_frames"]})
+    assert hand_frames.main([str(out), str(data), str(tmp_path / "inputs")]) == 0
+    for vid in ("P01_01", "P01_102"):
+        listed = [int(n) for n in (out / "hand_frames" / f"{vid}.txt").read_text().split()]
+        names = sorted(p.name for p in (tmp_path / "inputs" / vid).iterdir())
+        assert names == [f"frame_{n:010d}.jpg" for n in listed]  # FrankMocap names its pickles after these
+        for n in listed[:3]:
+            img = cv2.imread(str(tmp_path / "inputs" / vid / f"frame_{n:010d}.jpg"))
+            assert decode_index(img[..., ::-1]) == n - 1  # the EPIC frame itself
+    assert (tmp_path / "inputs" / "P01_102" / f"frame_{listed[0]:010d}.jpg").is_symlink()  # linked, not copied
+    assert hand_frames.main([str(out), str(data), str(tmp_path / "inputs")]) == 0  # resumes: nothing to do
+    capsys.readouterr()
+    assert hand_frames.main([str(tmp_path), str(data), str(tmp_path / "x")]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "index.csv: file not found" in err
