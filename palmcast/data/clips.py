@@ -290,13 +290,18 @@ def cut_video(plans: Sequence[ClipPlan], epic_root: Path, out_dir: Path, cfg: Cl
             h, w = images[0].shape[:2]
             result.rows.append(_row(plan, names, w, h, path.relative_to(epic_root).as_posix()))
             wanted = result.hand_frames.setdefault(seg.video_id, [])
-            wanted += [n + d for n in plan.frame_numbers for d in range(-cfg.hand_margin, cfg.hand_margin + 1)
-                       if 1 <= n + d <= reader.num_frames]
+            wanted += hand_frames(plan.frame_numbers, cfg.hand_margin, reader.num_frames)
     finally:
         reader.close()
     for vid, frames in result.hand_frames.items():
         result.hand_frames[vid] = sorted(set(frames))
     return result
+
+
+def hand_frames(frame_numbers: Iterable[int], margin: int, num_frames: int) -> list[int]:
+    """The frames labels may read for these sampled frames: each one and ``margin`` either side
+    (its ``search_frames`` neighbours), inside 1..num_frames, sorted."""
+    return sorted({n + d for n in frame_numbers for d in range(-margin, margin + 1) if 1 <= n + d <= num_frames})
 
 
 def sort_rows(rows: list[dict[str, str]]) -> list[dict[str, str]]:
