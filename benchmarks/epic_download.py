@@ -49,7 +49,7 @@ def _vocab(named: dict[str, float], n_total: int, prefix: str) -> tuple[list[str
 
 
 def _ts(seconds: float, digits: int) -> str:
-    h, rem = divmod(seconds, 3600)
+    h, rem = divmod(round(seconds, digits), 3600)  # round first: 59.999 s is 00:01:00.00, not 00:00:60.00
     m, s = divmod(rem, 60)
     return f"{int(h):02d}:{int(m):02d}:{s:0{3 + digits}.{digits}f}"
 

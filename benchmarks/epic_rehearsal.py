@@ -35,7 +35,13 @@ import yaml  # noqa: E402
 
 from benchmarks.epic_download import write_annotations, write_pickles, write_sparse_videos  # noqa: E402
 from palmcast.data.clips import ClipConfig, SegmentCounts, hand_frames, plan_clips  # noqa: E402
-from palmcast.data.epic import SPLIT_FILES, VIDEO_INFO_FILE, count_rows, read_annotations, read_video_info  # noqa: E402
+from palmcast.data.epic import (  # noqa: E402
+    SPLIT_FILES,
+    VIDEO_INFO_FILE,
+    count_rows,
+    read_annotations,
+    read_video_info,
+)
 from palmcast.hands import LabelConfig, label_clips  # noqa: E402
 
 
@@ -122,11 +128,13 @@ def main() -> None:
               f"{sum(count_rows(ann / f) for f in SPLIT_FILES.values())} segments in {time.perf_counter() - t0:.1f} s")
     cfg = paper_clip_config()
 
+    c0 = time.process_time()
     t_plan, (plans, lists, counts) = median_time(lambda: plan(ann, cfg), args.repeats)
+    cpu_plan = (time.process_time() - c0) / args.repeats
     t_csv, n_rows = median_time(lambda: raw_csv(ann), args.repeats)
     frames = sum(len(v) for v in lists.values())
-    print(f"clip planning, {n_rows - 3} rows: {t_plan:.2f} s median (target <= 10 s); plain csv read {t_csv:.2f} s "
-          f"(planning / csv {t_plan / t_csv:.1f}x)")
+    print(f"clip planning, {n_rows - 3} rows: {t_plan:.2f} s median wall, {cpu_plan:.2f} s CPU (target <= 10 s); "
+          f"plain csv read {t_csv:.2f} s (planning / csv {t_plan / t_csv:.1f}x)")
     print(f"  segments {counts.as_dict()} -> {len(plans)} clips over {len(lists)} videos")
     print(f"  FrankMocap frames for the paper profile (T={cfg.T}, hand_margin={cfg.hand_margin}): {frames} "
           f"({frames / len(plans):.1f} per clip)")
@@ -136,13 +144,14 @@ def main() -> None:
     n_files = write_pickles(hands, lists)
     print(f"pickles: {n_files} files (hard links to real-size upstream-style pickles) in {time.perf_counter() - t0:.1f} s")
     rows = index_rows(plans)[: args.label_clips or None]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     labels = label_clips(rows, hands, out, LabelConfig(hand="auto", egomotion=False, search_frames=cfg.hand_margin))
-    t_lab = time.perf_counter() - t0
+    t_lab, cpu_lab = time.perf_counter() - t0, time.process_time() - c0
     sample = sorted((hands / rows[0]["video_id"] / "mocap").iterdir())[:500]
     t_plain, _ = median_time(lambda: [pickle.loads(p.read_bytes()) for p in sample], 3)
-    print(f"labels over {len(rows)} clips: {labels.frames} sampled pickles in {t_lab:.1f} s = "
-          f"{labels.frames / t_lab:.0f} pickles/s ({len(labels.rows)} kept); plain pickle.load "
+    print(f"labels over {len(rows)} clips: {labels.frames} sampled pickles in {t_lab:.1f} s wall ({cpu_lab:.1f} s CPU) = "
+          f"{labels.frames / t_lab:.0f} pickles/s wall, {labels.frames / cpu_lab:.0f} per CPU-s "
+          f"({len(labels.rows)} kept); plain pickle.load "
           f"{len(sample) / t_plain:.0f} pickles/s (labels / plain time per pickle "
           f"{(t_lab / labels.frames) / (t_plain / len(sample)):.1f}x)")
 

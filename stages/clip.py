@@ -30,7 +30,13 @@ from palmcast.data.clips import (
     write_rejections,
     write_table,
 )
-from palmcast.data.epic import SPLIT_FILES, VIDEO_INFO_FILE, count_rows, read_annotations, read_video_info
+from palmcast.data.epic import (
+    SPLIT_FILES,
+    VIDEO_INFO_FILE,
+    count_rows,
+    read_annotations,
+    read_video_info,
+)
 from palmcast.engine import StageContext
 
 

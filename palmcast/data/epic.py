@@ -167,7 +167,19 @@ def _time(value: str, column: str, where: str, *, optional: bool = False) -> flo
         raise EpicError(f"{where}: column {column}: {e}") from None
 
 
+# The lists as EPIC writes them (``['tap', 'water']``, ``[8, 10]``), parsed without ast (which
+# compiles every cell: half the planning time over 90k rows); anything else goes to ast.literal_eval.
+_STR_LIST = re.compile(r"^\[\s*(?:'[^'\\]*'(?:\s*,\s*'[^'\\]*')*)?\s*\]$")
+_STR_ITEM = re.compile(r"'([^'\\]*)'")
+_INT_LIST = re.compile(r"^\[\s*(?:-?\d+(?:\s*,\s*-?\d+)*)?\s*\]$")
+_INT_ITEM = re.compile(r"-?\d+")
+
+
 def _literal_list(value: str, column: str, where: str, kind: type) -> tuple:
+    if kind is str and _STR_LIST.match(value):
+        return tuple(_STR_ITEM.findall(value))
+    if kind is int and _INT_LIST.match(value):
+        return tuple(int(v) for v in _INT_ITEM.findall(value))
     try:
         parsed = ast.literal_eval(value)  # literals only: never evaluates code
     except (ValueError, SyntaxError):

@@ -164,6 +164,8 @@ def parse_prediction(obj: Any, source: str) -> FrameHands:
     if not isinstance(outputs, list) or not outputs:
         raise FrankMocapError(f"{source}: 'pred_output_list' must be a non-empty list, got {type(outputs).__name__}")
     first = outputs[0]
+    if first is None:  # upstream's save_pred_to_pkl writes None for a frame without hand boxes
+        return FrameHands(right=None, left=None)
     if not isinstance(first, dict) or not set(HANDS) <= set(first):
         raise FrankMocapError(f"{source}: pred_output_list[0] must be a dict with keys {list(HANDS)}")
     right = _hand(first["right_hand"], f"{source}: pred_output_list[0]['right_hand']")

@@ -63,6 +63,16 @@ def test_real_format_loads_under_every_protocol(tmp_path: Path, protocol: int) -
     assert np.array_equal(frame.right.bbox_top_left, hand["bbox_top_left"])
 
 
+def test_frame_without_hand_boxes_is_no_detection(tmp_path: Path) -> None:
+    """Upstream writes ``pred_output_list = [None]`` when the detector gave no hand boxes at all."""
+    payload = mocap_dict("f.jpg", None, None)
+    payload["hand_bbox_list"], payload["pred_output_list"] = [None], [None]
+    p = tmp_path / "00003_prediction_result.pkl"
+    p.write_bytes(pickle.dumps(payload))
+    frame = load_prediction(p)
+    assert frame.right is None and frame.left is None
+
+
 def test_ordered_dict_admits_pairs_only(tmp_path: Path) -> None:
     """Admitting OrderedDict admits nothing else: a payload hidden in its items is still refused."""
     p = tmp_path / "x.pkl"

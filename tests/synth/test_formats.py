@@ -17,7 +17,6 @@ from palmcast.synth import epic as epic_writer
 from palmcast.synth import frankmocap as fmw
 from palmcast.synth.vocabulary import TASK_IDS, TASKS
 
-
 # upstream's save_pred_to_pkl (mocap_utils/demo_utils.py) and HandMocap.regress key orders
 UPSTREAM_KEYS = ["demo_type", "smpl_type", "image_path", "body_bbox_list", "hand_bbox_list", "save_mesh",
                  "pred_output_list"]
