@@ -65,6 +65,8 @@ def test_missing_column_names_file_and_column(tmp_path: Path) -> None:
         ("start_frame", "ten", r":3: column start_frame='ten' is not an integer"),
         ("stop_frame", "1", r":3: frames start=5, stop=1"),
         ("all_nouns", "__import__('os')", r":3: column all_nouns"),
+        ("all_nouns", "['tap', 3]", r":3: column all_nouns=.* is not a list of str"),
+        ("all_noun_classes", "[8, 'x']", r":3: column all_noun_classes=.* is not a list of int"),
     ],
 )
 def test_bad_rows_name_file_and_row(tmp_path: Path, field: str, value: str, message: str) -> None:
@@ -91,3 +93,14 @@ def test_video_info_real_fps_values(tmp_path: Path) -> None:
     (tmp_path / "bad.csv").write_text("video_id,duration,fps,resolution\nP01_01,10,nan,10x10\n")
     with pytest.raises(EpicError, match=r"bad\.csv:2: column fps='nan' is not finite"):
         read_video_info(tmp_path / "bad.csv")
+
+
+@pytest.mark.parametrize("nouns,classes", [("['tap', 'water']", "[8, 10]"), ("[]", "[]"),
+                                           ('["chef\'s knife"]', "[ 4 ]"), ("['a:b', 'c-d']", "[-1, 2]")])
+def test_noun_lists_parse_as_python_literals(tmp_path: Path, nouns: str, classes: str) -> None:
+    import ast
+
+    row = segment_row("P01_01_0", "P01_01", 5, 20, 50) | {"all_nouns": nouns, "all_noun_classes": classes}
+    write_csv(tmp_path / "EPIC_100_train.csv", [row])
+    seg = read_split(tmp_path / "EPIC_100_train.csv", "train")[0]
+    assert seg.all_nouns == tuple(ast.literal_eval(nouns)) and seg.all_noun_classes == tuple(ast.literal_eval(classes))
