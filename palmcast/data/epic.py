@@ -169,7 +169,19 @@ def _time(value: str, column: str, where: str, *, optional: bool = False) -> flo
         raise EpicError(f"{where}: column {column}: {e}") from None
 
 
+# The lists as EPIC writes them (``['tap', 'water']``, ``[8, 10]``), parsed without ast (which
+# compiles every cell: half the planning time over 90k rows); anything else goes to ast.literal_eval.
+_STR_LIST = re.compile(r"^\[\s*(?:'[^'\\]*'(?:\s*,\s*'[^'\\]*')*)?\s*\]$")
+_STR_ITEM = re.compile(r"'([^'\\]*)'")
+_INT_LIST = re.compile(r"^\[\s*(?:-?\d+(?:\s*,\s*-?\d+)*)?\s*\]$")
+_INT_ITEM = re.compile(r"-?\d+")
+
+
 def _literal_list(value: str, column: str, where: str, kind: type) -> tuple:
+    if kind is str and _STR_LIST.match(value):
+        return tuple(_STR_ITEM.findall(value))
+    if kind is int and _INT_LIST.match(value):
+        return tuple(int(v) for v in _INT_ITEM.findall(value))
     try:
         parsed = ast.literal_eval(value)  # literals only: never evaluates code
     except (ValueError, SyntaxError):
@@ -234,6 +246,15 @@ def read_annotations(root: Path, splits: list[str] | tuple[str, ...]) -> list[Se
             raise EpicError(f"unknown split {split!r}; valid splits: {sorted(SPLIT_FILES)}")
         out.extend(read_split(Path(root) / SPLIT_FILES[split], split))
     return out
+
+
+def count_rows(path: Path) -> int:
+    """Data rows of a CSV (0 if the file is absent): how many segments a split not read holds."""
+    path = Path(path)
+    if not path.is_file():
+        return 0
+    with path.open(newline="", encoding="utf-8") as f:
+        return max(0, sum(1 for _ in csv.reader(f)) - 1)
 
 
 def read_video_info(path: Path) -> dict[str, VideoInfo]:

@@ -152,7 +152,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     for n, a in record["stages"].items():
         if a["action"] == "failed":
             unit = next((u for u in runner.units.values() if u.instance == n and u.status == "failed"), None)
-            tail = runner._tail(unit.log) if unit else ""
+            tail = runner._tail(unit.log) if unit and not unit.bad_input else ""
             print(f"palmcast: stage {n} failed: {a.get('error')}; log: {a.get('log')}", file=sys.stderr)
             if tail:
                 print("  " + tail.replace("\n", "\n  "), file=sys.stderr)
@@ -174,7 +174,7 @@ def _match(plan: Plan, pattern: str) -> list[str]:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from palmcast.engine.explain import chain, explain_all
+    from palmcast.engine.explain import chain, explain_all, summary
     from palmcast.engine.resolve import select
 
     project = _project(args)
@@ -190,7 +190,7 @@ def cmd_status(args: argparse.Namespace) -> int:
         if r["state"] == "up-to-date":
             print(f"up to date  {n}")
         else:
-            print(f"stale       {n}  ({r['causes'][0]})")
+            print(f"stale       {n}  ({summary(r['causes'])})")
             if args.explain:
                 print("\n".join(chain(report, plan, n, depth=2)))
     return 0

@@ -22,7 +22,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from palmcast.engine.explain import explain_all
+from palmcast.engine.explain import explain_all, summary
 from palmcast.engine.keys import Keyed, shard_key
 from palmcast.engine.project import Project
 from palmcast.engine.publish import publish_output
@@ -42,6 +42,7 @@ class Unit:
     force: bool = False
     status: str = "pending"  # pending running built reused failed skipped interrupted
     error: str = ""
+    bad_input: bool = False  # the stage refused its input in one line: no traceback tail
     duration: float = 0.0
     log: str = ""
 
@@ -186,7 +187,8 @@ class Runner:
                 continue
             if why is None and damage is None:
                 why = explain_all(self.plan, self.keyed, store)
-            reason = "forced (--force)" if force else f"rebuilding a damaged artifact: {damage}" if damage else why[name]["causes"][0]
+            reason = ("forced (--force)" if force else f"rebuilding a damaged artifact: {damage}" if damage
+                      else summary(why[name]["causes"]))
             user_force, force = force, force or damage is not None  # a damaged one is replaced, not reused
             self.actions[name] = {"action": "run", "reason": reason, "key": k.key}
             deps = [u for u in (self.final[x] for x in inst.upstream) if u is not None]
@@ -398,6 +400,7 @@ class Runner:
         else:
             u.status = "failed"
             u.error = res.get("error") or (f"worker died from signal {-rc}" if rc < 0 else f"worker exited with status {rc}")
+            u.bad_input = bool(res.get("bad_input"))
             if not res:
                 self._clean(u.key)
         self.rep.finish(u, self._tail(u.log) if u.status == "failed" else "")

@@ -270,13 +270,18 @@ def serve(job: dict[str, Any], result_fd: int) -> int:
                     f.write(tb)
             except OSError:
                 pass
-        if isinstance(e, EngineError):
+        # bad input, said by the stage in one line (a ValueError class of its own, or the engine's
+        # contract check): reported as that line; anything else is a crash and keeps the traceback tail
+        bad_input = isinstance(e, EngineError) or (isinstance(e, ValueError) and type(e).__module__ != "builtins")
+        if bad_input:
             msg = str(e)
         elif full:
             msg = f"{e.filename}: {e.strerror}" if e.filename else f"{e.strerror} (while building {job['unit']})"
         else:
             msg = f"{type(e).__name__}: {e}"
-        res, code = {"status": "failed", "key": job["key"], "error": msg, "traceback": tb[-4000:]}, 1
+        res = {"status": "failed", "key": job["key"], "error": msg, "bad_input": bad_input or full,
+               "traceback": tb[-4000:]}
+        code = 1
     os.write(result_fd, (json.dumps(res) + "\n").encode())
     return code
 
