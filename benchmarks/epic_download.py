@@ -1,6 +1,6 @@
 """A full-scale EPIC-KITCHENS-100 download without the videos, for the paper-profile rehearsal.
 
-Writes, in the real formats (FORMATS.md):
+Writes, in the real formats (docs/formats.md):
 
 - ``annotations/``: ``EPIC_100_train.csv`` (67,217 rows), ``EPIC_100_validation.csv`` (9,668),
   ``EPIC_100_test_timestamps.csv`` (13,092, 8 columns) over 700 videos, and

@@ -136,7 +136,7 @@ def test_nothing_usable_fails_with_reasons(epic: tuple[Path, Path], tmp_path: Pa
 def test_bad_params_name_the_valid_ones() -> None:
     with pytest.raises(ClipError, match=r"^clip: unknown parameter \['fps'\]; valid"):
         ClipConfig.from_params({"fps": 30})
-    with pytest.raises(ClipError, match="^clip.source: 'frames' is not one of videos, rgb_frames$"):
+    with pytest.raises(ClipError, match="^clip.source: 'frames' is not one of videos, rgb_frames, or an ordered list of them"):
         ClipConfig.from_params({"source": "frames"})
     with pytest.raises(ClipError, match="^clip.T: 1 must be an integer >= 2$"):
         ClipConfig.from_params({"T": 1})
@@ -177,7 +177,7 @@ def test_source_preference_is_per_video_and_recorded(epic: tuple[Path, Path], tm
     with (out / "rejections.csv").open() as f:
         missing = [r for r in csv.DictReader(f) if r["reason"] == "missing_video"]
     assert any("P02/videos or " in r["detail"] and "P02/rgb_frames: no P02_01" in r["detail"] for r in missing)
-    with pytest.raises(ClipError, match=r"source=\['videos', 'videos'\]; valid"):
+    with pytest.raises(ClipError, match=r"clip.source: \['videos', 'videos'\] is not one of videos, rgb_frames, or an ordered list of them without repeats"):
         ClipConfig.from_params({"source": ["videos", "videos"]})
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 # Where a user puts a real dataset (docs/data.md): named, but not shipped.
-USER_DATA = ("data/epic", "data/epic-annotations", "data/frankmocap")
+USER_DATA = ("data/epic", "data/epic-annotations", "data/frankmocap", "data/hand_inputs")  # git-ignored, the user's
 NOTES = re.compile(r"FORMATS\.md|COMPONENT-NOTES|SIM-NOTES|DESIGN\.md|STYLE\.md|shared/")
 PATH = re.compile(r"(?<![\w/.<{$-])((?:palmcast|docs|scripts|stages|benchmarks|tests|data|reports)/[\w./-]*[\w-])")
 LINK = re.compile(r"\]\(([^)#:\s]+)(?:#[^)]*)?\)")
