@@ -23,12 +23,14 @@ if TYPE_CHECKING:
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2 (argparse's own convention)
-        raise UsageError(f"{self.prog}: {message} (see {self.prog.split()[0]} --help)")
+        # entry() prefixes "palmcast: "; name only the subcommand here, so the prefix is not doubled
+        sub = self.prog.split(" ", 1)[1] if " " in self.prog else ""
+        raise UsageError(f"{sub + ': ' if sub else ''}{message} (see {self.prog} --help)")
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="palmcast", description="Cached, reproducible pipeline runner (see docs/engine.md).")
-    p.add_argument("-C", dest="root", default=".", help="project root (the directory holding pipeline.yaml)")
+    p.add_argument("-C", dest="root", default=".", help="start here instead of the current directory (pipeline.yaml is looked for here and in the directories above)")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     def common(sp: argparse.ArgumentParser) -> None:
@@ -47,39 +49,38 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
 
     s = sub.add_parser("status", help="which stages are up to date or stale, and why")
-    s.add_argument("stages", nargs="*")
+    s.add_argument("stages", nargs="*", help="stages to report (globs such as 'train[*]'); default: all")
     common(s)
     s.add_argument("--explain", action="store_true", help="the whole chain of causes")
-    s.add_argument("--json", action="store_true")
+    s.add_argument("--json", action="store_true", help="print each stage's state and causes as JSON")
 
-    d = sub.add_parser("dag", help="print the stage graph")
+    d = sub.add_parser("dag", help="print the stage graph, each stage marked up to date or stale")
     common(d)
-    d.add_argument("--mermaid", action="store_true", help="Mermaid flowchart")
+    d.add_argument("--mermaid", action="store_true", help="Mermaid flowchart (classes 'fresh' and 'stale' colour the nodes)")
 
     sh = sub.add_parser("show", help="key, path, params and metrics of a stage")
-    sh.add_argument("stage")
+    sh.add_argument("stage", help="a stage instance or a glob, e.g. 'train[goal]' or 'train[*]'")
     common(sh)
     sh.add_argument("--path", action="store_true", help="print only where the current output lives")
-    sh.add_argument("--json", action="store_true")
+    sh.add_argument("--json", action="store_true", help="print key, path, params and metrics as JSON")
 
     v = sub.add_parser("verify", help="re-hash every artifact; optionally recompute a stage")
-    v.add_argument("--recompute", action="append", default=[], metavar="STAGE")
+    v.add_argument("--recompute", action="append", default=[], metavar="STAGE", help="rebuild this stage outside the store and compare its outputs byte for byte (repeatable, globs)")
     common(v)
-    v.add_argument("--json", action="store_true")
+    v.add_argument("--json", action="store_true", help="print corrupt artifacts and recompute differences as JSON")
 
     g = sub.add_parser("gc", help="remove artifacts no recent run uses")
     g.add_argument("--keep-last", type=int, default=1, metavar="N", help="keep what the last N runs of each profile used")
-    g.add_argument("--dry-run", "-n", action="store_true")
+    g.add_argument("--profile", "-p", dest="profiles", action="append", default=None, metavar="PROFILE",
+                   help="keep only what this profile uses (repeatable); default: what every profile uses")
+    g.add_argument("--dry-run", "-n", action="store_true", help="only say what would be removed")
     return p
 
 
 def _project(args: argparse.Namespace) -> Project:
-    from palmcast.engine.project import Project
+    from palmcast.engine.project import Project, find_root
 
-    root = Path(args.root)
-    if not (root / "pipeline.yaml").is_file():
-        raise UsageError(f"{root.resolve() / 'pipeline.yaml'}: no pipeline.yaml here; run in the project root or pass -C DIR")
-    return Project.open(root)
+    return Project.open(find_root(Path(args.root)))
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -88,7 +89,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from palmcast.engine.runner import Runner, RunOptions, write_record
 
     if args.jobs < 1:
-        raise UsageError(f"palmcast run: -j must be >= 1, got {args.jobs}")
+        raise UsageError(f"run: -j must be >= 1, got {args.jobs}")
     t0 = time.monotonic()
     started = datetime.now(UTC).isoformat(timespec="milliseconds")
     project = _project(args)
@@ -127,6 +128,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(json.dumps(record, indent=1, sort_keys=True))
     built = sum(1 for a in record["stages"].values() if a["action"] == "built")
     reused = sum(1 for a in record["stages"].values() if a["action"] == "reused")
+    rep.table(record)
     if status == "ok":
         rep.line(f"ok: {built} built, {reused} reused in {record['duration_s']:.2f} s (record {project.rel(path)})")
     for n, a in record["stages"].items():
@@ -177,11 +179,16 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 
 def cmd_dag(args: argparse.Namespace) -> int:
+    from palmcast.engine.dag import mermaid, states, text
+
     project = _project(args)
     plan = project.plan(args.profile, args.sets)
-    from palmcast.engine.dag import mermaid, text
-
-    print(mermaid(plan) if args.mermaid else text(plan))
+    try:
+        marks = states(plan, project)
+    except EngineError as e:  # e.g. an input file is missing: the graph is still worth printing
+        marks = None
+        print(f"palmcast: dag: stages not marked stale or up to date: {str(e).splitlines()[0]}", file=sys.stderr)
+    print(mermaid(plan, marks) if args.mermaid else text(plan, marks))
     return 0
 
 
@@ -225,6 +232,8 @@ def cmd_verify(args: argparse.Namespace) -> int:
     from palmcast.engine.verify import recompute, verify_store
 
     project = _project(args)
+    if args.profile is not None:
+        project.check_profile(args.profile)
     bad = verify_store(project.store)
     results: dict[str, Any] = {"corrupt": bad, "recompute": {}}
     for line in bad:
@@ -252,9 +261,11 @@ def cmd_gc(args: argparse.Namespace) -> int:
     from palmcast.engine.gc import collect
 
     if args.keep_last < 1:
-        raise UsageError(f"palmcast gc: --keep-last must be >= 1, got {args.keep_last}")
+        raise UsageError(f"gc: --keep-last must be >= 1, got {args.keep_last}")
     project = _project(args)
-    removed, kept, scratch = collect(project, args.keep_last, args.dry_run)
+    for prof in args.profiles or []:
+        project.check_profile(prof)
+    removed, kept, scratch = collect(project, args.keep_last, args.dry_run, profiles=args.profiles)
     verb = "would remove" if args.dry_run else "removed"
     for k in removed:
         print(f"{verb} {k}")

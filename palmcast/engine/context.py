@@ -56,6 +56,7 @@ class StageContext:
     metrics: dict[str, Any] = field(default_factory=dict)
     log: logging.Logger = field(default_factory=lambda: logging.getLogger("palmcast.stage"))
     show_progress: bool = True
+    progress_to: Path | None = None  # set by the engine's worker: where the reporter reads progress
 
     def log_metrics(self, **values: Any) -> None:
         """Record small scalar results; they go to the manifest (`palmcast show`)."""
@@ -63,7 +64,17 @@ class StageContext:
         self.metrics.update(values)
 
     def progress(self, items: Iterable[T], total: int | None = None, desc: str = "") -> Iterator[T]:
-        """Iterate with a progress bar (rich) when the engine shows progress."""
+        """Iterate over ``items``, reporting ``desc done/total`` (e.g. ``clips 40/100``).
+
+        Under ``palmcast run`` the engine shows the count with its rate and ETA
+        (a live bar in a terminal, timestamped lines in a log); called outside
+        the engine, a rich bar. ``desc`` names what is counted ("clips").
+        """
+        if self.progress_to is not None:
+            from palmcast.engine.progress import ProgressWriter
+
+            yield from ProgressWriter(self.progress_to).track(items, total, desc or "items")
+            return
         if not self.show_progress:
             yield from items
             return

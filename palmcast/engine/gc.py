@@ -18,11 +18,14 @@ def _with_shards(key: str, comp: dict[str, Any]) -> set[str]:
     return {key} | ({shard_key(key, i, n) for i in range(n)} if n else set())
 
 
-def live_keys(project: Project, keep_last: int) -> set[str]:
-    """Keys used by the latest-index of every profile and by the last ``keep_last`` runs of each profile."""
+def live_keys(project: Project, keep_last: int, profiles: list[str] | None = None) -> set[str]:
+    """Keys used by the latest-index of every profile and by the last ``keep_last`` runs of each
+    profile (only of ``profiles``, when given)."""
     store = project.store
     keep: set[str] = set()
     for prof in store.latest_profiles():
+        if profiles is not None and prof not in profiles:
+            continue
         for e in store.latest(prof).values():
             keep |= _with_shards(e["key"], e.get("components", {}))
     runs = sorted((project.root / "runs").glob("*.json"), reverse=True)
@@ -33,6 +36,8 @@ def live_keys(project: Project, keep_last: int) -> set[str]:
         except (OSError, ValueError):
             continue
         prof = rec.get("profile", "")
+        if profiles is not None and prof not in profiles:
+            continue
         if per_profile.get(prof, 0) >= keep_last:
             continue
         per_profile[prof] = per_profile.get(prof, 0) + 1
@@ -69,13 +74,15 @@ def orphaned_scratch(project: Project, keep: set[str]) -> list[str]:
     return [k for k in present if k not in wanted]
 
 
-def collect(project: Project, keep_last: int = 1, dry_run: bool = False) -> tuple[list[str], int, list[str]]:
+def collect(project: Project, keep_last: int = 1, dry_run: bool = False, profiles: list[str] | None = None) -> tuple[list[str], int, list[str]]:
     """Remove (or list, with ``dry_run``) every unreferenced artifact and orphaned scratch directory;
-    returns (removed artifact keys, kept artifact count, removed scratch keys)."""
+    returns (removed artifact keys, kept artifact count, removed scratch keys). With ``profiles``,
+    only those profiles' latest builds and recent runs keep artifacts (scratch that any profile
+    would resume is kept either way: it is a build in progress, not an old result)."""
     from filelock import Timeout
 
     store = project.store
-    keep = live_keys(project, keep_last)
+    keep = live_keys(project, keep_last, profiles)
     all_keys = store.keys()
     dead = [k for k in all_keys if k not in keep]
     scratch = orphaned_scratch(project, keep)

@@ -7,12 +7,24 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from palmcast.engine.errors import UsageError
 from palmcast.engine.keys import KeyMaker
 from palmcast.engine.resolve import resolve
-from palmcast.engine.spec import Plan, Spec, load_spec
+from palmcast.engine.spec import Plan, Spec, load_spec, suggest
 from palmcast.engine.store import Store
 
 SPEC_FILE = "pipeline.yaml"
+
+
+def find_root(start: Path) -> Path:
+    """The nearest directory from ``start`` upwards that holds pipeline.yaml (as git finds .git)."""
+    start = start.resolve()
+    if not start.is_dir():
+        raise UsageError(f"-C {start}: not a directory")
+    for d in (start, *start.parents):
+        if (d / SPEC_FILE).is_file():
+            return d
+    raise UsageError(f"{start / SPEC_FILE}: no {SPEC_FILE} here or in any directory above; run inside a palmcast project or pass -C DIR")
 
 
 @dataclass
@@ -31,7 +43,14 @@ class Project:
         return cls(root, spec, Store(root), cache)
 
     def plan(self, profile: str | None, overrides: list[str] | dict[str, Any] = ()) -> Plan:
+        if profile is not None:
+            self.check_profile(profile)
         return resolve(self.spec, profile, overrides)
+
+    def check_profile(self, name: str) -> None:
+        """A profile asked for on the command line must exist (blamed on --profile, not the file)."""
+        if name not in self.spec.profiles:
+            raise UsageError(f"--profile {name}: unknown profile '{name}'" + suggest(name, set(self.spec.profiles)))
 
     @property
     def keymaker(self) -> KeyMaker:

@@ -25,12 +25,30 @@ REF_RE = re.compile(r"^(?P<stage>[a-z][a-z0-9_-]*)(\[(?P<var>[^\]]+)\])?\.(?P<ou
 BIND_RE = re.compile(r"^(?P<stage>[a-z][a-z0-9_-]*)(\[(?P<var>[^\]]+)\])?\.(?P<inp>[A-Za-z_][A-Za-z0-9_-]*)$")
 
 
+def edit_distance(a: str, b: str) -> int:
+    """Optimal-string-alignment distance: insertions, deletions, substitutions and swaps of
+    neighbours each cost 1 (so the typo ``trian`` is 1 from ``train``)."""
+    prev2: list[int] = []
+    prev = list(range(len(b) + 1))
+    for i in range(1, len(a) + 1):
+        cur = [i] + [0] * len(b)
+        for j in range(1, len(b) + 1):
+            cost = 0 if a[i - 1] == b[j - 1] else 1
+            cur[j] = min(prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + cost)
+            if i > 1 and j > 1 and a[i - 1] == b[j - 2] and a[i - 2] == b[j - 1]:
+                cur[j] = min(cur[j], prev2[j - 2] + 1)
+        prev2, prev = prev, cur
+    return prev[len(b)]
+
+
 def suggest(word: str, options: list[str] | set[str]) -> str:
-    """' (did you mean 'x'?)' or the list of valid options."""
+    """' (did you mean 'x'?)' (nearest by edit distance first) or the list of valid options."""
     import difflib
 
     opts = sorted(options)
-    near = difflib.get_close_matches(word, opts, n=3, cutoff=0.5)
+    close = set(difflib.get_close_matches(word, opts, n=len(opts) or 1, cutoff=0.5))
+    close |= {o for o in opts if edit_distance(word, o) <= max(1, len(word) // 3)}
+    near = sorted(close, key=lambda o: (edit_distance(word, o), -difflib.SequenceMatcher(None, word, o).ratio(), o))[:3]
     if near:
         return " (did you mean " + " or ".join(f"'{n}'" for n in near) + "?)"
     return f" (valid: {', '.join(opts) if opts else 'none'})"

@@ -168,6 +168,7 @@ def run_stage(job: dict[str, Any], tmp: Path, work: Path) -> dict[str, Any]:
     import importlib.util
 
     from palmcast.engine.context import Shard, StageContext
+    from palmcast.engine.progress import progress_path
 
     root = Path(job["root"])
     log_path = Path(job["log"])
@@ -208,6 +209,7 @@ def run_stage(job: dict[str, Any], tmp: Path, work: Path) -> dict[str, Any]:
         variant=job.get("variant"),
         log=logging.getLogger(f"palmcast.stage.{job['instance']}"),
         show_progress=False,
+        progress_to=progress_path(log_path),
     )
     print(f"[palmcast] {_now()} start {job['unit']} key={job['key']}", flush=True)
     _hook("stage")
