@@ -60,7 +60,7 @@ def run(ctx: StageContext) -> None:
         config = SimConfig.from_params({k: v for k, v in params.items() if k != "source"}
                                        | {"scene": source})
         outcome = calibrate_in_simulation(
-            config, lambda items: ctx.progress(items, total=len(items), desc="calibrate: views"))
+            config, lambda items: ctx.progress(items, total=len(items), desc="views"))
         calibration, gate, thresholds = outcome.calibration, outcome.gate, config.thresholds
         extra = {"source": source, "true_camera_to_base": outcome.true_camera.T_base_cam.tolist(),
                  "true_K": outcome.true_camera.K.tolist()}

@@ -44,7 +44,7 @@ def run(ctx: StageContext) -> None:
     out = _dirs(ctx.outputs)
     if ctx.shard is not None:
         summary = record_shard(
-            params, ctx.shard.take(plans), out, lambda xs: ctx.progress(xs, len(xs), "synthesize")
+            params, ctx.shard.take(plans), out, lambda xs: ctx.progress(xs, len(xs), "clips")
         )
         ctx.log_metrics(
             videos=len(summary["videos"]), frames=summary["frames"], pickles=summary["pickles"]
@@ -52,7 +52,7 @@ def run(ctx: StageContext) -> None:
         return
     thumbs = Path(ctx.workdir) / "thumbnails"
     shard = ShardDirs(out.epic, out.annotations, out.hands, out.truth, thumbs)
-    record_shard(params, plans, shard, lambda xs: ctx.progress(xs, len(xs), "synthesize"))
+    record_shard(params, plans, shard, lambda xs: ctx.progress(xs, len(xs), "clips"))
     _finish(ctx, params, [shard], out, link_trees=False)
     (out.annotations / "shard.json").unlink()
 

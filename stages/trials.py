@@ -121,7 +121,7 @@ def run(ctx: StageContext) -> None:
 
     results, timings = run_trials(
         method, specs, policy, calib, cfg,
-        progress=lambda it: ctx.progress(it, total=len(specs), desc=f"trials[{method}]"),
+        progress=lambda it: ctx.progress(it, total=len(specs), desc="trials"),
         on_record=keep_example,
     )
     write_csv(out / "trials.csv", results)
