@@ -2,7 +2,8 @@
 
 One picture per clip: the labelled path h_1..h_T (green, start as a filled dot),
 the K prior samples (thin red), each at (x·W, y·H) of the frame. PNG via OpenCV,
-so the bytes depend only on the pixels (no timestamps).
+so the bytes depend only on the pixels (no timestamps). The title goes on a band above the
+frame (`palmcast.captions`).
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
+from palmcast.captions import with_caption
 
 __all__ = ["draw_forecast"]
 
@@ -38,7 +41,7 @@ def draw_forecast(frame_rgb: np.ndarray, samples: np.ndarray, truth: np.ndarray,
         cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, LABEL, 2, cv2.LINE_AA)
         if keep[0]:
             cv2.circle(img, tuple(int(v) for v in pts[0]), 4, LABEL, -1, cv2.LINE_AA)
-    if title:
-        cv2.putText(img, title, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (250, 250, 250), 1, cv2.LINE_AA)
+    if title:  # above the frame, on a dark band: legible on any frame, covers nothing
+        img = with_caption(img, title)
     if not cv2.imwrite(str(path), img):
         raise OSError(f"{path}: could not write the forecast figure")

@@ -103,8 +103,11 @@ def run(ctx: StageContext) -> None:
               "hand_free_start": hand_free, "goal_ablation": ablation}
     (out / "metrics.json").write_text(json.dumps(record, indent=2, sort_keys=True, default=float) + "\n")
     md = ev.markdown(table, k, f"Forecasting on validation clips: {ctx.variant or 'model'}")
-    md += "\nModel below all three baselines: " + ", ".join(f"{m} {'yes' if v else 'no'}"
-                                                          for m, v in verdict["model"].items()) + "\n"
+    wins = [m for m, v in verdict["model"].items() if v]
+    losses = [m for m, v in verdict["model"].items() if not v]
+    md += (f"\nThe model has a lower error than each of the {len(BASELINES)} baselines ({', '.join(BASELINES)}; "
+           "noise is a sanity check, not a baseline) on: " + (", ".join(wins) or "none")
+           + "; not on: " + (", ".join(losses) or "none") + ".\n")
     if hand_free:
         md += ("\n### Start point on hand-free first frames (the deployment condition)\n\n"
                f"{hand_free['clips']} validation clips; error of the sampled h_1 to the labelled start, "

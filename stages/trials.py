@@ -112,7 +112,7 @@ def run(ctx: StageContext) -> None:
             from palmcast.trials.movie import write_gif
 
             caption = f"{r.method} {r.cell}#{r.index} {'ok' if r.success else r.failure_mode}"
-            write_gif(rec.frames, out / "clips" / f"{r.table}_{r.cell}_{r.index}.gif", cfg.clip_fps, caption)
+            write_gif(rec.frames, out / "clips" / f"{r.table}_{r.cell}_{r.index}.gif", rec.frame_rate, caption)
         if r.index < cfg.record:
             from palmcast.trials.recording import write_recording
 

@@ -28,6 +28,8 @@ from palmcast.report.tables import (
     door_angles,
     failure_table,
     fmt_interval,
+    fmt_p,
+    fmt_rate,
     paired_comparison,
     table1,
     table2,
@@ -164,6 +166,14 @@ def scalars_section(title: str, data: Mapping[str, Any] | None) -> str:
     return "\n".join(lines)
 
 
+def write_json(data: Mapping[str, Any], path: Path) -> str:
+    """Write ``data`` next to the report (sorted keys: byte-stable); return its file name."""
+    import json
+
+    path.write_text(json.dumps(data, indent=1, sort_keys=True, default=float) + "\n", encoding="utf-8")
+    return path.name
+
+
 def summary_lines(inp: ReportInputs) -> list[str]:
     """The pass/fail statements the study must meet, with their figures."""
     rows = inp.rows
@@ -174,7 +184,7 @@ def summary_lines(inp: ReportInputs) -> list[str]:
         worst = min((i.rate, c.key) for i, c in zip(oracle, (*TABLE1, *TABLE2), strict=True) if i.n)
         out.append(
             f"- Oracle (scripted from the true object geometry, same deploy path): {k}/{n} = "
-            f"{round(100 * k / n)}% overall (target ≥ 90%); weakest cell {worst[1]} at {round(100 * worst[0])}%."
+            f"{fmt_rate(k, n)} overall (target ≥ 90%); weakest cell {worst[1]} at {fmt_rate(*_kn(oracle, worst[1]))}."
         )
     for m, cells in (("uncond", TABLE1), ("uncond-30", TABLE1), ("goal", TABLE2), ("goal-30", TABLE2), ("scene_flow", TABLE2)):
         c = paired_comparison(rows, m, "random", cells)
@@ -182,10 +192,16 @@ def summary_lines(inp: ReportInputs) -> list[str]:
             verdict = "better than random (p < 0.01)" if c.p_value < 0.01 else "NOT clearly better than random"
             out.append(
                 f"- {m}: {c.method_successes}/{c.n_pairs} vs random {c.baseline_successes}/{c.n_pairs} "
-                f"on the same seeds; exact McNemar p = {c.p_value:.2g}: {verdict}; "
+                f"on the same seeds; exact McNemar p = {fmt_p(c.p_value)}: {verdict}; "
                 f"separated intervals in {c.cells_separated}/{c.cells} cells."
             )
     return out or ["_No trials in this run._"]
+
+
+def _kn(intervals: Sequence[Any], key: str) -> tuple[int, int]:
+    """(k, n) of the cell ``key`` among Tables 1–2's cells, in ``intervals``' order."""
+    iv = intervals[[c.key for c in (*TABLE1, *TABLE2)].index(key)]
+    return iv.k, iv.n
 
 
 def _image_lines(images: Mapping[str, Sequence[Path]], names: Sequence[str], out_dir: Path, prefix: str,
@@ -255,6 +271,104 @@ def provenance_section(inp: ReportInputs) -> str:
     return "\n".join(lines)
 
 
+def report_figures(inp: ReportInputs, order: Sequence[str]) -> dict[str, Any]:
+    """Every figure of the report, by file name (matplotlib Figures; `build` saves them)."""
+    rows, paper = inp.rows, inp.paper
+    t1_methods = [m for m in ("uncond", "uncond-30", "random", "oracle") if m in order]
+    t2_methods = [m for m in ("goal", "goal-30", "scene_flow", "random", "oracle") if m in order]
+    out = {
+        "success_table1.png": figures.success_figure(rows, TABLE1, t1_methods, paper["table1"]["rows"], "Table 1"),
+        "success_table2.png": figures.success_figure(rows, TABLE2, t2_methods, paper["table2"]["rows"], "Table 2"),
+        "failure_modes.png": figures.failure_figure(rows, order),
+    }
+    openings = [math.degrees(f - i) for i, f in door_angles(rows, "uncond", inp.door_key)]
+    out["door_histogram.png"] = figures.door_histogram_figure(
+        openings, inp.door_open_deg, "Unconditioned model, door starts closed")
+    if inp.losses:
+        out["loss_curves.png"] = figures.loss_figure(inp.losses)
+    if inp.calibration and inp.calibration.get("figures"):
+        figs = {k: float(v) for k, v in inp.calibration["figures"].items()}
+        lim = {k: float(v) for k, v in (inp.calibration.get("limits") or {}).items()}
+        rel = {k: v / lim[k] for k, v in figs.items() if lim.get(k)}  # one axis fits every figure
+        if rel:
+            out["calibration.png"] = figures.bars_figure(
+                rel, "Calibration figures against their gate limits (red: the limit)", "fraction of the limit",
+                {k: 1.0 for k in rel})
+    return out
+
+
+# What the label-quality errors measure, in the words a reader needs (quality.json's "truth").
+LABEL_ERRORS = {
+    "palm_px_frame1": "palm position in frame-1 coordinates (px)",
+    "palm_px_per_frame": "palm position in each frame (px)",
+    "palm_px_interpolated_frame1": "palm position of interpolated frames (px)",
+    "rot_deg_frame1": "palm rotation in frame-1 coordinates (°)",
+    "rot_deg_per_frame": "palm rotation in each frame (°)",
+    "scale_rel_error": "palm scale (relative)",
+    "camera_motion_px": "camera motion (homography, px)",
+}
+
+
+def label_quality_section(quality: Mapping[str, Any] | None, out_dir: Path) -> str:
+    """Clips kept and why the others went, and the label errors against the synthetic truth
+    (median, p90, max); every other figure in ``label_quality.json`` next to the report."""
+    if not quality:
+        return "_Label quality: not bound in this profile._"
+    name = write_json(quality, out_dir / "label_quality.json")
+    lines = ["**Label quality** (labels stage)", ""]
+    kept, n_in = quality.get("clips_kept"), quality.get("clips_in")
+    if isinstance(kept, int) and isinstance(n_in, int):
+        rej = {k: v for k, v in sorted((quality.get("rejections") or {}).items()) if v}
+        why = "; rejected: " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rej.items()) if rej else ""
+        det = quality.get("frames_detected_fraction")
+        seen = f"; a hand was detected in {100 * det:.1f}% of the frames" if isinstance(det, (int, float)) else ""
+        lines += [f"{kept} of {n_in} clips kept{why}{seen}.", ""]
+    truth = quality.get("truth") or {}
+    errs = [(k, v) for k, v in truth.items() if isinstance(v, Mapping) and "median" in v]
+    if errs:
+        lines += ["| label error against the synthetic truth | median | p90 | max | frames |", "|---|---|---|---|---|"]
+        order = [k for k in LABEL_ERRORS if k in truth] + sorted(k for k, _ in errs if k not in LABEL_ERRORS)
+        for k in order:
+            v = truth[k]
+            lines.append(f"| {LABEL_ERRORS.get(k, k)} | {_num(v['median'])} | {_num(v.get('p90', math.nan))} "
+                         f"| {_num(v.get('max', math.nan))} | {v.get('n', '–')} |")
+        lines.append("")
+    lines.append(f"Every figure of the labels stage: [{name}]({name}).")
+    return "\n".join(lines)
+
+
+def calibration_section(calib: Mapping[str, Any] | None, out_dir: Path) -> str:
+    """Each calibration figure against its gate limit (the re-verification ones summed up in a
+    line); the whole record in ``calibration.json`` next to the report."""
+    if not calib:
+        return "_Calibration: not bound in this profile._"
+    name = write_json(calib, out_dir / "calibration.json")
+    figs = {k: v for k, v in (calib.get("figures") or {}).items() if isinstance(v, (int, float))}
+    lim = calib.get("limits") or {}
+    gate = calib.get("gate_passed")
+    size = calib.get("image_size")
+    head = "**Calibration** (calibrate stage)" + (f", image {size[0]}×{size[1]} px" if size else "")
+    lines = [head + (f"; gate {'passed' if gate else 'FAILED'}" if gate is not None else ""), ""]
+    main = {k: v for k, v in figs.items() if not k.startswith("verify_")}
+    verify = {k: v for k, v in figs.items() if k.startswith("verify_")}
+    if main:
+        lines += ["| quantity | value | limit | share of limit |", "|---|---|---|---|"]
+        for k, v in sorted(main.items()):
+            lm = lim.get(k)
+            share = f"{100 * v / lm:.0f}%" if lm else "–"
+            lines.append(f"| {k} | {_num(v)} | {_num(lm) if lm is not None else '–'} | {share} |")
+        lines.append("")
+    if verify:
+        shares = {k: v / lim[k] for k, v in verify.items() if lim.get(k)}
+        worst = max(shares, key=lambda k: shares[k]) if shares else None
+        within = sum(s <= 1 for s in shares.values())
+        lines.append(f"Re-verification on fresh views: {within} of {len(shares)} figures within their limits"
+                     + (f" (largest: {worst} at {100 * shares[worst]:.0f}% of its limit)." if worst else "."))
+        lines.append("")
+    lines.append(f"The whole calibration record: [{name}]({name}).")
+    return "\n".join(lines)
+
+
 def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> Path:
     """Write ``report.md`` and its PNG figures into ``out_dir``; return the report path."""
     out_dir = Path(out_dir)
@@ -265,42 +379,17 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         raise ReportError(f"trials rows name unknown methods {unknown}; valid: {', '.join(METHODS)}")
     order = [m for m in METHODS if any(r["method"] == m for r in rows)]
 
-    t1_methods = [m for m in ("uncond", "uncond-30", "random", "oracle") if m in order]
-    t2_methods = [m for m in ("goal", "goal-30", "scene_flow", "random", "oracle") if m in order]
-    figures.save_png(figures.success_figure(rows, TABLE1, t1_methods, paper["table1"]["rows"], "Table 1"), out_dir / "success_table1.png")
-    figures.save_png(figures.success_figure(rows, TABLE2, t2_methods, paper["table2"]["rows"], "Table 2"), out_dir / "success_table2.png")
-    figures.save_png(figures.failure_figure(rows, order), out_dir / "failure_modes.png")
-
+    for name, fig in report_figures(inp, order).items():
+        figures.save_png(fig, out_dir / name)
     pairs = door_angles(rows, "uncond", inp.door_key)
-    angles = [math.degrees(f) for _, f in pairs]
-    figures.save_png(
-        figures.door_histogram_figure(angles, list(range(0, 105, 15)), "Unconditioned model, door starts closed"),
-        out_dir / "door_histogram.png",
-    )
     opened = sum(math.degrees(f - i) > inp.door_open_deg for i, f in pairs)
     door_text = (
         f"{opened}/{len(pairs)} trials of the unconditioned model from a closed door (Table 1's open-door trials) "
-        f"open it by more than {inp.door_open_deg:g}° ({round(100 * opened / len(pairs)) if pairs else 0}%); "
-        "final angles in the histogram below."
+        f"open it by more than {inp.door_open_deg:g}° ({fmt_rate(opened, len(pairs)) if pairs else '–'}); "
+        "how far each trial opened it in the histogram below (the dashed line is that threshold)."
     )
-    training = "_No loss curves were bound._"
-    if inp.losses:
-        figures.save_png(figures.loss_figure(inp.losses), out_dir / "loss_curves.png")
-        training = "![training loss](loss_curves.png)"
-    if inp.label_quality:
-        scal = {k: float(v) for k, v in flatten(inp.label_quality).items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
-        if scal:
-            figures.save_png(figures.bars_figure(scal, "Label quality", "value"), out_dir / "label_quality.png")
-    calib_fig = ""
-    if inp.calibration and inp.calibration.get("figures"):
-        figs = {k: float(v) for k, v in inp.calibration["figures"].items()}
-        lim = {k: float(v) for k, v in (inp.calibration.get("limits") or {}).items()}
-        # each figure as a fraction of its limit, so one axis fits them all
-        rel = {k: v / lim[k] for k, v in figs.items() if lim.get(k)}
-        if rel:
-            figures.save_png(figures.bars_figure(rel, "Calibration figures / their gate limits", "fraction of limit",
-                                                 {k: 1.0 for k in rel}), out_dir / "calibration.png")
-            calib_fig = "\n\n![calibration figures](calibration.png)"
+    training = "![training loss](loss_curves.png)" if inp.losses else "_No loss curves were bound._"
+    calib_fig = "\n\n![calibration figures](calibration.png)" if (out_dir / "calibration.png").exists() else ""
     criteria = "\n".join(f"- {c}" for c in inp.criteria)
     text = Template(Path(template).read_text(encoding="utf-8")).substitute(
         profile=inp.profile,
@@ -319,9 +408,8 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         examples=examples_section(inp.examples, out_dir, inp.examples_per_method),
         clips=clips_section(inp.clips, out_dir, inp.examples_per_method),
         forecasts=forecasts_section(inp.forecasts, out_dir, inp.examples_per_method),
-        quality=scalars_section("Label quality (labels stage, against synthetic ground truth)", inp.label_quality)
-        + ("\n\n![label quality](label_quality.png)" if (out_dir / "label_quality.png").exists() else ""),
-        calibration=scalars_section("Calibration (calibrate stage)", inp.calibration) + calib_fig,
+        quality=label_quality_section(inp.label_quality, out_dir),
+        calibration=calibration_section(inp.calibration, out_dir) + calib_fig,
         training=training,
         differences="\n".join(f"- {d}" for d in (*DIFFERENCES, *deploy_difference(inp.execute)))
         + _gaps_text(paper_gaps(rows, paper)),

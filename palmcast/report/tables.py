@@ -91,12 +91,26 @@ def fmt_pct(x: float) -> str:
     return f"{round(100 * x):d}%"
 
 
+def fmt_rate(k: int, n: int) -> str:
+    """``k/n`` as a percentage: whole percent, except that only 0/n reads 0% and only n/n 100%
+    (219/220 is 99.5%, not 100%; 1/300 is 0.3%): decimals are added until it is honest."""
+    if n <= 0:
+        return "–"
+    x = 100 * k / n
+    text = f"{round(x):d}%"
+    digits = 0
+    while 0 < k < n and float(text[:-1]) in (0.0, 100.0) and digits < 6:
+        digits += 1
+        text = f"{x:.{digits}f}%"
+    return text
+
+
 def fmt_interval(iv: Interval, paper: Any = None) -> str:
     """``k/N · p% [lo–hi]`` plus ``· paper X`` when the paper has a figure."""
     if iv.n == 0:
         text = "–"
     else:
-        text = f"{iv.k}/{iv.n} · {fmt_pct(iv.rate)} [{round(100 * iv.low)}–{round(100 * iv.high)}]"
+        text = f"{iv.k}/{iv.n} · {fmt_rate(iv.k, iv.n)} [{round(100 * iv.low)}–{round(100 * iv.high)}]"
     if paper is None:
         return text
     if isinstance(paper, (list, tuple)):
@@ -210,7 +224,7 @@ def failure_table(rows: Sequence[Row], order: Sequence[str], paper: Mapping[str,
         paper_key = "uncond" if m.startswith("uncond") else "goal" if m.startswith("goal") else None
         cells = []
         for mode in FAILURE_MODES:
-            share = f"{fc[mode]} ({fmt_pct(fc[mode] / total)})" if total else "0"
+            share = f"{fc[mode]} ({fmt_rate(fc[mode], total)})" if total else "0"
             p = ref.get(paper_key, {}).get(mode) if paper_key else None
             cells.append(share if p is None else f"{share} · paper ~{p}%")
         body.append((f"{m}", str(n), str(total), *cells))
@@ -371,5 +385,8 @@ def comparison_table(rows: Sequence[Row]) -> Table:
 
 
 def fmt_p(p: float) -> str:
-    """A p-value with 2 significant digits (``< 1e-6`` below that)."""
-    return "< 1e-6" if p < 1e-6 else f"{p:.2g}"
+    """A p-value, the one format of the report: 2 significant digits (``0.042``, ``3.7e-11``).
+
+    The tests are exact, so even a tiny p is printed as computed rather than as ``< 1e-6``.
+    """
+    return f"{p:.2g}"

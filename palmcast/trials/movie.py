@@ -1,29 +1,36 @@
 """Short animated GIFs of trials for the report: the robot camera's view while the arm moves.
 
 A `FrameRecorder` is handed to `execute_trajectory` as its ``on_step`` callback; it
-renders the scene whenever simulated time passes the next frame time, downscaled, so
-a clip costs a few dozen renders. GIF (Pillow, which matplotlib already brings)
-rather than MP4 because Markdown viewers show GIFs inline; the frames are rendered
-deterministically and encoded without timestamps, so a rerun writes the same bytes.
+renders the scene whenever simulated time passes the next frame time (by default the
+trials record one frame per control step: the simulation's own frame rate, so the
+clip plays at real speed and shows every move). GIF (Pillow, which matplotlib already
+brings) rather than MP4 because Markdown viewers show GIFs inline; frames are at
+least `MIN_SIZE`, the caption sits on a band above the picture (never over it), and
+the frames are rendered deterministically and encoded without timestamps, so a rerun
+writes the same bytes.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from palmcast.captions import with_caption
 from palmcast.trials.errors import TrialsError
+
+MIN_SIZE = (320, 240)  # (W, H): smaller camera images are enlarged by a whole factor
 
 
 class FrameRecorder:
     """Collects frames of a `RobotScene` at ``fps`` of simulated time, scaled by ``scale``."""
 
-    def __init__(self, scene, fps: float = 5.0, scale: float = 0.5) -> None:
+    def __init__(self, scene, fps: float = 25.0, scale: float = 1.0) -> None:
         if fps <= 0 or not 0 < scale <= 1:
             raise TrialsError(f"movie.py: fps={fps} must be > 0 and scale={scale} in (0, 1]")
-        self.scene, self.period, self.scale = scene, 1.0 / fps, scale
+        self.scene, self.fps, self.period, self.scale = scene, float(fps), 1.0 / fps, scale
         self.frames: list[np.ndarray] = []
         self._next = float(scene.data.time)
 
@@ -39,21 +46,30 @@ class FrameRecorder:
         self._next += self.period
 
 
-def write_gif(frames: list[np.ndarray], path: Path, fps: float = 5.0, caption: str = "") -> Path:
-    """Frames (H, W, 3) uint8 RGB -> a looping GIF at ``path``; ``caption`` is drawn on every frame."""
+def enlarge(frame: np.ndarray, min_size: tuple[int, int] = MIN_SIZE) -> np.ndarray:
+    """``frame`` scaled up by the smallest whole factor that makes it at least ``min_size``."""
+    h, w = frame.shape[:2]
+    f = max(1, math.ceil(min_size[0] / w), math.ceil(min_size[1] / h))
+    return frame if f == 1 else cv2.resize(frame, (w * f, h * f), interpolation=cv2.INTER_NEAREST)
+
+
+def write_gif(frames: list[np.ndarray], path: Path, fps: float = 25.0, caption: str = "") -> Path:
+    """Frames (H, W, 3) uint8 RGB -> a looping GIF at ``path``, playing at ``fps`` (real speed
+    when ``fps`` is the rate they were recorded at); ``caption`` on a band above every frame."""
     from PIL import Image
 
     if not frames:
         raise TrialsError(f"movie.py: no frames to write to {path}")
+    if fps <= 0:
+        raise TrialsError(f"movie.py: fps={fps} must be > 0")
     imgs = []
     for f in frames:
-        f = np.ascontiguousarray(f)
+        f = enlarge(np.ascontiguousarray(f))
         if caption:
-            f = f.copy()
-            (tw, th), _ = cv2.getTextSize(caption, cv2.FONT_HERSHEY_SIMPLEX, 0.32, 1)
-            cv2.rectangle(f, (0, 0), (tw + 5, th + 6), (255, 255, 255), -1)  # legible on the dark floor
-            cv2.putText(f, caption, (3, th + 2), cv2.FONT_HERSHEY_SIMPLEX, 0.32, (20, 20, 20), 1, cv2.LINE_AA)
+            f = with_caption(f, caption)
         imgs.append(Image.fromarray(f).quantize(colors=128, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE))
     path.parent.mkdir(parents=True, exist_ok=True)
-    imgs[0].save(path, save_all=True, append_images=imgs[1:], duration=round(1000 / fps), loop=0, optimize=False)
+    # GIF delays are whole centiseconds
+    delay = max(20, 10 * round(100 / fps))
+    imgs[0].save(path, save_all=True, append_images=imgs[1:], duration=delay, loop=0, optimize=False)
     return path

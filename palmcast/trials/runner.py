@@ -30,6 +30,7 @@ import cv2
 import mujoco
 import numpy as np
 
+from palmcast.captions import with_caption
 from palmcast.config import check_keys
 from palmcast.deploy.errors import DeployInputError
 from palmcast.deploy.execute import ExecuteParams, ExecutionResult, execute_trajectory
@@ -60,7 +61,8 @@ class TrialsConfig:
     ``examples``: how many trials per cell to draw (initial image + predicted path);
     ``record``: how many trials per cell to save as rerun recordings;
     ``clips``: how many trials per cell to save as short GIFs of the robot camera
-    (``clip_fps`` frames per simulated second, half size).
+    (``clip_fps`` frames per simulated second; by default one per control step, the
+    simulation's own frame rate; at the camera's full size).
     """
 
     trials_per_cell: int = 20
@@ -74,7 +76,7 @@ class TrialsConfig:
     examples: int = 1
     record: int = 0  # trials per cell to save as rerun recordings (.rrd; not byte-stable)
     clips: int = 0  # trials per cell to save as GIF clips (byte-stable)
-    clip_fps: float = 4.0
+    clip_fps: float | None = None  # None: the simulation's frame rate (one frame per control step)
     threads: int = 1  # torch and OpenCV threads per process (trials scale by shards, not threads)
     shards: int = 1  # read by the engine (``shards: trials.shards``); the runner ignores it
 
@@ -86,7 +88,7 @@ class TrialsConfig:
             )
         if self.threads < 1:
             raise TrialsError(f"trials params: threads={self.threads} must be >= 1")
-        if self.clips < 0 or self.clip_fps <= 0:
+        if self.clips < 0 or (self.clip_fps is not None and self.clip_fps <= 0):
             raise TrialsError(f"trials params: clips={self.clips} must be >= 0 and clip_fps={self.clip_fps} > 0")
         if self.scene.get("randomize_camera", False):
             raise TrialsError(
@@ -187,6 +189,7 @@ class TrialRecord:
     invalid: str = ""  # why the trajectory could not be deployed
     cpu_seconds: float = 0.0  # this process's CPU time (all threads), robust to other load
     frames: list[np.ndarray] = field(default_factory=list)  # the trial clip's frames, when recorded
+    frame_rate: float = 0.0  # frames per simulated second of ``frames``
 
 
 def run_trial(
@@ -207,7 +210,8 @@ def run_trial(
         raise TrialsError(f"runner.py: policy {policy.name} returned shape {h.shape}; trajectories are (T, 8)")
     base = dict(method=method, table=spec.cell.table, cell=spec.cell.name, index=spec.index,
                 task=spec.task, seed=spec.seed)
-    recorder = FrameRecorder(scene, cfg.clip_fps) if spec.index < cfg.clips else None
+    fps = cfg.clip_fps or 1.0 / (scene.model.opt.timestep * cfg.execute_params().control_every)
+    recorder = FrameRecorder(scene, fps) if spec.index < cfg.clips else None
     try:
         ex = execute_trajectory(scene, h, calib, cfg.execute_params(), obs.depth, spec.cell.criterion, ik, recorder)
     except DeployInputError as e:
@@ -228,7 +232,7 @@ def run_trial(
         final_state=state_scalars(scene.info, ex.final_state),
     )
     return TrialRecord(result, obs, h, ex, time.perf_counter() - t0, "", time.process_time() - c0,
-                       recorder.frames if recorder else [])
+                       recorder.frames if recorder else [], recorder.fps if recorder else 0.0)
 
 
 def run_trials(
@@ -263,5 +267,4 @@ def draw_example(rec: TrialRecord, path: Path) -> None:
     cv2.circle(img, tuple(int(v) for v in pts[0]), 4, (40, 200, 40), -1, cv2.LINE_AA)
     r = rec.result
     label = f"{r.method} {r.cell}#{r.index} {'ok' if r.success else r.failure_mode}"
-    cv2.putText(img, label, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (20, 20, 20), 1, cv2.LINE_AA)
-    cv2.imwrite(str(path), img)
+    cv2.imwrite(str(path), with_caption(img, label))  # caption above the image, not on it

@@ -30,24 +30,25 @@ class Interval(NamedTuple):
 
 
 def wilson(k: int, n: int, z: float = Z95) -> Interval:
-    r"""Wilson score interval for k successes in n trials.
+    r"""Wilson score interval for k successes in n trials (``scipy.stats.binomtest``'s ``proportion_ci``).
 
     .. math::
         \tilde p = \frac{\hat p + z^2/2n}{1 + z^2/n},\qquad
         h = \frac{z}{1 + z^2/n}\sqrt{\frac{\hat p(1-\hat p)}{n} + \frac{z^2}{4n^2}}
 
-    giving ``[p̃ − h, p̃ + h]``. With n = 0 the interval is the whole [0, 1].
+    giving ``[p̃ − h, p̃ + h]``, at the confidence level ``2Φ(z) − 1`` (95% by default).
+    With n = 0 the interval is the whole [0, 1]; at k = 0 (k = n) the bound is exactly 0 (1).
     """
+    from scipy import stats as sps
+
     if n < 0 or k < 0 or k > n:
         raise TrialsError(f"wilson: need 0 <= k <= n, got k={k}, n={n}")
     if n == 0:
         return Interval(0, 0, 0.0, 1.0)
-    p = k / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z / denom * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    low = 0.0 if k == 0 else max(0.0, centre - half)
-    high = 1.0 if k == n else min(1.0, centre + half)
+    level = 2.0 * float(sps.norm.cdf(z)) - 1.0
+    ci = sps.binomtest(k, n).proportion_ci(confidence_level=level, method="wilson")
+    low = 0.0 if k == 0 else max(0.0, float(ci.low))
+    high = 1.0 if k == n else min(1.0, float(ci.high))
     return Interval(k, n, low, high)
 
 
@@ -83,7 +84,8 @@ def mcnemar_exact(
 
     Under H0 the discordant pairs split evenly: with d = a_only + b_only,
     a_only ~ Binomial(d, 1/2). Two-sided: p = min(1, 2·P(X <= min(a_only, b_only)));
-    ``greater`` (A better than B): p = P(X >= a_only) = P(X <= b_only).
+    ``greater`` (A better than B): p = P(X >= a_only) = P(X <= b_only). Computed by
+    ``scipy.stats.binomtest(a_only, d, 1/2, alternative)``, exact.
     With binary outcomes this is exactly the sign test on the paired differences.
     """
     if len(a) != len(b):
@@ -97,10 +99,10 @@ def mcnemar_exact(
     d = a_only + b_only
     if d == 0:
         p = 1.0
-    elif alternative == "greater":
-        p = binom_tail_le(b_only, d)
     else:
-        p = min(1.0, 2.0 * binom_tail_le(min(a_only, b_only), d))
+        from scipy import stats as sps
+
+        p = float(sps.binomtest(a_only, d, 0.5, alternative=alternative).pvalue)
     return PairedTest(len(a), a_only, b_only, both, neither, p)
 
 

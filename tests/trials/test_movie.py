@@ -27,7 +27,7 @@ def _record(cfg: TrialsConfig, index: int):
 def test_first_trials_of_a_cell_are_recorded_at_clip_fps_and_written_byte_stable(tmp_path):
     cfg = TrialsConfig(scene={"width": 160, "height": 120}, clips=1, clip_fps=4.0)
     rec = _record(cfg, 0)
-    assert rec.frames and rec.frames[0].shape == (60, 80, 3)  # half size
+    assert rec.frames and rec.frames[0].shape == (120, 160, 3)  # the camera's full size
     dt = rec.observation.scene.model.opt.timestep * cfg.execute_params().control_every
     sim_seconds = len(rec.execution.tcp_path) * dt
     assert abs(len(rec.frames) - sim_seconds * cfg.clip_fps) <= 2  # one frame per 1/fps simulated seconds
@@ -42,3 +42,22 @@ def test_first_trials_of_a_cell_are_recorded_at_clip_fps_and_written_byte_stable
         write_gif([], tmp_path / "c.gif")
     with pytest.raises(TrialsError, match="clip_fps"):
         TrialsConfig(clip_fps=0)
+
+
+def test_clips_default_to_the_simulations_frame_rate_at_least_320x240_caption_outside(tmp_path):
+    cfg = TrialsConfig(scene={"width": 160, "height": 120}, clips=1)
+    rec = _record(cfg, 0)
+    dt = rec.observation.scene.model.opt.timestep * cfg.execute_params().control_every
+    assert rec.frame_rate == pytest.approx(1 / dt)  # one frame per control step
+    assert abs(len(rec.frames) - len(rec.execution.tcp_path)) <= 2
+    path = write_gif(rec.frames[:6], tmp_path / "c.gif", rec.frame_rate, "oracle drawer#0 ok")
+    with Image.open(path) as im:
+        assert im.info["duration"] == round(1000 * dt)  # plays at real speed
+        w, h = im.size
+        assert w >= 320 and h >= 240 + 8
+        band = h - 240
+        rgb = np.asarray(im.convert("RGB"))
+    # the picture below the band is the frame, enlarged 2x (caption drawn outside it)
+    frame = np.repeat(np.repeat(rec.frames[0], 2, axis=0), 2, axis=1)
+    assert np.abs(rgb[band:].astype(int) - frame.astype(int)).mean() < 6
+    assert rgb[:band].mean() < 80 and rgb[:band].max() > 200  # dark band, light text
