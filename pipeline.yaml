@@ -68,9 +68,12 @@ profiles:
         scene: {width: 320, height: 240}   # must equal calibrate's width/height: one calibrated camera
         execute: {depth_rule: surface, surface_rows: 3, grasp_at: reach}   # docs/deploy.md
         examples: 1
-        record: 0
         clips: 1              # GIFs of the first trial of each cell (the report shows a few)
         shards: 2
+      recordings:             # rerun replays of a few trials (stage recordings; docs/report.md)
+        cells: [table1/drawer, table2/open_drawer]
+        index: 0
+        camera_every: 2       # control steps between camera frames in a recording
       report: {examples_per_method: 2, profile: common}
     inputs:
       # Methods without a trained model take no model or features.
@@ -80,6 +83,8 @@ profiles:
       trials[random].features: null
       trials[oracle].model: null
       trials[oracle].features: null
+      recordings[oracle].model: null
+      recordings[oracle].features: null
 
   # The default: a synthetic MuJoCo "human video" world in the real formats; minutes on 2 CPU cores.
   smoke:
@@ -201,6 +206,17 @@ stages:
       labels: labels.labels
     outputs: [trials]
 
+  recordings:
+    params: [trials, recordings]
+    foreach: [uncond, goal, oracle]
+    inputs:
+      trials: "trials[{variant}].trials"
+      calibration: calibrate.calibration
+      model: "train[{variant}].model"
+      features: features.features
+      labels: labels.labels
+    outputs: [recordings]
+
   report:
     params: report
     inputs:
@@ -209,6 +225,7 @@ stages:
       model: "train[*].model"
       calibration: calibrate.calibration
       labels: labels.labels
+      recordings: "recordings[*].recordings"
       paper: data/paper_results.yaml
     deps: [palmcast/report/template.md]
     outputs: [report]

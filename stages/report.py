@@ -3,7 +3,8 @@
 Inputs (any may be unbound; the report says what is missing): ``trials[<method>]``
 (trials' directories, e.g. bound as ``trials[*].trials``), ``metrics[<variant>]``
 (evaluate: metrics.json, metrics.md), ``model[<variant>]`` (train: loss.csv),
-``calibration`` (calibration.json), ``labels`` (quality.json), ``paper``
+``calibration`` (calibration.json), ``labels`` (quality.json), ``recordings[<method>]``
+(the recordings stage: .rrd files and index.json, copied to ``recordings/``), ``paper``
 (data/paper_results.yaml). Output ``report``: ``report.md`` and PNG figures,
 byte-stable (no wall times, hosts or commits). Params: ``profile`` (printed),
 ``examples_per_method``.
@@ -77,6 +78,15 @@ def _losses(models: dict[str, Path]) -> dict[str, tuple[list[float], list[float]
     return curves
 
 
+def _recordings(dirs: dict[str, Path]) -> dict[str, list[dict[str, Any]]]:
+    """The recordings stage's index.json rows per method, each with the .rrd's ``path``."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for m, d in sorted(dirs.items()):
+        if (d / "index.json").is_file():
+            out[m] = [dict(r, path=d / r["file"]) for r in json.loads((d / "index.json").read_text(encoding="utf-8"))]
+    return out
+
+
 def _criteria() -> list[str]:
     from palmcast.world.success import THRESHOLDS
 
@@ -133,6 +143,7 @@ def run(ctx: StageContext) -> None:
         execute=_execute_params(trials),
         examples={m: sorted((d / "examples").glob("*.png")) for m, d in trials.items() if (d / "examples").is_dir()},
         clips={m: sorted((d / "clips").glob("*.gif")) for m, d in trials.items() if (d / "clips").is_dir()},
+        recordings=_recordings(_variants(ctx, "recordings")),
         forecasts={v: sorted((d / "trajectories").glob("*.png")) for v, d in metrics_dirs.items()
                    if (d / "trajectories").is_dir()},
     )

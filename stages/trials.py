@@ -6,8 +6,9 @@ Inputs: ``calibration`` (calibrate's directory with calibration.json) for all;
 backbone.json) for the model variants; ``labels`` (trajectories.npy, valid.npy)
 for ``random``. Output ``trials``: ``trials.csv`` (one row per trial, byte-stable)
 ``examples/<table>_<cell>_<index>.png`` (the initial image with the executed path)
-when ``record`` > 0, ``recordings/<table>_<cell>_<index>.rrd`` (rerun) and, when
-``clips`` > 0, ``clips/<table>_<cell>_<index>.gif`` (the robot camera during the trial).
+and, when ``clips`` > 0, ``clips/<table>_<cell>_<index>.gif`` (the robot camera during
+the trial). Rerun recordings are the ``recordings`` stage's (a replay: they never
+change a trial's result or key).
 Params: `palmcast.trials.runner.TrialsConfig`.
 """
 
@@ -113,11 +114,6 @@ def run(ctx: StageContext) -> None:
 
             caption = f"{r.method} {r.cell}#{r.index} {'ok' if r.success else r.failure_mode}"
             write_gif(rec.frames, out / "clips" / f"{r.table}_{r.cell}_{r.index}.gif", rec.frame_rate, caption)
-        if r.index < cfg.record:
-            from palmcast.trials.recording import write_recording
-
-            (out / "recordings").mkdir(exist_ok=True)
-            write_recording(rec, out / "recordings" / f"{r.table}_{r.cell}_{r.index}.rrd")
 
     results, timings = run_trials(
         method, specs, policy, calib, cfg,
@@ -149,7 +145,4 @@ def merge(ctx: StageContext) -> None:
         for gif in sorted((p / "clips").glob("*.gif")):
             (out / "clips").mkdir(exist_ok=True)
             shutil.copyfile(gif, out / "clips" / gif.name)
-        for rrd in sorted((p / "recordings").glob("*.rrd")):
-            (out / "recordings").mkdir(exist_ok=True)
-            shutil.copyfile(rrd, out / "recordings" / rrd.name)
     ctx.log_metrics(trials=n)

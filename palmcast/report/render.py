@@ -69,6 +69,7 @@ class ReportInputs:
     metrics_md: Mapping[str, str] = field(default_factory=dict)
     examples: Mapping[str, Sequence[Path]] = field(default_factory=dict)
     clips: Mapping[str, Sequence[Path]] = field(default_factory=dict)  # trial GIFs per method
+    recordings: Mapping[str, Sequence[Mapping[str, Any]]] = field(default_factory=dict)  # method -> index.json rows + "path"
     forecasts: Mapping[str, Sequence[Path]] = field(default_factory=dict)  # variant -> evaluate's figures
     losses: Mapping[str, tuple[Sequence[float], Sequence[float]]] = field(default_factory=dict)
     label_quality: Mapping[str, Any] | None = None
@@ -239,6 +240,27 @@ def clips_section(clips: Mapping[str, Sequence[Path]], out_dir: Path, per_method
     return ("The robot camera during a trial (caption: method, cell, outcome).\n\n" + "\n\n".join(lines))
 
 
+def recordings_section(recordings: Mapping[str, Sequence[Mapping[str, Any]]], out_dir: Path) -> str:
+    """Copy the recordings stage's ``.rrd`` files into ``recordings/`` next to the report; one line each."""
+    import shutil
+
+    lines = []
+    for m in [m for m in METHODS if m in recordings]:
+        for r in sorted(recordings[m], key=lambda r: str(r["file"])):
+            (out_dir / "recordings").mkdir(exist_ok=True)
+            shutil.copyfile(Path(r["path"]), out_dir / "recordings" / str(r["file"]))
+            verdict = "success" if r.get("success") == "1" else f"failed: {str(r.get('failure_mode', '')).replace('_', ' ')}"
+            lines.append(f"- **{m}** {r['table']}/{r['cell']}#{r['index']} ({r['task']}, {verdict}): "
+                         f"[recordings/{r['file']}](recordings/{r['file']})")
+    if not lines:
+        return "_No recordings in this profile (stage `recordings`)._"
+    return ("Replays of a few trials, recorded with [rerun](https://rerun.io) (open one with `rerun FILE.rrd`): "
+            "the robot's links and joints at every control step, the robot camera's RGB and depth, the "
+            "predicted (red) and executed (green) paths in 3D and in the image, and the object's state. "
+            "The replay reproduces the trial's row in the tables exactly; the files are not byte-stable.\n\n"
+            + "\n".join(lines))
+
+
 def forecasts_section(forecasts: Mapping[str, Sequence[Path]], out_dir: Path, per_variant: int = 3) -> str:
     """Evaluate's figures: the model's K samples over validation clips' first frames, with the labels."""
     lines = _image_lines(forecasts, sorted(forecasts), out_dir, "forecast", per_variant)
@@ -407,6 +429,7 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         metrics=metrics_section(inp.metrics, inp.metrics_md),
         examples=examples_section(inp.examples, out_dir, inp.examples_per_method),
         clips=clips_section(inp.clips, out_dir, inp.examples_per_method),
+        recordings=recordings_section(inp.recordings, out_dir),
         forecasts=forecasts_section(inp.forecasts, out_dir, inp.examples_per_method),
         quality=label_quality_section(inp.label_quality, out_dir),
         calibration=calibration_section(inp.calibration, out_dir) + calib_fig,

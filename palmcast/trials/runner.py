@@ -59,7 +59,6 @@ class TrialsConfig:
     ``execute``: `ExecuteParams` fields (``ik``: `IKParams` fields);
     ``scene_flow``: `palmcast.scene_flow.FlowParams` fields plus ``gain``;
     ``examples``: how many trials per cell to draw (initial image + predicted path);
-    ``record``: how many trials per cell to save as rerun recordings;
     ``clips``: how many trials per cell to save as short GIFs of the robot camera
     (``clip_fps`` frames per simulated second; by default one per control step, the
     simulation's own frame rate; at the camera's full size).
@@ -74,7 +73,6 @@ class TrialsConfig:
     scene_flow: dict[str, Any] = field(default_factory=dict)
     table_xy: tuple[tuple[float, float], tuple[float, float]] = DEFAULT_TABLE_XY
     examples: int = 1
-    record: int = 0  # trials per cell to save as rerun recordings (.rrd; not byte-stable)
     clips: int = 0  # trials per cell to save as GIF clips (byte-stable)
     clip_fps: float | None = None  # None: the simulation's frame rate (one frame per control step)
     threads: int = 1  # torch and OpenCV threads per process (trials scale by shards, not threads)
@@ -199,8 +197,13 @@ def run_trial(
     calib: CameraCalibration,
     cfg: TrialsConfig,
     ik: PandaIK | None = None,
+    watch: Callable[[RobotScene], Callable[[], None]] | None = None,
 ) -> TrialRecord:
-    """One trial from scene build to score."""
+    """One trial from scene build to score.
+
+    ``watch(scene)``, when given, is called once the policy has acted and returns a callback
+    run after every control step (a recording); it must only read the simulation.
+    """
     t0, c0 = time.perf_counter(), time.process_time()
     scene = RobotScene.make(spec.task, spec.seed, cfg.scene_params(), preset=spec.cell.scene)
     check_calibration(scene, calib)
@@ -212,8 +215,9 @@ def run_trial(
                 task=spec.task, seed=spec.seed)
     fps = cfg.clip_fps or 1.0 / (scene.model.opt.timestep * cfg.execute_params().control_every)
     recorder = FrameRecorder(scene, fps) if spec.index < cfg.clips else None
+    on_step = _both(recorder, watch(scene) if watch is not None else None)
     try:
-        ex = execute_trajectory(scene, h, calib, cfg.execute_params(), obs.depth, spec.cell.criterion, ik, recorder)
+        ex = execute_trajectory(scene, h, calib, cfg.execute_params(), obs.depth, spec.cell.criterion, ik, on_step)
     except DeployInputError as e:
         # A trajectory the camera model cannot deploy (s <= 0, a ray that misses the table, NaN):
         # the robot does not move, so the trial fails without contact.
@@ -233,6 +237,18 @@ def run_trial(
     )
     return TrialRecord(result, obs, h, ex, time.perf_counter() - t0, "", time.process_time() - c0,
                        recorder.frames if recorder else [], recorder.fps if recorder else 0.0)
+
+
+def _both(a: Callable[[], None] | None, b: Callable[[], None] | None) -> Callable[[], None] | None:
+    """One step callback calling ``a`` then ``b`` (either may be absent)."""
+    if a is None or b is None:
+        return a or b
+
+    def step() -> None:
+        a()
+        b()
+
+    return step
 
 
 def run_trials(

@@ -81,14 +81,41 @@ def test_missing_inputs_and_bad_params_say_what_to_do(tmp_path, inputs):
         stage.run(_ctx(tmp_path, inputs, params={**PARAMS, "scene": {"randomize_camera": True}}))
 
 
-def test_recording_holds_images_paths_and_states(tmp_path, inputs, monkeypatch):
+def test_recording_holds_the_robot_camera_paths_and_states_and_leaves_results_identical(tmp_path, inputs, monkeypatch):
+    """Recordings are a replay (stage ``recordings``): the trials stage's output is the same
+    with or without them, the replay reproduces the trial's row, and the recording holds the
+    robot's links, joints, camera stream, paths and object state, and passes ``rerun rrd verify``."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
     from rerun.chunk import RrdReader
 
     import palmcast.trials.design as design
+    from stages import recordings as rec_stage
 
     monkeypatch.setitem(design.SUITES, "table2", design.TABLE2[1:2])  # one cell (open door), to stay fast
-    stage.run(_ctx(tmp_path, inputs, variant="oracle", params={**PARAMS, "suites": ["table2"], "record": 1}))
-    rrd = tmp_path / "out" / "recordings" / "table2_open_door_0.rrd"
+    params = {**PARAMS, "suites": ["table2"]}
+    stage.run(_ctx(tmp_path, inputs, variant="oracle", params=params))
+    before = {p.relative_to(tmp_path / "out"): p.read_bytes() for p in (tmp_path / "out").rglob("*") if p.is_file()}
+    ctx = StageContext("recordings[oracle]", {"trials": params, "recordings": {"cells": ["table2/open_door", "table1/door"], "camera_every": 4}},
+                       {**inputs, "trials": tmp_path / "out"}, {"recordings": tmp_path / "rec"}, tmp_path,
+                       variant="oracle", show_progress=False)
+    rec_stage.run(ctx)
+    after = {p.relative_to(tmp_path / "out"): p.read_bytes() for p in (tmp_path / "out").rglob("*") if p.is_file()}
+    assert after == before  # the trials' results are untouched, byte for byte
+    index = json.loads((tmp_path / "rec" / "index.json").read_text())
+    row = read_csv(tmp_path / "out" / "trials.csv")[0]
+    assert [r["file"] for r in index] == ["oracle_table2_open_door_0.rrd"]  # table1/door is not in this plan
+    assert {k: v for k, v in index[0].items() if k != "file"} == row  # the replay reproduced the trial
+    rrd = tmp_path / "rec" / "oracle_table2_open_door_0.rrd"
     paths = {c.entity_path for c in RrdReader(str(rrd)).store().stream()}
     assert {"/camera/initial", "/camera/initial/predicted", "/world/tcp_path", "/object/final/hinge"} <= paths
-    assert read_csv(tmp_path / "out" / "trials.csv")[0]["success"] in ("0", "1")
+    links = {p.split("/")[3] for p in paths if p.startswith("/world/robot/")}
+    assert {f"panda0_link{i}" for i in range(8)} | {"panda0_leftfinger", "panda0_rightfinger"} <= links
+    assert {"/robot/joints/joint1", "/robot/joints/finger_l", "/world/camera/image/rgb", "/world/camera/image/depth",
+            "/world/camera/image/predicted", "/world/camera/image/executed", "/world/paths/predicted",
+            "/world/paths/executed", "/object/state/hinge", "/world/scene/door_door"} <= paths
+    rerun = Path(sys.executable).with_name("rerun")
+    ok = subprocess.run([str(rerun), "rrd", "verify", str(rrd)], capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stdout + ok.stderr
