@@ -70,6 +70,7 @@ profiles:
         examples: 1
         clips: 1              # GIFs of the first trial of each cell (the report shows a few)
         shards: 2
+      label_preview: {clips: 8, per_sheet: 4, tile_width: 160}   # sheets of clips with their palm track
       recordings:             # rerun replays of a few trials (stage recordings; docs/report.md)
         cells: [table1/drawer, table2/open_drawer]
         index: 0
@@ -162,6 +163,11 @@ stages:
     inputs: {clips: clip.clips, hands: null, truth: null}
     outputs: [labels]
 
+  label_preview:
+    params: label_preview
+    inputs: {clips: clip.clips, labels: labels.labels}
+    outputs: [preview]
+
   features:
     params: features
     shards: features.shards
@@ -226,6 +232,7 @@ stages:
       calibration: calibrate.calibration
       labels: labels.labels
       recordings: "recordings[*].recordings"
+      label_preview: label_preview.preview
       paper: data/paper_results.yaml
     deps: [palmcast/report/template.md]
     outputs: [report]

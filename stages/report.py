@@ -4,7 +4,8 @@ Inputs (any may be unbound; the report says what is missing): ``trials[<method>]
 (trials' directories, e.g. bound as ``trials[*].trials``), ``metrics[<variant>]``
 (evaluate: metrics.json, metrics.md), ``model[<variant>]`` (train: loss.csv),
 ``calibration`` (calibration.json), ``labels`` (quality.json), ``recordings[<method>]``
-(the recordings stage: .rrd files and index.json, copied to ``recordings/``), ``paper``
+(the recordings stage: .rrd files and index.json, copied to ``recordings/``),
+``label_preview`` (contact sheets of labelled clips), ``paper``
 (data/paper_results.yaml). Output ``report``: ``report.md`` and PNG figures,
 byte-stable (no wall times, hosts or commits). Params: ``profile`` (printed),
 ``examples_per_method``.
@@ -144,6 +145,7 @@ def run(ctx: StageContext) -> None:
         examples={m: sorted((d / "examples").glob("*.png")) for m, d in trials.items() if (d / "examples").is_dir()},
         clips={m: sorted((d / "clips").glob("*.gif")) for m, d in trials.items() if (d / "clips").is_dir()},
         recordings=_recordings(_variants(ctx, "recordings")),
+        label_sheets=sorted(Path(ctx.inputs["label_preview"]).glob("labels_*.png")) if "label_preview" in ctx.inputs else (),
         forecasts={v: sorted((d / "trajectories").glob("*.png")) for v, d in metrics_dirs.items()
                    if (d / "trajectories").is_dir()},
     )

@@ -18,6 +18,13 @@ import yaml
 
 from palmcast.report import figures
 from palmcast.report.errors import ReportError
+from palmcast.report.sections import (
+    calibration_section,
+    fmt_number,
+    label_quality_section,
+    label_sheets_section,
+    recordings_section,
+)
 from palmcast.report.tables import (
     Row,
     Table,
@@ -70,6 +77,7 @@ class ReportInputs:
     examples: Mapping[str, Sequence[Path]] = field(default_factory=dict)
     clips: Mapping[str, Sequence[Path]] = field(default_factory=dict)  # trial GIFs per method
     recordings: Mapping[str, Sequence[Mapping[str, Any]]] = field(default_factory=dict)  # method -> index.json rows + "path"
+    label_sheets: Sequence[Path] = ()  # label_preview's contact sheets
     forecasts: Mapping[str, Sequence[Path]] = field(default_factory=dict)  # variant -> evaluate's figures
     losses: Mapping[str, tuple[Sequence[float], Sequence[float]]] = field(default_factory=dict)
     label_quality: Mapping[str, Any] | None = None
@@ -108,16 +116,6 @@ def markdown_table(t: Table) -> str:
     return "\n".join(lines).rstrip()
 
 
-def _num(v: Any) -> str:
-    if isinstance(v, bool):
-        return str(v).lower()
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else f"{v:.4g}"
-    return str(v)
-
-
 def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     """Nested dict → {"a.b.c": scalar} (lists of scalars joined; other lists skipped)."""
     out: dict[str, Any] = {}
@@ -128,7 +126,7 @@ def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
             out.update(flatten(v, key + "."))
         elif isinstance(v, (list, tuple)):
             if all(isinstance(x, (int, float, str, bool)) for x in v) and len(v) <= 8:
-                out[key] = ", ".join(_num(x) for x in v)
+                out[key] = ", ".join(fmt_number(x) for x in v)
         else:
             out[key] = v
     return out
@@ -153,26 +151,8 @@ def metrics_section(metrics: Mapping[str, Mapping[str, Any]], metrics_md: Mappin
     keys = sorted({k for f in flat.values() for k in f})
     lines = ["| metric | " + " | ".join(variants) + " |", "|---|" + "---|" * len(variants)]
     for k in keys:
-        lines.append(f"| {k} | " + " | ".join(_num(flat[v][k]) if k in flat[v] else "–" for v in variants) + " |")
+        lines.append(f"| {k} | " + " | ".join(fmt_number(flat[v][k]) if k in flat[v] else "–" for v in variants) + " |")
     return "\n".join(lines)
-
-
-def scalars_section(title: str, data: Mapping[str, Any] | None) -> str:
-    """A two-column table of a JSON document's scalars."""
-    if not data:
-        return f"_{title}: not bound in this profile._"
-    flat = flatten(data)
-    lines = [f"**{title}**", "", "| quantity | value |", "|---|---|"]
-    lines.extend(f"| {k} | {_num(v)} |" for k, v in flat.items())
-    return "\n".join(lines)
-
-
-def write_json(data: Mapping[str, Any], path: Path) -> str:
-    """Write ``data`` next to the report (sorted keys: byte-stable); return its file name."""
-    import json
-
-    path.write_text(json.dumps(data, indent=1, sort_keys=True, default=float) + "\n", encoding="utf-8")
-    return path.name
 
 
 def summary_lines(inp: ReportInputs) -> list[str]:
@@ -240,27 +220,6 @@ def clips_section(clips: Mapping[str, Sequence[Path]], out_dir: Path, per_method
     return ("The robot camera during a trial (caption: method, cell, outcome).\n\n" + "\n\n".join(lines))
 
 
-def recordings_section(recordings: Mapping[str, Sequence[Mapping[str, Any]]], out_dir: Path) -> str:
-    """Copy the recordings stage's ``.rrd`` files into ``recordings/`` next to the report; one line each."""
-    import shutil
-
-    lines = []
-    for m in [m for m in METHODS if m in recordings]:
-        for r in sorted(recordings[m], key=lambda r: str(r["file"])):
-            (out_dir / "recordings").mkdir(exist_ok=True)
-            shutil.copyfile(Path(r["path"]), out_dir / "recordings" / str(r["file"]))
-            verdict = "success" if r.get("success") == "1" else f"failed: {str(r.get('failure_mode', '')).replace('_', ' ')}"
-            lines.append(f"- **{m}** {r['table']}/{r['cell']}#{r['index']} ({r['task']}, {verdict}): "
-                         f"[recordings/{r['file']}](recordings/{r['file']})")
-    if not lines:
-        return "_No recordings in this profile (stage `recordings`)._"
-    return ("Replays of a few trials, recorded with [rerun](https://rerun.io) (open one with `rerun FILE.rrd`): "
-            "the robot's links and joints at every control step, the robot camera's RGB and depth, the "
-            "predicted (red) and executed (green) paths in 3D and in the image, and the object's state. "
-            "The replay reproduces the trial's row in the tables exactly; the files are not byte-stable.\n\n"
-            + "\n".join(lines))
-
-
 def forecasts_section(forecasts: Mapping[str, Sequence[Path]], out_dir: Path, per_variant: int = 3) -> str:
     """Evaluate's figures: the model's K samples over validation clips' first frames, with the labels."""
     lines = _image_lines(forecasts, sorted(forecasts), out_dir, "forecast", per_variant)
@@ -319,78 +278,6 @@ def report_figures(inp: ReportInputs, order: Sequence[str]) -> dict[str, Any]:
     return out
 
 
-# What the label-quality errors measure, in the words a reader needs (quality.json's "truth").
-LABEL_ERRORS = {
-    "palm_px_frame1": "palm position in frame-1 coordinates (px)",
-    "palm_px_per_frame": "palm position in each frame (px)",
-    "palm_px_interpolated_frame1": "palm position of interpolated frames (px)",
-    "rot_deg_frame1": "palm rotation in frame-1 coordinates (°)",
-    "rot_deg_per_frame": "palm rotation in each frame (°)",
-    "scale_rel_error": "palm scale (relative)",
-    "camera_motion_px": "camera motion (homography, px)",
-}
-
-
-def label_quality_section(quality: Mapping[str, Any] | None, out_dir: Path) -> str:
-    """Clips kept and why the others went, and the label errors against the synthetic truth
-    (median, p90, max); every other figure in ``label_quality.json`` next to the report."""
-    if not quality:
-        return "_Label quality: not bound in this profile._"
-    name = write_json(quality, out_dir / "label_quality.json")
-    lines = ["**Label quality** (labels stage)", ""]
-    kept, n_in = quality.get("clips_kept"), quality.get("clips_in")
-    if isinstance(kept, int) and isinstance(n_in, int):
-        rej = {k: v for k, v in sorted((quality.get("rejections") or {}).items()) if v}
-        why = "; rejected: " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in rej.items()) if rej else ""
-        det = quality.get("frames_detected_fraction")
-        seen = f"; a hand was detected in {100 * det:.1f}% of the frames" if isinstance(det, (int, float)) else ""
-        lines += [f"{kept} of {n_in} clips kept{why}{seen}.", ""]
-    truth = quality.get("truth") or {}
-    errs = [(k, v) for k, v in truth.items() if isinstance(v, Mapping) and "median" in v]
-    if errs:
-        lines += ["| label error against the synthetic truth | median | p90 | max | frames |", "|---|---|---|---|---|"]
-        order = [k for k in LABEL_ERRORS if k in truth] + sorted(k for k, _ in errs if k not in LABEL_ERRORS)
-        for k in order:
-            v = truth[k]
-            lines.append(f"| {LABEL_ERRORS.get(k, k)} | {_num(v['median'])} | {_num(v.get('p90', math.nan))} "
-                         f"| {_num(v.get('max', math.nan))} | {v.get('n', '–')} |")
-        lines.append("")
-    lines.append(f"Every figure of the labels stage: [{name}]({name}).")
-    return "\n".join(lines)
-
-
-def calibration_section(calib: Mapping[str, Any] | None, out_dir: Path) -> str:
-    """Each calibration figure against its gate limit (the re-verification ones summed up in a
-    line); the whole record in ``calibration.json`` next to the report."""
-    if not calib:
-        return "_Calibration: not bound in this profile._"
-    name = write_json(calib, out_dir / "calibration.json")
-    figs = {k: v for k, v in (calib.get("figures") or {}).items() if isinstance(v, (int, float))}
-    lim = calib.get("limits") or {}
-    gate = calib.get("gate_passed")
-    size = calib.get("image_size")
-    head = "**Calibration** (calibrate stage)" + (f", image {size[0]}×{size[1]} px" if size else "")
-    lines = [head + (f"; gate {'passed' if gate else 'FAILED'}" if gate is not None else ""), ""]
-    main = {k: v for k, v in figs.items() if not k.startswith("verify_")}
-    verify = {k: v for k, v in figs.items() if k.startswith("verify_")}
-    if main:
-        lines += ["| quantity | value | limit | share of limit |", "|---|---|---|---|"]
-        for k, v in sorted(main.items()):
-            lm = lim.get(k)
-            share = f"{100 * v / lm:.0f}%" if lm else "–"
-            lines.append(f"| {k} | {_num(v)} | {_num(lm) if lm is not None else '–'} | {share} |")
-        lines.append("")
-    if verify:
-        shares = {k: v / lim[k] for k, v in verify.items() if lim.get(k)}
-        worst = max(shares, key=lambda k: shares[k]) if shares else None
-        within = sum(s <= 1 for s in shares.values())
-        lines.append(f"Re-verification on fresh views: {within} of {len(shares)} figures within their limits"
-                     + (f" (largest: {worst} at {100 * shares[worst]:.0f}% of its limit)." if worst else "."))
-        lines.append("")
-    lines.append(f"The whole calibration record: [{name}]({name}).")
-    return "\n".join(lines)
-
-
 def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> Path:
     """Write ``report.md`` and its PNG figures into ``out_dir``; return the report path."""
     out_dir = Path(out_dir)
@@ -431,7 +318,7 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         clips=clips_section(inp.clips, out_dir, inp.examples_per_method),
         recordings=recordings_section(inp.recordings, out_dir),
         forecasts=forecasts_section(inp.forecasts, out_dir, inp.examples_per_method),
-        quality=label_quality_section(inp.label_quality, out_dir),
+        quality=label_quality_section(inp.label_quality, out_dir) + label_sheets_section(inp.label_sheets, out_dir),
         calibration=calibration_section(inp.calibration, out_dir) + calib_fig,
         training=training,
         differences="\n".join(f"- {d}" for d in (*DIFFERENCES, *deploy_difference(inp.execute)))

@@ -62,12 +62,15 @@ def write_gif(frames: list[np.ndarray], path: Path, fps: float = 25.0, caption: 
         raise TrialsError(f"movie.py: no frames to write to {path}")
     if fps <= 0:
         raise TrialsError(f"movie.py: fps={fps} must be > 0")
-    imgs = []
+    rgb = []
     for f in frames:
         f = enlarge(np.ascontiguousarray(f))
-        if caption:
-            f = with_caption(f, caption)
-        imgs.append(Image.fromarray(f).quantize(colors=128, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE))
+        rgb.append(with_caption(f, caption) if caption else f)
+    # One palette for the whole clip (from its first and last frames): quantizing is then a
+    # lookup, and frames differ only where the arm moved, so GIF stores just those pixels.
+    sample = Image.fromarray(np.concatenate([rgb[0], rgb[-1]], axis=0))
+    palette = sample.quantize(colors=128, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    imgs = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in rgb]
     path.parent.mkdir(parents=True, exist_ok=True)
     # GIF delays are whole centiseconds
     delay = max(20, 10 * round(100 / fps))

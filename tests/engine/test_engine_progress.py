@@ -8,7 +8,14 @@ import time
 
 from engine_helpers import cli_proc, write, write_spec
 
-from palmcast.engine.progress import ProgressWriter, Snapshot, describe, duration, progress_path, read
+from palmcast.engine.progress import (
+    ProgressWriter,
+    Snapshot,
+    describe,
+    duration,
+    progress_path,
+    read,
+)
 from palmcast.engine.reporter import summary_table
 
 SLOW = """

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import re
 
-from palmcast.report.render import calibration_section, label_quality_section
+from palmcast.report.sections import calibration_section, label_quality_section
 from palmcast.report.tables import fmt_p, fmt_rate
 
 QUALITY = {
