@@ -84,7 +84,8 @@ def test_one_training_parameter_reruns_exactly_its_dependants(study: tuple[Path,
         changed = run_json(root, "--set", "train.train.epochs=2")
         run_json(root)  # leave the store as the other tests expect
     expected = ({f"train[{v}]" for v in MODEL_VARIANTS} | {f"evaluate[{v}]" for v in MODEL_VARIANTS}
-                | {f"trials[{v}]" for v in MODEL_VARIANTS} | {"report"})
+                | {f"trials[{v}]" for v in MODEL_VARIANTS} | {"report"}
+                | {"recordings[uncond]", "recordings[goal]"})  # the replays read the models too
     assert built(changed) == expected
     assert {n for n, st in json.loads(dry.stdout)["stages"].items() if st["action"] != "reused"} == expected
 
