@@ -59,3 +59,21 @@ def test_calibration_is_each_figure_against_its_limit(tmp_path):
     assert "2 of 2 figures within their limits (largest: verify_rms_px at 12% of its limit)" in text
     assert "| verify_" not in text
     assert json.loads((tmp_path / "calibration.json").read_text()) == calib
+
+
+def test_recordings_are_copied_next_to_the_report_and_linked(tmp_path):
+    from palmcast.report.sections import recordings_section
+
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "oracle_table1_drawer_0.rrd").write_bytes(b"RRF2fake")
+    rows = [{"file": "oracle_table1_drawer_0.rrd", "path": src / "oracle_table1_drawer_0.rrd", "table": "table1",
+             "cell": "drawer", "index": "0", "task": "open_top_drawer", "success": "0", "failure_mode": "no_contact"}]
+    out = tmp_path / "out"
+    out.mkdir()
+    text = recordings_section({"oracle": rows}, out)
+    assert (out / "recordings" / "oracle_table1_drawer_0.rrd").read_bytes() == b"RRF2fake"
+    assert "- **oracle** table1/drawer#0 (open_top_drawer, failed: no contact): " \
+           "[recordings/oracle_table1_drawer_0.rrd](recordings/oracle_table1_drawer_0.rrd)" in text
+    assert "rerun FILE.rrd" in text
+    assert recordings_section({}, out).startswith("_No recordings")
