@@ -1,8 +1,8 @@
 """Labels preview: contact sheets of clips with their labelled palm track drawn on the frames,
 so a user checks the labels by looking.
 
-One row per clip, one tile per frame (o_1 .. o_T), each with a caption band above it
-(clip id, split, task; frame k, and whether the hand was detected or interpolated):
+One row per clip under a band naming it (clip id, split, task), one tile per frame
+(o_1 .. o_T), each captioned with k and whether the hand was detected or interpolated:
 
 - frame 1: the whole labelled palm track h_1..h_T (x, y are normalised in frame-1
   coordinates, FORMATS.md), a line from green (h_1) through to red (h_T), a dot per step;
@@ -63,10 +63,11 @@ def draw_clip_row(frames: Sequence[np.ndarray], traj: np.ndarray, valid: np.ndar
         else:
             cv2.circle(img, _px(traj[k, :2], w, h), 5, _step_colour(k, t), 1, cv2.LINE_AA)
         state = "detected" if valid[k] else "interpolated"
-        tiles.append(with_caption(img, f"{title}  o{k + 1} {state}" if k == 0 else f"o{k + 1} {state}"))
+        tiles.append(with_caption(img, f"o{k + 1} {state}"))
     height = max(x.shape[0] for x in tiles)
     tiles = [np.pad(x, ((0, height - x.shape[0]), (0, 0), (0, 0))) for x in tiles]
-    return np.concatenate([np.pad(x, ((0, 0), (0, 2), (0, 0)), constant_values=255) for x in tiles], axis=1)
+    row = np.concatenate([np.pad(x, ((0, 0), (0, 2), (0, 0)), constant_values=255) for x in tiles], axis=1)
+    return with_caption(row, title)  # the clip's name on a band above its row
 
 
 def write_sheets(rows: Sequence[Mapping[str, str]], clips_dir: Path, traj: np.ndarray, valid: np.ndarray,
