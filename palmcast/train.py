@@ -15,7 +15,7 @@ import hashlib
 import json
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -182,12 +182,14 @@ def train_model(
     val_ds: Dataset | None = None,
     state_path: Path | None = None,
     log: Callable[[str], None] | None = None,
+    progress: Callable[[range], Iterable[int]] | None = None,
 ) -> tuple[TrajectoryModel, list[dict[str, float]]]:
     """Train (or resume) and return the model and one history row per epoch.
 
     ``state_path``: where the per-epoch training state (model, optimiser, history) is
     kept; if it holds a state for the same configs and data, training resumes after
-    its last completed epoch.
+    its last completed epoch. ``progress`` wraps the epochs (``ctx.progress``: the run shows
+    epochs done, rate and ETA).
     """
     if len(train_ds) == 0:
         raise TrainError("no training clips with valid labels")
@@ -224,7 +226,8 @@ def train_model(
             if log:
                 log(f"resuming after epoch {start_epoch} from {state_path}")
     model.train()
-    for epoch in range(start_epoch, train_cfg.epochs):
+    epochs = range(start_epoch, train_cfg.epochs)
+    for epoch in progress(epochs) if progress is not None else epochs:
         torch.manual_seed(train_cfg.seed * 100_003 + epoch)
         order = np.random.default_rng([train_cfg.seed, epoch]).permutation(n)
         sums = {"loss": 0.0, "recon": 0.0, "kl": 0.0}

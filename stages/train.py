@@ -39,7 +39,8 @@ def run(ctx: StageContext) -> None:
     mcfg = ModelConfig.from_dict({**model_p, "goal": goal, "token_dim": study.first.shape[2],
                                   "num_tokens": study.first.shape[1], "horizon": study.traj.shape[1]})
     train_ds, val_ds = split_datasets(study, goal, tcfg)
-    model, history = train_model(mcfg, tcfg, train_ds, val_ds, Path(ctx.workdir) / "train_state.pt", ctx.log.info)
+    model, history = train_model(mcfg, tcfg, train_ds, val_ds, Path(ctx.workdir) / "train_state.pt", ctx.log.info,
+                                 progress=lambda epochs: ctx.progress(epochs, len(epochs), "epochs"))
     out = Path(ctx.outputs["model"])
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(model, out / "checkpoint.pt")
