@@ -71,9 +71,13 @@ profiles:
         # execute (the deploy path) and scene_flow (the baseline) keep their defaults: one place,
         # palmcast.deploy.execute.ExecuteParams / palmcast.trials.scene_flow.FlowParams (docs/robot.md)
         examples: 1
-        record: 0
         clips: 1              # GIFs of the first trial of each cell (the report shows a few)
         shards: 2
+      label_preview: {clips: 8, per_sheet: 4, tile_width: 160}   # sheets of clips with their palm track
+      recordings:             # rerun replays of a few trials (stage recordings; docs/report.md)
+        cells: [table1/drawer, table2/open_drawer]
+        index: 0
+        camera_every: 2       # control steps between camera frames in a recording
       report: {examples_per_method: 2, profile: common}
     inputs:
       # Methods without a trained model take no model or features.
@@ -83,6 +87,8 @@ profiles:
       trials[random].features: null
       trials[oracle].model: null
       trials[oracle].features: null
+      recordings[oracle].model: null
+      recordings[oracle].features: null
 
   # The default: a synthetic MuJoCo "human video" world in the real formats; minutes on 2 CPU cores.
   smoke:
@@ -161,6 +167,11 @@ stages:
     inputs: {clips: clip.clips, hands: null, truth: null}
     outputs: [labels]
 
+  label_preview:
+    params: label_preview
+    inputs: {clips: clip.clips, labels: labels.labels}
+    outputs: [preview]
+
   features:
     params: features
     shards: features.shards
@@ -205,6 +216,17 @@ stages:
       labels: labels.labels
     outputs: [trials]
 
+  recordings:
+    params: [trials, recordings]
+    foreach: [uncond, goal, oracle]
+    inputs:
+      trials: "trials[{variant}].trials"
+      calibration: calibrate.calibration
+      model: "train[{variant}].model"
+      features: features.features
+      labels: labels.labels
+    outputs: [recordings]
+
   report:
     params: report
     inputs:
@@ -213,6 +235,8 @@ stages:
       model: "train[*].model"
       calibration: calibrate.calibration
       labels: labels.labels
+      recordings: "recordings[*].recordings"
+      label_preview: label_preview.preview
       paper: data/paper_results.yaml
     deps: [palmcast/report/template.md]
     outputs: [report]

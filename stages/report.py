@@ -3,7 +3,9 @@
 Inputs (any may be unbound; the report says what is missing): ``trials[<method>]``
 (trials' directories, e.g. bound as ``trials[*].trials``), ``metrics[<variant>]``
 (evaluate: metrics.json, metrics.md), ``model[<variant>]`` (train: loss.csv),
-``calibration`` (calibration.json), ``labels`` (quality.json), ``paper``
+``calibration`` (calibration.json), ``labels`` (quality.json), ``recordings[<method>]``
+(the recordings stage: .rrd files and index.json, copied to ``recordings/``),
+``label_preview`` (contact sheets of labelled clips), ``paper``
 (data/paper_results.yaml). Output ``report``: ``report.md`` and PNG figures,
 byte-stable (no wall times, hosts or commits). Params: ``profile`` (printed),
 ``examples_per_method``. The library: `palmcast.report`.

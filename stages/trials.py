@@ -5,7 +5,8 @@ Inputs: ``calibration`` (calibrate's directory with calibration.json) for all;
 ``model`` (train[v]'s directory with checkpoint.pt) and ``features`` (with
 backbone.json) for the model variants; ``labels`` (trajectories.npy, valid.npy)
 for ``random``. Output ``trials``: see `palmcast.trials.outputs` (trials.csv,
-examples, clips, recordings). Params: `palmcast.trials.runner.TrialsConfig`.
+examples, clips). Rerun recordings are the ``recordings`` stage's (a replay: they never
+change a trial's result or key). Params: `palmcast.trials.runner.TrialsConfig`.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ def run(ctx: StageContext) -> None:
     specs = cfg.specs(method)
     if ctx.shard is not None:
         specs = ctx.shard.take(specs)
-    progress = lambda it: ctx.progress(it, total=len(specs), desc=f"trials[{method}]")  # noqa: E731
+    progress = lambda it: ctx.progress(it, total=len(specs), desc="trials")  # noqa: E731
     ctx.log_metrics(**run_shard(method, ctx.inputs, cfg, specs, Path(ctx.outputs["trials"]), progress))
 
 

@@ -58,6 +58,15 @@ def loss_curves(models: Mapping[str, Path]) -> dict[str, tuple[list[float], list
     return curves
 
 
+def recordings(dirs: Mapping[str, Path]) -> dict[str, list[dict[str, Any]]]:
+    """The recordings stage's index.json rows per method, each with the .rrd's ``path``."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for m, d in sorted(dirs.items()):
+        if (d / "index.json").is_file():
+            out[m] = [dict(r, path=d / r["file"]) for r in read_json(d / "index.json")]
+    return out
+
+
 def criteria() -> list[str]:
     from palmcast.world.success import THRESHOLDS
 
@@ -116,6 +125,8 @@ def collect(inputs: Mapping[str, Path], keys: Mapping[str, str | None], params: 
         execute=execute,
         examples={m: sorted((d / "examples").glob("*.png")) for m, d in trials.items() if (d / "examples").is_dir()},
         clips={m: sorted((d / "clips").glob("*.gif")) for m, d in trials.items() if (d / "clips").is_dir()},
+        recordings=recordings(variants(inputs, "recordings")),
+        label_sheets=sorted(Path(inputs["label_preview"]).glob("labels_*.png")) if "label_preview" in inputs else (),
         forecasts={v: sorted((d / "trajectories").glob("*.png")) for v, d in metrics_dirs.items()
                    if (d / "trajectories").is_dir()},
     )

@@ -18,6 +18,13 @@ import yaml
 
 from palmcast.report import figures
 from palmcast.report.errors import ReportError
+from palmcast.report.sections import (
+    calibration_section,
+    fmt_number,
+    label_quality_section,
+    label_sheets_section,
+    recordings_section,
+)
 from palmcast.report.tables import (
     Row,
     Table,
@@ -28,6 +35,8 @@ from palmcast.report.tables import (
     door_angles,
     failure_table,
     fmt_interval,
+    fmt_p,
+    fmt_rate,
     paired_comparison,
     table1,
     table2,
@@ -67,6 +76,8 @@ class ReportInputs:
     metrics_md: Mapping[str, str] = field(default_factory=dict)
     examples: Mapping[str, Sequence[Path]] = field(default_factory=dict)
     clips: Mapping[str, Sequence[Path]] = field(default_factory=dict)  # trial GIFs per method
+    recordings: Mapping[str, Sequence[Mapping[str, Any]]] = field(default_factory=dict)  # method -> index.json rows + "path"
+    label_sheets: Sequence[Path] = ()  # label_preview's contact sheets
     forecasts: Mapping[str, Sequence[Path]] = field(default_factory=dict)  # variant -> evaluate's figures
     losses: Mapping[str, tuple[Sequence[float], Sequence[float]]] = field(default_factory=dict)
     label_quality: Mapping[str, Any] | None = None
@@ -105,16 +116,6 @@ def markdown_table(t: Table) -> str:
     return "\n".join(lines).rstrip()
 
 
-def _num(v: Any) -> str:
-    if isinstance(v, bool):
-        return str(v).lower()
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else f"{v:.4g}"
-    return str(v)
-
-
 def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     """Nested dict → {"a.b.c": scalar} (lists of scalars joined; other lists skipped)."""
     out: dict[str, Any] = {}
@@ -125,7 +126,7 @@ def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
             out.update(flatten(v, key + "."))
         elif isinstance(v, (list, tuple)):
             if all(isinstance(x, (int, float, str, bool)) for x in v) and len(v) <= 8:
-                out[key] = ", ".join(_num(x) for x in v)
+                out[key] = ", ".join(fmt_number(x) for x in v)
         else:
             out[key] = v
     return out
@@ -150,17 +151,7 @@ def metrics_section(metrics: Mapping[str, Mapping[str, Any]], metrics_md: Mappin
     keys = sorted({k for f in flat.values() for k in f})
     lines = ["| metric | " + " | ".join(variants) + " |", "|---|" + "---|" * len(variants)]
     for k in keys:
-        lines.append(f"| {k} | " + " | ".join(_num(flat[v][k]) if k in flat[v] else "–" for v in variants) + " |")
-    return "\n".join(lines)
-
-
-def scalars_section(title: str, data: Mapping[str, Any] | None) -> str:
-    """A two-column table of a JSON document's scalars."""
-    if not data:
-        return f"_{title}: not bound in this profile._"
-    flat = flatten(data)
-    lines = [f"**{title}**", "", "| quantity | value |", "|---|---|"]
-    lines.extend(f"| {k} | {_num(v)} |" for k, v in flat.items())
+        lines.append(f"| {k} | " + " | ".join(fmt_number(flat[v][k]) if k in flat[v] else "–" for v in variants) + " |")
     return "\n".join(lines)
 
 
@@ -174,7 +165,7 @@ def summary_lines(inp: ReportInputs) -> list[str]:
         worst = min((i.rate, c.key) for i, c in zip(oracle, (*TABLE1, *TABLE2), strict=True) if i.n)
         out.append(
             f"- Oracle (scripted from the true object geometry, same deploy path): {k}/{n} = "
-            f"{round(100 * k / n)}% overall (target ≥ 90%); weakest cell {worst[1]} at {round(100 * worst[0])}%."
+            f"{fmt_rate(k, n)} overall (target ≥ 90%); weakest cell {worst[1]} at {fmt_rate(*_kn(oracle, worst[1]))}."
         )
     for m, cells in (("uncond", TABLE1), ("uncond-30", TABLE1), ("goal", TABLE2), ("goal-30", TABLE2), ("scene_flow", TABLE2)):
         c = paired_comparison(rows, m, "random", cells)
@@ -182,10 +173,16 @@ def summary_lines(inp: ReportInputs) -> list[str]:
             verdict = "better than random (p < 0.01)" if c.p_value < 0.01 else "NOT clearly better than random"
             out.append(
                 f"- {m}: {c.method_successes}/{c.n_pairs} vs random {c.baseline_successes}/{c.n_pairs} "
-                f"on the same seeds; exact McNemar p = {c.p_value:.2g}: {verdict}; "
+                f"on the same seeds; exact McNemar p = {fmt_p(c.p_value)}: {verdict}; "
                 f"separated intervals in {c.cells_separated}/{c.cells} cells."
             )
     return out or ["_No trials in this run._"]
+
+
+def _kn(intervals: Sequence[Any], key: str) -> tuple[int, int]:
+    """(k, n) of the cell ``key`` among Tables 1–2's cells, in ``intervals``' order."""
+    iv = intervals[[c.key for c in (*TABLE1, *TABLE2)].index(key)]
+    return iv.k, iv.n
 
 
 def _image_lines(images: Mapping[str, Sequence[Path]], names: Sequence[str], out_dir: Path, prefix: str,
@@ -255,6 +252,32 @@ def provenance_section(inp: ReportInputs) -> str:
     return "\n".join(lines)
 
 
+def report_figures(inp: ReportInputs, order: Sequence[str]) -> dict[str, Any]:
+    """Every figure of the report, by file name (matplotlib Figures; `build` saves them)."""
+    rows, paper = inp.rows, inp.paper
+    t1_methods = [m for m in ("uncond", "uncond-30", "random", "oracle") if m in order]
+    t2_methods = [m for m in ("goal", "goal-30", "scene_flow", "random", "oracle") if m in order]
+    out = {
+        "success_table1.png": figures.success_figure(rows, TABLE1, t1_methods, paper["table1"]["rows"], "Table 1"),
+        "success_table2.png": figures.success_figure(rows, TABLE2, t2_methods, paper["table2"]["rows"], "Table 2"),
+        "failure_modes.png": figures.failure_figure(rows, order),
+    }
+    openings = [math.degrees(f - i) for i, f in door_angles(rows, "uncond", inp.door_key)]
+    out["door_histogram.png"] = figures.door_histogram_figure(
+        openings, inp.door_open_deg, "Unconditioned model, door starts closed")
+    if inp.losses:
+        out["loss_curves.png"] = figures.loss_figure(inp.losses)
+    if inp.calibration and inp.calibration.get("figures"):
+        figs = {k: float(v) for k, v in inp.calibration["figures"].items()}
+        lim = {k: float(v) for k, v in (inp.calibration.get("limits") or {}).items()}
+        rel = {k: v / lim[k] for k, v in figs.items() if lim.get(k)}  # one axis fits every figure
+        if rel:
+            out["calibration.png"] = figures.bars_figure(
+                rel, "Calibration figures against their gate limits (red: the limit)", "fraction of the limit",
+                {k: 1.0 for k in rel})
+    return out
+
+
 def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> Path:
     """Write ``report.md`` and its PNG figures into ``out_dir``; return the report path."""
     out_dir = Path(out_dir)
@@ -265,42 +288,17 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         raise ReportError(f"trials rows name unknown methods {unknown}; valid: {', '.join(METHODS)}")
     order = [m for m in METHODS if any(r["method"] == m for r in rows)]
 
-    t1_methods = [m for m in ("uncond", "uncond-30", "random", "oracle") if m in order]
-    t2_methods = [m for m in ("goal", "goal-30", "scene_flow", "random", "oracle") if m in order]
-    figures.save_png(figures.success_figure(rows, TABLE1, t1_methods, paper["table1"]["rows"], "Table 1"), out_dir / "success_table1.png")
-    figures.save_png(figures.success_figure(rows, TABLE2, t2_methods, paper["table2"]["rows"], "Table 2"), out_dir / "success_table2.png")
-    figures.save_png(figures.failure_figure(rows, order), out_dir / "failure_modes.png")
-
+    for name, fig in report_figures(inp, order).items():
+        figures.save_png(fig, out_dir / name)
     pairs = door_angles(rows, "uncond", inp.door_key)
-    angles = [math.degrees(f) for _, f in pairs]
-    figures.save_png(
-        figures.door_histogram_figure(angles, list(range(0, 105, 15)), "Unconditioned model, door starts closed"),
-        out_dir / "door_histogram.png",
-    )
     opened = sum(math.degrees(f - i) > inp.door_open_deg for i, f in pairs)
     door_text = (
         f"{opened}/{len(pairs)} trials of the unconditioned model from a closed door (Table 1's open-door trials) "
-        f"open it by more than {inp.door_open_deg:g}° ({round(100 * opened / len(pairs)) if pairs else 0}%); "
-        "final angles in the histogram below."
+        f"open it by more than {inp.door_open_deg:g}° ({fmt_rate(opened, len(pairs)) if pairs else '–'}); "
+        "how far each trial opened it in the histogram below (the dashed line is that threshold)."
     )
-    training = "_No loss curves were bound._"
-    if inp.losses:
-        figures.save_png(figures.loss_figure(inp.losses), out_dir / "loss_curves.png")
-        training = "![training loss](loss_curves.png)"
-    if inp.label_quality:
-        scal = {k: float(v) for k, v in flatten(inp.label_quality).items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
-        if scal:
-            figures.save_png(figures.bars_figure(scal, "Label quality", "value"), out_dir / "label_quality.png")
-    calib_fig = ""
-    if inp.calibration and inp.calibration.get("figures"):
-        figs = {k: float(v) for k, v in inp.calibration["figures"].items()}
-        lim = {k: float(v) for k, v in (inp.calibration.get("limits") or {}).items()}
-        # each figure as a fraction of its limit, so one axis fits them all
-        rel = {k: v / lim[k] for k, v in figs.items() if lim.get(k)}
-        if rel:
-            figures.save_png(figures.bars_figure(rel, "Calibration figures / their gate limits", "fraction of limit",
-                                                 {k: 1.0 for k in rel}), out_dir / "calibration.png")
-            calib_fig = "\n\n![calibration figures](calibration.png)"
+    training = "![training loss](loss_curves.png)" if inp.losses else "_No loss curves were bound._"
+    calib_fig = "\n\n![calibration figures](calibration.png)" if (out_dir / "calibration.png").exists() else ""
     criteria = "\n".join(f"- {c}" for c in inp.criteria)
     text = Template(Path(template).read_text(encoding="utf-8")).substitute(
         profile=inp.profile,
@@ -318,10 +316,10 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         metrics=metrics_section(inp.metrics, inp.metrics_md),
         examples=examples_section(inp.examples, out_dir, inp.examples_per_method),
         clips=clips_section(inp.clips, out_dir, inp.examples_per_method),
+        recordings=recordings_section(inp.recordings, out_dir),
         forecasts=forecasts_section(inp.forecasts, out_dir, inp.examples_per_method),
-        quality=scalars_section("Label quality (labels stage, against synthetic ground truth)", inp.label_quality)
-        + ("\n\n![label quality](label_quality.png)" if (out_dir / "label_quality.png").exists() else ""),
-        calibration=scalars_section("Calibration (calibrate stage)", inp.calibration) + calib_fig,
+        quality=label_quality_section(inp.label_quality, out_dir) + label_sheets_section(inp.label_sheets, out_dir),
+        calibration=calibration_section(inp.calibration, out_dir) + calib_fig,
         training=training,
         differences="\n".join(f"- {d}" for d in (*DIFFERENCES, *deploy_difference(inp.execute)))
         + _gaps_text(paper_gaps(rows, paper)),

@@ -2,8 +2,8 @@
 
 Output directory layout: ``trials.csv`` (one row per trial, byte-stable),
 ``examples/<table>_<cell>_<index>.png`` (the initial image with the executed path),
-``clips/<table>_<cell>_<index>.gif`` (the robot camera during the trial, when ``clips`` > 0)
-and ``recordings/<table>_<cell>_<index>.rrd`` (rerun, when ``record`` > 0).
+and ``clips/<table>_<cell>_<index>.gif`` (the robot camera during the trial, when ``clips`` > 0).
+Rerun recordings are a replay of chosen trials (the ``recordings`` stage), never made here.
 """
 
 from __future__ import annotations
@@ -92,12 +92,7 @@ def run_shard(method: str, inputs: Mapping[str, Path], cfg: TrialsConfig, specs:
             from palmcast.trials.movie import write_gif
 
             caption = f"{r.method} {r.cell}#{r.index} {'ok' if r.success else r.failure_mode}"
-            write_gif(rec.frames, out / "clips" / f"{r.table}_{r.cell}_{r.index}.gif", cfg.clip_fps, caption)
-        if r.index < cfg.record:
-            from palmcast.trials.recording import write_recording
-
-            (out / "recordings").mkdir(exist_ok=True)
-            write_recording(rec, out / "recordings" / f"{r.table}_{r.cell}_{r.index}.rrd")
+            write_gif(rec.frames, out / "clips" / f"{r.table}_{r.cell}_{r.index}.gif", rec.frame_rate, caption)
 
     results, timings = run_trials(method, specs, policy, calib, cfg, progress=progress, on_record=keep_example)
     write_csv(out / "trials.csv", results)
@@ -120,7 +115,7 @@ def merge_shards(parts: list[Path], out: Path) -> int:
     (out / "examples").mkdir(parents=True, exist_ok=True)
     n = merge_csvs([p / "trials.csv" for p in parts], out / "trials.csv")
     for p in parts:
-        for sub, pattern in (("examples", "*.png"), ("clips", "*.gif"), ("recordings", "*.rrd")):
+        for sub, pattern in (("examples", "*.png"), ("clips", "*.gif")):
             for f in sorted((p / sub).glob(pattern)):
                 (out / sub).mkdir(exist_ok=True)
                 shutil.copyfile(f, out / sub / f.name)

@@ -35,6 +35,7 @@ from palmcast.deploy.errors import DeployInputError
 from palmcast.deploy.execute import ExecuteParams, ExecutionResult, execute_trajectory
 from palmcast.deploy.ik import PandaIK
 from palmcast.deploy.inverse_projection import CameraCalibration
+from palmcast.imaging.captions import with_caption
 from palmcast.trials.design import TrialSpec, plan
 from palmcast.trials.errors import TrialsError
 from palmcast.trials.movie import FrameRecorder
@@ -63,9 +64,9 @@ class TrialsConfig:
     ``execute``: the deploy path (`ExecuteParams`, with ``ik``: `IKParams`);
     ``scene_flow``: the scene-flow baseline (`palmcast.trials.scene_flow.FlowParams`);
     ``examples``: how many trials per cell to draw (initial image + predicted path);
-    ``record``: how many trials per cell to save as rerun recordings;
     ``clips``: how many trials per cell to save as short GIFs of the robot camera
-    (``clip_fps`` frames per simulated second, half size).
+    (``clip_fps`` frames per simulated second; by default one per control step, the
+    simulation's own frame rate; at the camera's full size).
     """
 
     trials_per_cell: int = 20
@@ -77,9 +78,8 @@ class TrialsConfig:
     scene_flow: FlowParams = field(default_factory=FlowParams)
     table_xy: tuple[tuple[float, float], tuple[float, float]] = DEFAULT_TABLE_XY
     examples: int = 1
-    record: int = 0  # trials per cell to save as rerun recordings (.rrd; not byte-stable)
     clips: int = 0  # trials per cell to save as GIF clips (byte-stable)
-    clip_fps: float = 4.0
+    clip_fps: float | None = None  # None: the simulation's frame rate (one frame per control step)
     threads: int = 1  # torch and OpenCV threads per process (trials scale by shards, not threads)
     shards: int = 1  # read by the engine (``shards: trials.shards``); the runner ignores it
 
@@ -90,8 +90,8 @@ class TrialsConfig:
                 raise TrialsError(f"{name}: {getattr(self, name)} must be >= 1")
         if self.clips < 0:
             raise TrialsError(f"clips: {self.clips} must be >= 0")
-        if self.clip_fps <= 0:
-            raise TrialsError(f"clip_fps: {self.clip_fps} must be > 0")
+        if self.clip_fps is not None and self.clip_fps <= 0:
+            raise TrialsError(f"clip_fps: {self.clip_fps} must be > 0 (or null: the simulation's rate)")
         if self.scene.randomize_camera:
             raise TrialsError(
                 "scene.randomize_camera: must be false (the trials use the one calibrated camera)"
@@ -182,6 +182,7 @@ class TrialRecord:
     invalid: str = ""  # why the trajectory could not be deployed
     cpu_seconds: float = 0.0  # this process's CPU time (all threads), robust to other load
     frames: list[np.ndarray] = field(default_factory=list)  # the trial clip's frames, when recorded
+    frame_rate: float = 0.0  # frames per simulated second of ``frames``
 
 
 def run_trial(
@@ -191,8 +192,13 @@ def run_trial(
     calib: CameraCalibration,
     cfg: TrialsConfig,
     ik: PandaIK | None = None,
+    watch: Callable[[RobotScene], Callable[[], None]] | None = None,
 ) -> TrialRecord:
-    """One trial from scene build to score."""
+    """One trial from scene build to score.
+
+    ``watch(scene)``, when given, is called once the policy has acted and returns a callback
+    run after every control step (a recording); it must only read the simulation.
+    """
     t0, c0 = time.perf_counter(), time.process_time()
     scene = RobotScene.make(spec.task, spec.seed, cfg.scene, preset=spec.cell.scene)
     check_calibration(scene, calib)
@@ -202,9 +208,11 @@ def run_trial(
         raise TrialsError(f"runner.py: policy {policy.name} returned shape {h.shape}; trajectories are (T, 8)")
     base = dict(method=method, table=spec.cell.table, cell=spec.cell.name, index=spec.index,
                 task=spec.task, seed=spec.seed)
-    recorder = FrameRecorder(scene, cfg.clip_fps) if spec.index < cfg.clips else None
+    fps = cfg.clip_fps or 1.0 / (scene.model.opt.timestep * cfg.execute.control_every)
+    recorder = FrameRecorder(scene, fps) if spec.index < cfg.clips else None
+    on_step = _both(recorder, watch(scene) if watch is not None else None)
     try:
-        ex = execute_trajectory(scene, h, calib, cfg.execute, obs.depth, spec.cell.criterion, ik, recorder)
+        ex = execute_trajectory(scene, h, calib, cfg.execute, obs.depth, spec.cell.criterion, ik, on_step)
     except DeployInputError as e:
         # A trajectory the camera model cannot deploy (s <= 0, a ray that misses the table, NaN):
         # the robot does not move, so the trial fails without contact.
@@ -223,7 +231,19 @@ def run_trial(
         final_state=state_scalars(scene.info, ex.final_state),
     )
     return TrialRecord(result, obs, h, ex, time.perf_counter() - t0, "", time.process_time() - c0,
-                       recorder.frames if recorder else [])
+                       recorder.frames if recorder else [], recorder.fps if recorder else 0.0)
+
+
+def _both(a: Callable[[], None] | None, b: Callable[[], None] | None) -> Callable[[], None] | None:
+    """One step callback calling ``a`` then ``b`` (either may be absent)."""
+    if a is None or b is None:
+        return a or b
+
+    def step() -> None:
+        a()
+        b()
+
+    return step
 
 
 def run_trials(
@@ -258,5 +278,4 @@ def draw_example(rec: TrialRecord, path: Path) -> None:
     cv2.circle(img, tuple(int(v) for v in pts[0]), 4, (40, 200, 40), -1, cv2.LINE_AA)
     r = rec.result
     label = f"{r.method} {r.cell}#{r.index} {'ok' if r.success else r.failure_mode}"
-    cv2.putText(img, label, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (20, 20, 20), 1, cv2.LINE_AA)
-    cv2.imwrite(str(path), img)
+    cv2.imwrite(str(path), with_caption(img, label))  # caption above the image, not on it

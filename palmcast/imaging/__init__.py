@@ -1,0 +1,1 @@
+"""Image utilities shared by every room that draws for a person: captions on figures, sheets and clips."""
