@@ -241,6 +241,9 @@ class Runner:
         if u.kind == "merge":
             n = inst.shards or 0
             shard_outputs = [{o: os.fspath(store.path(shard_key(k.key, i, n)) / o) for o in inst.outputs} for i in range(n)]
+            # the merge reads its shards: their manifests hold the digests a ctime-only change is checked against
+            sources.update({f"shard {i} {o}": {"key": shard_key(k.key, i, n), "output": o}
+                            for i in range(n) for o in inst.outputs})
         safe = u.id.replace("/", "_").replace("#", ".")
         u.log = os.fspath(self.p.root / "runs" / "logs" / self.id / f"{safe}.log")
         return {

@@ -204,3 +204,30 @@ def test_a_store_copied_without_mtimes_is_reused_not_rebuilt(proj):
     assert set(_status(proj).values()) == {"up-to-date"}  # mtime alone: the bytes are checked, and match
     rec = run(proj)
     assert rec["_code"] == 0 and not built(rec)
+
+
+SHARDED_LINKING = """
+import os
+
+def run(ctx):
+    ctx.outputs["out"].mkdir()
+    (ctx.outputs["out"] / f"part{ctx.shard.index}.txt").write_text("x" * (ctx.shard.index + 1))
+
+def merge(ctx):
+    ctx.outputs["out"].mkdir()
+    for s in ctx.shard_outputs:  # hard links change the shards' ctime, not their bytes
+        for f in sorted(s["out"].iterdir()):
+            os.link(f, ctx.outputs["out"] / f.name)
+"""
+
+
+def test_a_merge_that_hard_links_its_shards_is_no_modification(tmp_path):
+    # the smoke study's synthesize merge links its shards' videos: the ctime of a shard file
+    # changes, its bytes do not; the shard's manifest is what the check compares with
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}},
+                          "stages": {"gen": {"entry": "stages/s.py", "shards": 2, "outputs": ["out"]}}})
+    write(tmp_path, "stages/s.py", SHARDED_LINKING)
+    rec = run(tmp_path)
+    assert rec["_code"] == 0, rec["_err"]
+    assert sorted(p.name for p in (Store(tmp_path).path(_key(tmp_path, "gen")) / "out").iterdir()) == \
+        ["part0.txt", "part1.txt"]
