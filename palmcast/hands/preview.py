@@ -5,7 +5,7 @@ One row per clip under a band naming it (clip id, split, task), one tile per fra
 (o_1 .. o_T), each captioned with k and whether the hand was detected or interpolated:
 
 - frame 1: the whole labelled palm track h_1..h_T (x, y are normalised in frame-1
-  coordinates, FORMATS.md), a line from green (h_1) through to red (h_T), a dot per step;
+  coordinates, docs/formats.md), a line from green (h_1) through to red (h_T), a dot per step;
 - every frame k: the detected hands' FrankMocap boxes in that frame's own coordinates
   (``hand_boxes.npy``: white for the labelled hand's side, grey for the other), and the
   label's step k as a ring when the camera did not move much (it is in frame-1 coordinates).

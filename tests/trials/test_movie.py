@@ -44,7 +44,7 @@ def test_first_trials_of_a_cell_are_recorded_at_clip_fps_and_written_byte_stable
 def test_clips_default_to_the_simulations_frame_rate_at_least_320x240_caption_outside(tmp_path):
     cfg = TrialsConfig.from_params({"scene": {"width": 160, "height": 120}, "clips": 1})
     rec = _record(cfg, 0)
-    dt = rec.observation.scene.model.opt.timestep * cfg.execute_params().control_every
+    dt = rec.observation.scene.model.opt.timestep * cfg.execute.control_every
     assert rec.frame_rate == pytest.approx(1 / dt)  # one frame per control step
     assert abs(len(rec.frames) - len(rec.execution.tcp_path)) <= 2
     path = write_gif(rec.frames[:6], tmp_path / "c.gif", rec.frame_rate, "oracle drawer#0 ok")
