@@ -41,10 +41,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--until", default=None, help="build everything up to and including this stage")
     r.add_argument("--force", action="append", default=[], metavar="STAGE", help="rebuild this stage even if up to date (globs)")
     r.add_argument("--dry-run", "-n", action="store_true", help="only say what would run and why")
-    r.add_argument("-j", "--jobs", type=int, default=1, help="units (stages, shards) to run at once")
+    r.add_argument("-j", "--jobs", type=int, default=None, help="units (stages, shards) to run at once (default: 1; with --executor ray, as many as the cluster's resources allow)")
     r.add_argument("--keep-going", "-k", action="store_true", help="after a failure, keep building what does not depend on it")
     r.add_argument("--json", action="store_true", help="print the run record as JSON")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
+    r.add_argument("--executor", choices=("local", "ray"), default="local", help="where units run: worker processes on this machine (default), or Ray tasks (pip install 'palmcast[ray]')")
+    r.add_argument("--address", default=None, metavar="ADDR", help="with --executor ray: the Ray cluster to use (host:port, or 'auto'); default: a local Ray instance")
+    r.add_argument("--retries", type=int, default=None, metavar="N", help="with --executor ray: retry a unit whose worker died up to N times (default 2)")
 
     s = sub.add_parser("status", help="which stages are up to date or stale, and why")
     s.add_argument("stages", nargs="*")
@@ -87,8 +90,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     from palmcast.engine.resolve import select
     from palmcast.engine.runner import Runner, RunOptions, write_record
 
-    if args.jobs < 1:
+    if args.jobs is not None and args.jobs < 1:
         raise UsageError(f"palmcast run: -j must be >= 1, got {args.jobs}")
+    if args.executor != "ray" and (args.address is not None or args.retries is not None):
+        raise UsageError(f"palmcast run: {'--address' if args.address is not None else '--retries'} applies to --executor ray only")
+    if args.retries is not None and args.retries < 0:
+        raise UsageError(f"palmcast run: --retries must be >= 0, got {args.retries}")
+    jobs = args.jobs or (0 if args.executor == "ray" else 1)  # 0: no limit of our own
     t0 = time.monotonic()
     started = datetime.now(UTC).isoformat(timespec="milliseconds")
     project = _project(args)
@@ -99,7 +107,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         forced.update(_match(plan, f))
     keyed = project.keymaker.keys(plan, names)
     stream = sys.stderr if args.json else sys.stdout
-    runner = Runner(project, plan, keyed, RunOptions(args.jobs, args.keep_going, args.force, args.dry_run), PlainReporter(stream, args.quiet))
+    executor = None
+    if args.executor == "ray" and not args.dry_run:
+        from palmcast.engine.ray_executor import RayExecutor
+
+        executor = RayExecutor(args.address, jobs, 2 if args.retries is None else args.retries)
+    runner = Runner(project, plan, keyed, RunOptions(jobs, args.keep_going, args.force, args.dry_run), PlainReporter(stream, args.quiet), executor)
     runner.prepare(forced)
     if args.dry_run:
         for n, a in runner.actions.items():

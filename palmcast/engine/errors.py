@@ -41,3 +41,9 @@ class StoreError(EngineError):
     """The artifact store holds something unexpected (corrupt or missing artifact)."""
 
     exit_code = 1
+
+
+class ExecutorError(EngineError):
+    """The executor cannot run the plan (Ray missing or unreachable, a stage no node can place)."""
+
+    exit_code = 2

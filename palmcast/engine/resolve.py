@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from palmcast.engine.errors import SpecError
+from palmcast.engine.resources import Resources
 from palmcast.engine.spec import BIND_RE, REF_RE, InputRef, Instance, Plan, Spec, suggest
 
 
@@ -264,6 +265,7 @@ def _instance(spec, plan, t, s, variant, vparams, bindings, used, templates, var
         shards=sh,
         publish=publish,
         line=spec.line(*where),
+        resources=Resources.from_spec(s.get("resources")),
     )
 
 

@@ -22,10 +22,12 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from palmcast.engine.executor import Done, Executor
 from palmcast.engine.explain import explain_all
 from palmcast.engine.keys import Keyed, shard_key
 from palmcast.engine.project import Project
 from palmcast.engine.publish import publish_output
+from palmcast.engine.resources import Resources
 from palmcast.engine.spec import Plan
 
 ENGINE_PARENT = str(Path(__file__).resolve().parents[2])
@@ -152,13 +154,89 @@ def spawn(job: dict[str, Any], env: dict[str, str]) -> Proc:
     return Proc(pid, r)
 
 
+class LocalExecutor:
+    """Units as worker processes on this machine (``spawn``), up to ``jobs`` at once."""
+
+    name = "local"
+
+    def __init__(self, jobs: int) -> None:
+        import selectors
+
+        self.jobs = max(1, jobs)
+        self.sel: selectors.BaseSelector | None = None  # opened by the first submit
+        self.running: dict[str, tuple[Proc, bytearray]] = {}
+
+    def check(self, needs: dict[str, Resources]) -> None:
+        pass  # -j decides how many units run at once; declared resources are for cluster executors
+
+    def capacity(self) -> int:
+        return self.jobs
+
+    def in_flight(self) -> int:
+        return len(self.running)
+
+    def submit(self, uid: str, job: dict[str, Any], env: dict[str, str], resources: Resources) -> None:
+        import selectors
+
+        if self.sel is None:
+            self.sel = selectors.DefaultSelector()
+        proc = spawn(job, env)
+        self.sel.register(proc.fd, selectors.EVENT_READ, uid)
+        self.running[uid] = (proc, bytearray())
+
+    def wait(self, timeout: float) -> list[Done]:
+        assert self.sel is not None
+        done: list[str] = []
+        for sk, _ in self.sel.select(timeout=timeout):
+            proc, buf = self.running[sk.data]
+            if proc.drain(buf):
+                done.append(sk.data)
+        # A worker whose stage left a child holding the pipe open is done when it exits.
+        for uid, (proc, buf) in self.running.items():
+            if uid not in done and proc.poll():
+                proc.drain(buf)
+                done.append(uid)
+        out = []
+        for uid in done:
+            proc, buf = self.running.pop(uid)
+            self.sel.unregister(proc.fd)
+            out.append(Done(uid, proc.wait(), bytes(buf)))
+        return out
+
+    def cancel(self) -> list[str]:
+        # Ctrl-C reaches the workers too (same process group): give them a moment to
+        # clean up on their own, then SIGTERM, then SIGKILL.
+        soft = time.monotonic() + 2
+        for proc, _ in self.running.values():
+            if not proc.wait_until(soft):
+                try:
+                    proc.terminate()
+                except ProcessLookupError:
+                    pass
+        hard = time.monotonic() + 10
+        for proc, _ in self.running.values():
+            if proc.rc is None and not proc.wait_until(hard):
+                proc.kill()
+                proc.wait()
+        uids = list(self.running)
+        self.running.clear()
+        return uids
+
+    def close(self) -> None:
+        if self.sel is not None:
+            self.sel.close()
+            self.sel = None
+
+
 def run_id() -> str:
     return datetime.now(UTC).strftime("%Y%m%dT%H%M%S%fZ") + f"-{os.getpid()}"
 
 
 class Runner:
-    def __init__(self, project: Project, plan: Plan, keyed: dict[str, Keyed], options: RunOptions, reporter: Any) -> None:
+    def __init__(self, project: Project, plan: Plan, keyed: dict[str, Keyed], options: RunOptions, reporter: Any,
+                 executor: Executor | None = None) -> None:
         self.p = project
+        self.executor: Executor = executor or LocalExecutor(options.jobs)
         self.plan = plan
         self.keyed = keyed
         self.opt = options
@@ -253,13 +331,11 @@ class Runner:
         """Run every unit; returns the run status: ok | failed | interrupted."""
         if not self.units:
             return "ok"
-        import selectors
-
+        ex = self.executor
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(x for x in (os.fspath(self.p.root), ENGINE_PARENT, env.get("PYTHONPATH", "")) if x)
         env["PALMCAST_ROOT"] = os.fspath(self.p.root)
-        sel = selectors.DefaultSelector()
-        running: dict[str, tuple[Any, bytearray, float]] = {}
+        started: dict[str, float] = {}
         stopping = False
         status = "ok"
         # Workers turn Ctrl-C into "interrupted" whatever they inherit; the runner must hear it
@@ -267,37 +343,24 @@ class Runner:
         main_thread = threading.current_thread() is threading.main_thread()  # signal.signal's rule
         previous = signal.signal(signal.SIGINT, signal.default_int_handler) if main_thread else None
         try:
+            ex.check({u.instance: self.keyed[u.instance].instance.resources for u in self.units.values()})
             while True:
                 self._skip_failed_deps()
                 if not stopping:
                     for u in self.units.values():
-                        if len(running) >= max(1, self.opt.jobs):
+                        if ex.in_flight() >= ex.capacity():
                             break
                         if u.status == "pending" and all(self.units[d].status in ("built", "reused") for d in u.deps):
-                            proc = spawn(self.job(u), env)
-                            sel.register(proc.fd, selectors.EVENT_READ, u.id)
-                            running[u.id] = (proc, bytearray(), time.monotonic())
+                            ex.submit(u.id, self.job(u), env, self.keyed[u.instance].instance.resources)
+                            started[u.id] = time.monotonic()
                             u.status = "running"
                             self.rep.start(u, self.actions[u.instance]["reason"])
-                if not running:
+                if not ex.in_flight():
                     break
-                done: list[str] = []
-                for sk, _ in sel.select(timeout=0.5):
-                    proc, buf, _ = running[sk.data]
-                    if proc.drain(buf):
-                        done.append(sk.data)
-                # A worker whose stage left a child holding the pipe open is done when it exits.
-                for uid, (proc, buf, _) in running.items():
-                    if uid not in done and proc.poll():
-                        proc.drain(buf)
-                        done.append(uid)
-                for uid in done:
-                    proc, buf, t0 = running.pop(uid)
-                    sel.unregister(proc.fd)
-                    rc = proc.wait()
-                    u = self.units[uid]
-                    u.duration = time.monotonic() - t0
-                    self._finish(u, rc, bytes(buf))
+                for d in ex.wait(0.5):
+                    u = self.units[d.uid]
+                    u.duration = time.monotonic() - started[d.uid]
+                    self._finish(u, d.rc, d.out, d.lost)
                     if u.status == "interrupted":  # the worker got a signal the runner did not see
                         raise KeyboardInterrupt
                     if u.status == "failed":
@@ -306,23 +369,11 @@ class Runner:
                             stopping = True
         except KeyboardInterrupt:
             status = "interrupted"
-            # Ctrl-C reaches the workers too (same process group): give them a moment to
-            # clean up on their own, then SIGTERM, then SIGKILL.
-            soft = time.monotonic() + 2
-            for proc, _, _ in running.values():
-                if not proc.wait_until(soft):
-                    try:
-                        proc.terminate()
-                    except ProcessLookupError:
-                        pass
-            hard = time.monotonic() + 10
-            for uid, (proc, _, _) in running.items():
-                if proc.rc is None and not proc.wait_until(hard):
-                    proc.kill()
-                    proc.wait()
+            for uid in ex.cancel():
                 self.units[uid].status = "interrupted"
                 self._clean(self.units[uid].key)
         finally:
+            ex.close()
             if main_thread:
                 signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
         for u in self.units.values():
@@ -355,7 +406,7 @@ class Runner:
                         self.rep.skipped(u)
                         changed = True
 
-    def _finish(self, u: Unit, rc: int, out: bytes) -> None:
+    def _finish(self, u: Unit, rc: int, out: bytes, lost: str = "") -> None:
         res: dict[str, Any] = {}
         try:
             res = json.loads(out.decode().strip().splitlines()[-1]) if out.strip() else {}
@@ -371,7 +422,7 @@ class Runner:
             u.error = "interrupted"
         else:
             u.status = "failed"
-            u.error = res.get("error") or (f"worker died from signal {-rc}" if rc < 0 else f"worker exited with status {rc}")
+            u.error = res.get("error") or lost or (f"worker died from signal {-rc}" if rc < 0 else f"worker exited with status {rc}")
             if not res:
                 self._clean(u.key)
         self.rep.finish(u, self._tail(u.log) if u.status == "failed" else "")
@@ -430,6 +481,7 @@ class Runner:
             "commit": self.p.commit(),
             "host": os.uname().nodename,
             "jobs": self.opt.jobs,
+            "executor": self.executor.name,
             "stages": stages,
         }
 

@@ -21,6 +21,14 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
 
+class ResourcesSpec(Strict):
+    """What one unit of the stage reserves on the executor (see ``resources.Resources``)."""
+
+    cpus: Annotated[float, Field(ge=0)] | None = None
+    gpus: Annotated[float, Field(ge=0)] | None = None
+    memory_gb: Annotated[float, Field(ge=0)] | None = None
+
+
 class StageSpec(Strict):
     """One stage (a template when it has ``foreach``)."""
 
@@ -35,6 +43,7 @@ class StageSpec(Strict):
     shards: Annotated[int, Field(ge=1)] | ParamPath | None = None
     profiles: list[Name] | None = None
     publish: str | dict[OutputName, str] | None = None
+    resources: ResourcesSpec | None = None
 
     @field_validator("outputs")
     @classmethod

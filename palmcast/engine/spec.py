@@ -19,6 +19,7 @@ from typing import Any
 
 from palmcast.engine.errors import SpecError
 from palmcast.engine.hashing import digest_bytes
+from palmcast.engine.resources import Resources
 
 SPEC_CACHE_VERSION = 1
 REF_RE = re.compile(r"^(?P<stage>[a-z][a-z0-9_-]*)(\[(?P<var>[^\]]+)\])?\.(?P<out>[A-Za-z_][A-Za-z0-9_-]*)$")
@@ -63,6 +64,7 @@ class Instance:
     shards: int | None
     publish: dict[str, str]
     line: int
+    resources: Resources = field(default_factory=Resources)  # what each unit reserves (Ray executor)
 
     @property
     def upstream(self) -> list[str]:
@@ -177,7 +179,8 @@ def _validate(data: Any, lines: dict[tuple[str, ...], int], path: Path) -> dict[
             if err["type"] == "extra_forbidden":
                 parent = loc[:-1]
                 model_cls = (
-                    schema.PipelineSpec if not parent else schema.StageSpec if parent[0] == "stages" else schema.ProfileSpec
+                    schema.PipelineSpec if not parent else schema.ResourcesSpec if parent[-1] == "resources"
+                    else schema.StageSpec if parent[0] == "stages" else schema.ProfileSpec
                 )
                 msg = f"unknown key '{loc[-1]}'" + suggest(loc[-1], set(model_cls.model_fields))
             elif err["type"] == "missing":
