@@ -37,7 +37,8 @@ FORWARDED = ("PYTHONPATH", "MUJOCO_GL")
 # Tasks exchange only a job description and a result line, so a local instance needs
 # little shared memory for objects (Ray's default takes 30% of the machine's memory).
 LOCAL_OBJECT_STORE_BYTES = 256 * 1024**2
-CANCEL_GRACE_S = 5.0
+CANCEL_GRACE_S = 3.0
+KILL_WAIT_S = 10.0
 
 
 def build_unit(job: dict[str, Any], env: dict[str, str]) -> tuple[int, bytes]:
@@ -90,6 +91,27 @@ def _import_ray() -> Any:
     return ray
 
 
+def _messages_to_stderr(ray: Any) -> tuple[Any, Any] | None:
+    """Send the messages Ray's driver prints (a worker died, a task is retried) to stderr, one line each.
+
+    Ray prints them to stdout, where they would break ``--json``; their first line is the news.
+    Returns (module, original printer) to put back, or None if this Ray has no such printer.
+    """
+    mod = getattr(getattr(ray, "_private", None), "worker", None)
+    original = getattr(mod, "print_to_stdstream", None)
+    if original is None:
+        return None
+
+    def to_stderr(data: dict[str, Any], ignore_prefix: bool = False) -> None:
+        for text in data.get("lines", []):
+            first = next((ln.strip() for ln in str(text).splitlines() if ln.strip()), "")
+            if first:
+                print(f"ray: {first[:300]}", file=sys.stderr, flush=True)
+
+    mod.print_to_stdstream = to_stderr
+    return mod, original
+
+
 def _one_line(e: BaseException) -> str:
     first = next((ln.strip() for ln in str(e).splitlines() if ln.strip()), "")
     return f"{type(e).__name__}: {first[:200]}" if first else type(e).__name__
@@ -109,6 +131,7 @@ class RayExecutor:
         self.refs: dict[Any, str] = {}
         self.remote: Any = None
         self.owns_connection = False
+        self._patched: tuple[Any, Any] | None = None
 
     # ------------------------------------------------------------ connection
 
@@ -133,6 +156,7 @@ class RayExecutor:
                                     "start one with `ray start --head`, or leave out --address for a local instance") from None
             self.owns_connection = True
         self.remote = ray.remote(build_unit)
+        self._patched = _messages_to_stderr(ray)
 
     # ------------------------------------------------------------ Executor
 
@@ -182,9 +206,15 @@ class RayExecutor:
         for ref in refs:
             ray.cancel(ref)  # running tasks get a KeyboardInterrupt and clean up as a local worker does
         if refs:
+            # The interrupt lands at the stage's next Python instruction, not inside a long
+            # C call (a sleep, one big kernel), so the rest are killed after a grace period.
             _, left = ray.wait(refs, num_returns=len(refs), timeout=CANCEL_GRACE_S)
             for ref in left:
-                ray.cancel(ref, force=True)  # kills the worker; the runner removes its temporary build
+                ray.cancel(ref, force=True)
+            # Return once they are gone: their key locks are free then, so the runner can
+            # remove the temporary builds they left.
+            if left:
+                ray.wait(left, num_returns=len(left), timeout=KILL_WAIT_S)
         uids = list(self.refs.values())
         self.refs.clear()
         return uids
@@ -194,3 +224,6 @@ class RayExecutor:
             self.ray.shutdown()
         self.owns_connection = False
         self.remote = None
+        if self._patched is not None:
+            self._patched[0].print_to_stdstream = self._patched[1]
+            self._patched = None
