@@ -1,0 +1,243 @@
+"""Benchmark: the local executor against Ray (1 and 2 workers), and what it implies for N nodes.
+
+Run: ``MUJOCO_GL=egl .venv/bin/python benchmarks/executors.py [--repeat 3] [--profile tiny]``.
+
+In a temporary copy of the repository (own store), with the profile's upstream stages
+built once by the local executor:
+
+1. wall time of rebuilding the ``features`` stage and the ``trials`` stage (``--force``),
+   with the local executor at ``-j 1`` / ``-j 2`` and with Ray on a local instance of 1 and
+   2 worker CPUs (connected once, outside the timing; its start is printed separately);
+2. engine overhead per unit: a 40-shard stage whose function writes one byte, minus a
+   no-op run, divided by the 41 units (target <= 5 ms locally, <= 20 ms with Ray);
+3. a projection to a cluster of N nodes: the paper profile's units (its DAG and shard
+   counts, and again with every sharded stage split into N shards) list-scheduled over N
+   one-unit-at-a-time nodes, each unit costing its stage's measured per-unit time from (1)
+   and the Ray run record, plus the measured Ray overhead per unit.
+
+Prints medians over ``--repeat`` runs, ratios against the local ``-j 1`` baseline of the
+same run, and the load average before and after.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import os
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+
+from palmcast.engine.cli import entry  # noqa: E402
+
+IGNORE = shutil.ignore_patterns(".venv", ".git", "artifacts", "runs", "reports", ".palmcast", "__pycache__",
+                                ".pytest_cache", ".ruff_cache", ".hypothesis")
+TINY_STAGE = "def run(ctx):\n    ctx.outputs['out'].write_text('x')\n\n\ndef merge(ctx):\n    ctx.outputs['out'].write_text('m')\n"
+OVERHEAD_SHARDS = 40
+
+
+def palmcast(root: Path, *args: str) -> dict:
+    """``palmcast run --json -q`` in this process (so a Ray connection made here is reused)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = entry(["-C", str(root), "run", "--json", "-q", *args])
+    if code != 0:
+        raise SystemExit(f"palmcast run {' '.join(args)} failed ({code}): {err.getvalue()[-2000:]}")
+    return json.loads(out.getvalue())
+
+
+def timed(root: Path, args: list[str], repeat: int) -> tuple[float, dict]:
+    walls, rec = [], {}
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        rec = palmcast(root, *args)
+        walls.append(time.perf_counter() - t0)
+    return statistics.median(walls), rec
+
+
+class RayInstance:
+    """A local Ray instance of ``cpus`` worker CPUs, started outside the timings."""
+
+    def __init__(self, cpus: int) -> None:
+        import ray
+
+        self.ray = ray
+        t0 = time.perf_counter()
+        ray.init(num_cpus=cpus, object_store_memory=128 * 1024**2, include_dashboard=False,
+                 log_to_driver=False, logging_level="WARNING")
+        self.start_s = time.perf_counter() - t0
+
+    def close(self) -> None:
+        self.ray.shutdown()
+
+
+def executors(repeat: int):
+    """(label, extra run arguments, a context that starts/stops Ray) for each configuration."""
+    yield "local -j 1", ["-j", "1"], None
+    yield "local -j 2", ["-j", "2"], None
+    yield "ray 1 worker", ["--executor", "ray"], 1
+    yield "ray 2 workers", ["--executor", "ray"], 2
+
+
+def stage_times(root: Path, profile: str, repeat: int) -> tuple[dict, dict, dict]:
+    """{(stage, executor): median wall}, {executor: Ray start s}, {stage: per-unit s from the Ray 1-worker record}."""
+    walls: dict[tuple[str, str], float] = {}
+    starts: dict[str, float] = {}
+    per_unit: dict[str, float] = {}
+    for label, extra, cpus in executors(repeat):
+        inst = RayInstance(cpus) if cpus else None
+        try:
+            if inst:
+                starts[label] = inst.start_s
+            for stage in ("features", "trials"):
+                w, rec = timed(root, ["--profile", profile, stage, "--force", stage, *extra], repeat)
+                walls[(stage, label)] = w
+                if label == "ray 1 worker":
+                    per_unit.update(unit_costs(rec))
+        finally:
+            if inst:
+                inst.close()
+    return walls, starts, per_unit
+
+
+def unit_costs(rec: dict) -> dict[str, float]:
+    """Median seconds per unit of each built stage template (``T`` for a stage or shard, ``T#merge``)."""
+    got: dict[str, list[float]] = {}
+    for name, st in rec["stages"].items():
+        if st["action"] != "built":
+            continue
+        for uid, u in (st.get("units") or {}).items():
+            got.setdefault(name.split("[")[0] + ("#merge" if uid.endswith("#merge") else ""), []).append(u["duration_s"])
+    return {k: statistics.median(v) for k, v in got.items()}
+
+
+def overhead(tmp: Path, repeat: int) -> dict[str, float]:
+    """Engine seconds per unit: (rebuild of 40 trivial shards + merge - no-op run) / 41."""
+    root = tmp / "overhead"
+    (root / "stages").mkdir(parents=True)
+    (root / "stages" / "t.py").write_text(TINY_STAGE)
+    (root / "pipeline.yaml").write_text(
+        f"profiles: {{smoke: {{}}}}\nstages:\n  t: {{entry: stages/t.py, outputs: [out], shards: {OVERHEAD_SHARDS}}}\n")
+    units = OVERHEAD_SHARDS + 1
+    out: dict[str, float] = {}
+    for label, extra, cpus in executors(repeat):
+        inst = RayInstance(cpus) if cpus else None
+        try:
+            palmcast(root, *extra)  # warm: caches, and Ray's workers started
+            noop, _ = timed(root, list(extra), repeat)
+            walls = []
+            for _ in range(repeat):
+                shutil.rmtree(root / "artifacts")
+                t0 = time.perf_counter()
+                palmcast(root, *extra)
+                walls.append(time.perf_counter() - t0)
+            out[label] = (statistics.median(walls) - noop) / units
+        finally:
+            if inst:
+                inst.close()
+    return out
+
+
+def paper_units(shards: int | None) -> tuple[dict[str, list[str]], dict[str, str]]:
+    """The paper profile's units: {unit: deps}, {unit: stage}; ``shards`` overrides every shard count."""
+    from palmcast.engine.project import Project
+
+    project = Project.open(REPO)
+    plan = project.plan("paper")
+    deps: dict[str, list[str]] = {}
+    stage_of: dict[str, str] = {}
+    final: dict[str, str] = {}
+    for name, inst in plan.instances.items():
+        up = [final[u] for u in inst.upstream]
+        n = shards if (shards and inst.shards) else inst.shards
+        if n:
+            ids = [f"{name}#{i}" for i in range(n)]
+            for i in ids:
+                deps[i], stage_of[i] = list(up), inst.template
+            deps[f"{name}#merge"], stage_of[f"{name}#merge"] = up + ids, inst.template + "#merge"
+            final[name] = f"{name}#merge"
+        else:
+            deps[name], stage_of[name] = up, inst.template
+            final[name] = name
+    return deps, stage_of
+
+
+def makespan(deps: dict[str, list[str]], cost: dict[str, float], nodes: int) -> float:
+    """List scheduling in plan order: each node runs one unit at a time."""
+    free = [0.0] * nodes
+    end: dict[str, float] = {}
+    for u in deps:  # already topological
+        ready = max((end[d] for d in deps[u]), default=0.0)
+        i = min(range(nodes), key=lambda k: max(free[k], ready))
+        start = max(free[i], ready)
+        end[u] = free[i] = start + cost[u]
+    return max(end.values())
+
+
+def project(per_unit: dict[str, float], ray_overhead: float, base_shards: dict[str, int]) -> None:
+    print("\nprojection: the paper profile's units over N nodes (tiny's per-unit costs, + Ray overhead per unit)")
+    print("| nodes | paper shards: makespan s | speed-up | shards = N: makespan s | speed-up |")
+    print("|---|---|---|---|---|")
+    ref = {}
+    for n in (1, 2, 4, 8, 16, 32):
+        row = [str(n)]
+        for mode in ("paper", "scaled"):
+            deps, stage_of = paper_units(n if mode == "scaled" else None)
+            cost = {}
+            for u, st in stage_of.items():
+                base = st.replace("#merge", "")
+                unit = per_unit.get(st, per_unit.get(base, 0.0))
+                if mode == "scaled" and not st.endswith("#merge") and base in base_shards:
+                    unit *= base_shards[base] / n  # the stage's work split over n shards
+                cost[u] = unit + ray_overhead
+            m = makespan(deps, cost, n)
+            ref.setdefault(mode, m)
+            row += [f"{m:.1f}", f"{ref[mode] / m:.2f}x"]
+        print("| " + " | ".join(row) + " |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--profile", default="tiny")
+    args = ap.parse_args()
+    load0 = os.getloadavg()
+    with tempfile.TemporaryDirectory() as td:
+        tmp = Path(td)
+        root = tmp / "study"
+        shutil.copytree(REPO, root, ignore=IGNORE)
+        t0 = time.perf_counter()
+        build = palmcast(root, "--profile", args.profile, "-j", "2")
+        print(f"study build (local -j 2, profile {args.profile}): {time.perf_counter() - t0:.1f} s")
+        walls, starts, ray_units = stage_times(root, args.profile, args.repeat)
+        per_unit = {**unit_costs(build), **ray_units}  # features and trials as Ray ran them
+        print(f"\n| stage (median of {args.repeat}, s) | local -j 1 | local -j 2 | ray 1 worker | ray 2 workers | ray 2 / local -j 2 |")
+        print("|---|---|---|---|---|---|")
+        for stage in ("features", "trials"):
+            w = [walls[(stage, label)] for label, _, _ in executors(args.repeat)]
+            print(f"| {stage} | " + " | ".join(f"{x:.2f}" for x in w) + f" | {w[3] / w[1]:.2f} |")
+        print("Ray start (outside the timings): " + ", ".join(f"{k} {v:.1f} s" for k, v in starts.items()))
+        ov = overhead(tmp, args.repeat)
+        print(f"\nengine overhead per unit ({OVERHEAD_SHARDS} trivial shards + merge, net of a no-op run):")
+        for label, v in ov.items():
+            target = 0.020 if label.startswith("ray") else 0.005
+            print(f"  {label:14s} {v * 1000:6.1f} ms  (target <= {target * 1000:.0f} ms; x{v / ov['local -j 1']:.2f} of local -j 1)")
+        from palmcast.engine.project import Project
+
+        shards = {i.template: i.shards for i in Project.open(REPO).plan("paper").instances.values() if i.shards}
+        project(per_unit, ov["ray 1 worker"], shards)
+    print(f"\nload average before {load0[0]:.1f}, after {os.getloadavg()[0]:.1f} (2-core machine)")
+
+
+if __name__ == "__main__":
+    main()
