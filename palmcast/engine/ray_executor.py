@@ -39,6 +39,7 @@ FORWARDED = ("PYTHONPATH", "MUJOCO_GL")
 LOCAL_OBJECT_STORE_BYTES = 256 * 1024**2
 CANCEL_GRACE_S = 3.0
 KILL_WAIT_S = 10.0
+CONNECT_TIMEOUT_S = 5.0
 
 
 def build_unit(job: dict[str, Any], env: dict[str, str]) -> tuple[int, bytes]:
@@ -145,6 +146,8 @@ class RayExecutor:
         if not ray.is_initialized():  # a caller (a benchmark) may have connected already
             os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
             kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "logging_level": logging.WARNING}
+            if self.address:
+                self._check_reachable(self.address)
             try:
                 if self.address:
                     ray.init(address=self.address, **kw)
@@ -157,6 +160,25 @@ class RayExecutor:
             self.owns_connection = True
         self.remote = ray.remote(build_unit)
         self._patched = _messages_to_stderr(ray)
+
+    @staticmethod
+    def _check_reachable(address: str) -> None:
+        """Fail fast on a HOST:PORT nobody listens at (``ray.init`` would wait for minutes)."""
+        import socket
+
+        hostport = address.removeprefix("ray://")
+        host, sep, port = hostport.rpartition(":")
+        if not sep or not port.isdigit():
+            if address != "auto":
+                raise ExecutorError(f"--address {address}: expected HOST:PORT (the head node's `ray start --head` "
+                                    "address), ray://HOST:PORT or auto")
+            return
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S).close()
+        except OSError as e:
+            raise ExecutorError(f"--address {address}: nothing answers at {hostport} ({e.strerror or e}); "
+                                "start the cluster with `ray start --head` there, or leave out --address "
+                                "for a local instance") from None
 
     # ------------------------------------------------------------ Executor
 

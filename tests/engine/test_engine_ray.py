@@ -214,3 +214,21 @@ def test_ctrl_c_cancels_the_ray_tasks(tmp_path, cluster):
     lock = FileLock(str(root / "artifacts" / ".locks" / f"{rec['stages']['a']['key']}.lock"))
     lock.acquire(timeout=10)
     lock.release()
+
+
+def test_unreachable_address_is_one_line_and_fast(tmp_path):
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens at once this closes
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    root = slow_project(tmp_path, 0)
+    t0 = time.monotonic()
+    code, out, err = cli(root, "run", "--executor", "ray", "--address", f"127.0.0.1:{port}")
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert lines[0].startswith(f"palmcast: --address 127.0.0.1:{port}: nothing answers at 127.0.0.1:{port}"), err
+    assert time.monotonic() - t0 < 30  # not Ray's minutes of retrying
+    code, out, err = cli(root, "run", "--executor", "ray", "--address", "headnode")
+    assert code == 2 and "expected HOST:PORT" in err
+    assert counts(root) == {}
