@@ -89,7 +89,7 @@ def executors(repeat: int):
     yield "ray 2 workers", ["--executor", "ray"], 2
 
 
-def stage_times(root: Path, profile: str, repeat: int) -> tuple[dict, dict, dict]:
+def stage_times(root: Path, profile: str, repeat: int, trials: list[str]) -> tuple[dict, dict, dict]:
     """{(stage, executor): median wall}, {executor: Ray start s}, {stage: per-unit s from the Ray 1-worker record}."""
     walls: dict[tuple[str, str], float] = {}
     starts: dict[str, float] = {}
@@ -99,8 +99,9 @@ def stage_times(root: Path, profile: str, repeat: int) -> tuple[dict, dict, dict
         try:
             if inst:
                 starts[label] = inst.start_s
-            for stage in ("features", "trials"):
-                w, rec = timed(root, ["--profile", profile, stage, "--force", stage, *extra], repeat)
+            for stage, names in (("features", ["features"]), ("trials", trials)):
+                force = [a for n in names for a in ("--force", n)]
+                w, rec = timed(root, ["--profile", profile, *names, *force, *extra], repeat)
                 walls[(stage, label)] = w
                 if label == "ray 1 worker":
                     per_unit.update(unit_costs(rec))
@@ -210,16 +211,35 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--profile", default="tiny")
+    ap.add_argument("--trials", default="*", help="trials variants to rebuild, comma-separated (default: all)")
+    ap.add_argument("--root", type=Path, default=None,
+                    help="a copy of the repository with the profile already built (copied again, so it is not touched)")
     args = ap.parse_args()
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
         root = tmp / "study"
-        shutil.copytree(REPO, root, ignore=IGNORE)
         t0 = time.perf_counter()
+        if args.root is not None:
+            shutil.copytree(args.root, root, symlinks=True, ignore=shutil.ignore_patterns(".palmcast", "__pycache__"))
+            for sub in ("palmcast", "stages", "pipeline.yaml", "benchmarks"):  # this checkout's code
+                src, dst = REPO / sub, root / sub
+                if src.is_dir():
+                    shutil.rmtree(dst, ignore_errors=True)
+                    shutil.copytree(src, dst, ignore=IGNORE)
+                else:
+                    shutil.copyfile(src, dst)
+        else:
+            shutil.copytree(REPO, root, ignore=IGNORE)
         build = palmcast(root, "--profile", args.profile, "-j", "2")
-        print(f"study build (local -j 2, profile {args.profile}): {time.perf_counter() - t0:.1f} s")
-        walls, starts, ray_units = stage_times(root, args.profile, args.repeat)
+        print(f"study build (local -j 2, profile {args.profile}): {time.perf_counter() - t0:.1f} s"
+              + (f" (from {args.root})" if args.root else ""))
+        if args.root is not None:  # the given study's own build record holds the unit costs
+            last = sorted((args.root / "runs").glob("*.json"))
+            build = max((json.loads(p.read_text()) for p in last), key=lambda r: sum(s["action"] == "built" for s in r["stages"].values()))
+        trials = ["trials"] if args.trials == "*" else [f"trials[{v}]" for v in args.trials.split(",")]
+        print(f"trials rebuilt: {', '.join(trials)}")
+        walls, starts, ray_units = stage_times(root, args.profile, args.repeat, trials)
         per_unit = {**unit_costs(build), **ray_units}  # features and trials as Ray ran them
         print(f"\n| stage (median of {args.repeat}, s) | local -j 1 | local -j 2 | ray 1 worker | ray 2 workers | ray 2 / local -j 2 |")
         print("|---|---|---|---|---|---|")

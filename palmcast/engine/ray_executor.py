@@ -152,9 +152,11 @@ class RayExecutor:
                 if self.address:
                     ray.init(address=self.address, **kw)
                 else:
-                    ray.init(address="local", num_cpus=self.num_cpus or os.cpu_count(),
+                    ray.init(address="local", num_cpus=self.num_cpus,  # None: Ray counts (cgroup-aware)
                              object_store_memory=LOCAL_OBJECT_STORE_BYTES, **kw)
             except (ConnectionError, RuntimeError, ValueError) as e:
+                if not self.address:
+                    raise ExecutorError(f"--executor ray: cannot start a local Ray instance ({_one_line(e)})") from None
                 raise ExecutorError(f"--address {self.address}: cannot connect to a Ray cluster ({_one_line(e)}); "
                                     "start one with `ray start --head`, or leave out --address for a local instance") from None
             self.owns_connection = True
