@@ -4,7 +4,10 @@ Ray instance), giving the same keys and output digests as the local executor's s
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -19,7 +22,10 @@ def test_tiny_study_under_ray_matches_the_local_study(tmp_path: Path, study: tup
     local_root, local = study
     root = tmp_path / "ray-study"
     shutil.copytree(REPO, root, ignore=IGNORE)
-    proc = palmcast(root, "run", "--profile", "tiny", "--executor", "ray", "--json", "-q")
+    # the whole study in one command (the local study's helper allows 20 min; a loaded CI machine needs more)
+    proc = subprocess.run([sys.executable, "-m", "palmcast.engine", "-C", str(root), "run", "--profile", "tiny",
+                           "--executor", "ray", "--json", "-q"], capture_output=True, text=True, timeout=2400,
+                          env=dict(os.environ, PYTHONPATH=str(root), MUJOCO_GL="egl"))
     assert proc.returncode == 0, proc.stderr[-3000:]
     rec = json.loads(proc.stdout)
     assert rec["status"] == "ok" and rec["executor"] == "ray"
