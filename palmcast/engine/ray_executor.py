@@ -154,7 +154,7 @@ class RayExecutor:
                 else:
                     ray.init(address="local", num_cpus=self.num_cpus,  # None: Ray counts (cgroup-aware)
                              object_store_memory=LOCAL_OBJECT_STORE_BYTES, **kw)
-            except (ConnectionError, RuntimeError, ValueError) as e:
+            except Exception as e:  # noqa: BLE001 - Ray raises bare Exception, e.g. "timed out during startup"
                 if not self.address:
                     raise ExecutorError(f"--executor ray: cannot start a local Ray instance ({_one_line(e)})") from None
                 raise ExecutorError(f"--address {self.address}: cannot connect to a Ray cluster ({_one_line(e)}); "

@@ -148,11 +148,12 @@ def run(ctx):
 """
 
 
-def slow_project(root: Path, sleep: float) -> Path:
+def slow_project(root: Path, sleep: float, first: float | None = None) -> Path:
+    """a -> b, a -> c[u], c[v]; c[u] -> d; every stage sleeps ``sleep`` s (``a``: ``first`` if given)."""
     write_spec(root, {
-        "profiles": {"smoke": {"params": {"p": {"sleep": sleep}}}},
+        "profiles": {"smoke": {"params": {"p": {"sleep": sleep}, "first": {"sleep": sleep if first is None else first}}}},
         "stages": {
-            "a": {"entry": "stages/s.py", "params": "p", "outputs": ["out"]},
+            "a": {"entry": "stages/s.py", "params": "first", "outputs": ["out"]},
             "b": {"entry": "stages/s.py", "params": "p", "inputs": {"x": "a.out"}, "outputs": ["out"]},
             "c": {"entry": "stages/s.py", "params": "p", "inputs": {"x": "a.out"}, "outputs": ["out"], "foreach": ["u", "v"]},
             "d": {"entry": "stages/s.py", "params": "p", "inputs": {"x": "c[u].out"}, "outputs": ["out"]},
@@ -163,14 +164,22 @@ def slow_project(root: Path, sleep: float) -> Path:
 
 
 def test_concurrent_local_and_ray_runs_build_each_key_once(tmp_path, cluster):
-    root = slow_project(tmp_path, 0.4)
-    local = subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(root), "run", "--json", "-q", "-j", "2"],
-                             env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    remote = ray_run(root, cluster)
-    out, err = local.communicate(timeout=120)
-    assert local.returncode == 0 and remote["_code"] == 0, err + remote["_err"]
+    root = slow_project(tmp_path, 0.5, first=4.0)  # time for the local run to start while a is built
+    cmd = [sys.executable, "-m", "palmcast.engine", "-C", str(root), "run", "--json", "-q"]
+    remote = subprocess.Popen([*cmd, "--executor", "ray", "--address", cluster.address], env=env(),
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    building = root / "artifacts" / ".tmp"
+    deadline = time.time() + 60
+    while time.time() < deadline and not (building.is_dir() and any(building.iterdir())):
+        time.sleep(0.02)
+    # the Ray run holds a's lock now: the local run plans every stage and meets it mid-build
+    local = subprocess.Popen([*cmd, "-j", "2"], env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    results = [p.communicate(timeout=120) for p in (local, remote)]
+    assert local.returncode == 0 and remote.returncode == 0, results[0][1] + results[1][1]
     assert counts(root) == {"a": 1, "b": 1, "c[u]": 1, "c[v]": 1, "d": 1}
-    records = [json.loads(out)["stages"], remote["stages"]]
+    records = [json.loads(out)["stages"] for out, _ in results]
+    # the local run planned a (not built yet), waited for the Ray run's build, then reused it
+    assert records[0]["a"]["action"] == "reused" and records[0]["a"]["reason"] != "up to date"
     for stage in ("a", "b", "c[u]", "c[v]", "d"):
         assert sum(r[stage]["action"] == "built" for r in records) == 1, stage
     assert (root / "artifacts/latest/smoke/d/out").read_text() == "a;c[u];d;"
