@@ -40,6 +40,7 @@ LOCAL_OBJECT_STORE_BYTES = 256 * 1024**2
 CANCEL_GRACE_S = 3.0
 KILL_WAIT_S = 10.0
 CONNECT_TIMEOUT_S = 5.0
+LOCAL_START_ATTEMPTS = 2
 
 
 def build_unit(job: dict[str, Any], env: dict[str, str]) -> tuple[int, bytes]:
@@ -152,8 +153,7 @@ class RayExecutor:
                 if self.address:
                     ray.init(address=self.address, **kw)
                 else:
-                    ray.init(address="local", num_cpus=self.num_cpus,  # None: Ray counts (cgroup-aware)
-                             object_store_memory=LOCAL_OBJECT_STORE_BYTES, **kw)
+                    self._start_local(kw)
             except Exception as e:  # noqa: BLE001 - Ray raises bare Exception, e.g. "timed out during startup"
                 if not self.address:
                     raise ExecutorError(f"--executor ray: cannot start a local Ray instance ({_one_line(e)})") from None
@@ -162,6 +162,18 @@ class RayExecutor:
             self.owns_connection = True
         self.remote = ray.remote(build_unit)
         self._patched = _messages_to_stderr(ray)
+
+    def _start_local(self, kw: dict[str, Any]) -> None:
+        """A local instance; tried twice, as Ray gives its node a fixed 30 s to start (a loaded machine needs more)."""
+        for attempt in range(LOCAL_START_ATTEMPTS):
+            try:
+                self.ray.init(address="local", num_cpus=self.num_cpus,  # None: Ray counts (cgroup-aware)
+                              object_store_memory=LOCAL_OBJECT_STORE_BYTES, **kw)
+                return
+            except Exception as e:  # noqa: BLE001
+                if attempt + 1 == LOCAL_START_ATTEMPTS or "timed out during startup" not in str(e):
+                    raise
+                self.ray.shutdown()  # stop what did start before trying again
 
     @staticmethod
     def _check_reachable(address: str) -> None:
