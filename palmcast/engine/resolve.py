@@ -15,6 +15,7 @@ import re
 from typing import Any
 
 from palmcast.engine.errors import SpecError
+from palmcast.engine.resources import Resources
 from palmcast.engine.paths import (
     DEFAULT_PUBLISH_ROOTS,
     path_problem,
@@ -334,6 +335,7 @@ def _instance(spec, plan, t, s, variant, vparams, bindings, used, templates, var
         key_lines={**{f"inputs.{i}": spec.line(*where, "inputs", i) for i in s["inputs"]},
                    **{f"deps.{n}": spec.line(*where, "deps", str(n)) for n in range(len(s.get("deps") or []))},
                    "entry": spec.line(*where, "entry")},
+        resources=Resources.from_spec(s.get("resources")),
     )
 
 

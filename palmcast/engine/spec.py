@@ -19,6 +19,7 @@ from typing import Any
 from palmcast.engine.errors import SpecError
 from palmcast.engine.hashing import digest_bytes
 from palmcast.engine.jsonio import is_str_map, read_cache, write_cache
+from palmcast.engine.resources import Resources
 
 SPEC_CACHE_VERSION = 1
 # Bounds on what one spec may ask for: names become file names (a path component is at
@@ -94,6 +95,7 @@ class Instance:
         """``pipeline.yaml:LINE: stages.T.KEY`` for messages about one of this stage's keys."""
         k = ".".join(keys)
         return f"{self.spec_name}:{self.key_lines.get(k, self.line)}: stages.{self.template}.{k}"
+    resources: Resources = field(default_factory=Resources)  # what each unit reserves (Ray executor)
 
     @property
     def upstream(self) -> list[str]:
@@ -258,7 +260,8 @@ def _validate(data: Any, lines: dict[tuple[str, ...], int], path: Path) -> dict[
             if err["type"] == "extra_forbidden":
                 parent = loc[:-1]
                 model_cls = (
-                    schema.PipelineSpec if not parent else schema.StageSpec if parent[0] == "stages" else schema.ProfileSpec
+                    schema.PipelineSpec if not parent else schema.ResourcesSpec if parent[-1] == "resources"
+                    else schema.StageSpec if parent[0] == "stages" else schema.ProfileSpec
                 )
                 msg = f"unknown key '{loc[-1]}'" + suggest(loc[-1], set(model_cls.model_fields))
             elif err["type"] == "missing":
