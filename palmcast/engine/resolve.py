@@ -15,13 +15,13 @@ import re
 from typing import Any
 
 from palmcast.engine.errors import SpecError
-from palmcast.engine.resources import Resources
 from palmcast.engine.paths import (
     DEFAULT_PUBLISH_ROOTS,
     path_problem,
     publish_problem,
     publish_root_problem,
 )
+from palmcast.engine.resources import Resources
 from palmcast.engine.spec import (
     BIND_RE,
     MAX_INSTANCES,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -25,7 +26,9 @@ def test_refused_input_is_one_line_and_a_crash_shows_its_tail(tmp_path: Path, ho
     write(tmp_path, "stages/s.py", STAGE)
     code, out, err = cli(tmp_path, "run")
     assert code == 1
-    assert [ln.split("  ")[0] for ln in out.splitlines()] == ["running", "FAILED"]  # the message is said once
+    events = [re.sub(r"^\d\d:\d\d:\d\d ", "", ln).split("  ")[0] for ln in out.splitlines()]
+    assert [e for e in events if e in ("running", "FAILED")] == ["running", "FAILED"]
+    assert "refuses to load" not in out and "KeyError" not in out  # the message is said once, on stderr
     lines = err.splitlines()
     if how == "refuse":
         assert len(lines) == 1, err

@@ -4,6 +4,7 @@ exactly which stages rerun (run record ``built``) and that each ran once."""
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import sys
 import time
@@ -373,5 +374,5 @@ def test_running_and_stale_lines_name_every_cause(proj):
     assert code == 0 and "stale       gen  (param gen.n changed: 2 -> 3; input 'src' content changed" in out
     code, out, err = cli(proj, "run", "gen")
     assert code == 0, err
-    line = next(ln for ln in out.splitlines() if ln.startswith("running  gen"))
+    line = next(ln for ln in out.splitlines() if re.sub(r"^\d\d:\d\d:\d\d ", "", ln).startswith("running  gen"))
     assert "param gen.n changed: 2 -> 3" in line and "input 'src' content changed" in line

@@ -39,13 +39,14 @@ def ray_run(root: Path, cluster: Cluster, *args: str) -> dict:
 
 
 def manifests(root: Path) -> dict[str, dict]:
-    """Every artifact's manifest, less what differs between any two runs (run id, times, host, pid, log)."""
+    """Every artifact's manifest, less what differs between any two runs (run id, times, host, pid, log,
+    the output files' mtimes)."""
     st = Store(root)
     out = {}
     for k in st.keys():
         m = st.manifest(k)
-        for f in ("run", "started", "ended", "duration_s", "host", "pid", "log"):
-            m.pop(f)
+        for f in ("run", "started", "ended", "duration_s", "host", "pid", "log", "mtimes"):
+            m.pop(f, None)
         out[k] = m
     return out
 
