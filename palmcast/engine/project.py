@@ -31,7 +31,11 @@ class Project:
         return cls(root, spec, Store(root), cache)
 
     def plan(self, profile: str | None, overrides: list[str] | dict[str, Any] = ()) -> Plan:
-        return resolve(self.spec, profile, overrides)
+        from palmcast.engine.params_schema import check_plan
+
+        plan = resolve(self.spec, profile, overrides)
+        check_plan(plan, self.cache_dir)  # every parameter against its stage's types:, before any work
+        return plan
 
     @property
     def keymaker(self) -> KeyMaker:

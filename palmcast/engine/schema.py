@@ -14,6 +14,7 @@ Name = Annotated[str, StringConstraints(pattern=r"^[a-z][a-z0-9_-]*$")]
 OutputName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z_][A-Za-z0-9_-]*$")]
 Variant = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")]
 ParamPath = Annotated[str, StringConstraints(pattern=r"^[A-Za-z_][A-Za-z0-9_-]*(\.[A-Za-z_][A-Za-z0-9_-]*)*$")]
+TypePath = Annotated[str, StringConstraints(pattern=r"^([A-Za-z_][A-Za-z0-9_-]*|\*)(\.([A-Za-z_][A-Za-z0-9_-]*|\*))*$")]
 Entry = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9_./-]+\.py(:[A-Za-z_][A-Za-z0-9_]*)?$")]
 
 
@@ -35,6 +36,7 @@ class StageSpec(Strict):
     shards: Annotated[int, Field(ge=1)] | ParamPath | None = None
     profiles: list[Name] | None = None
     publish: str | dict[OutputName, str] | None = None
+    types: dict[TypePath, str] | None = None  # param path -> type expression (params_schema.py)
 
     @field_validator("outputs")
     @classmethod
