@@ -21,6 +21,7 @@ from typing import Any
 
 from palmcast.engine import StageContext
 from palmcast.report import ReportError, ReportInputs, build, load_paper
+from palmcast.report.headline import headline_metrics
 from palmcast.trials.results import read_csv
 
 PACKAGES = ("numpy", "torch", "mujoco", "opencv-python-headless", "mink", "scipy", "matplotlib",
@@ -138,4 +139,4 @@ def run(ctx: StageContext) -> None:
     )
     out = Path(ctx.outputs["report"])
     build(inp, out)
-    ctx.log_metrics(trials=len(rows), methods=len(trials))
+    ctx.log_metrics(trials=len(rows), methods=len(trials), **headline_metrics(rows, metrics))

@@ -35,7 +35,7 @@ from palmcast.trials.policies import (  # noqa: E402
     RandomPolicy,
     SceneFlowPolicy,
 )
-from palmcast.trials.results import merge_csvs, write_csv  # noqa: E402
+from palmcast.trials.results import cell_metrics, merge_csvs, read_csv, write_csv  # noqa: E402
 from palmcast.trials.runner import TrialRecord, TrialsConfig, draw_example, run_trials  # noqa: E402
 
 
@@ -142,7 +142,7 @@ def merge(ctx: StageContext) -> None:
     out = Path(ctx.outputs["trials"])
     (out / "examples").mkdir(parents=True, exist_ok=True)
     parts = [Path(s["trials"]) for s in ctx.shard_outputs]
-    n = merge_csvs([p / "trials.csv" for p in parts], out / "trials.csv")
+    merge_csvs([p / "trials.csv" for p in parts], out / "trials.csv")
     for p in parts:
         for png in sorted((p / "examples").glob("*.png")):
             shutil.copyfile(png, out / "examples" / png.name)
@@ -152,4 +152,4 @@ def merge(ctx: StageContext) -> None:
         for rrd in sorted((p / "recordings").glob("*.rrd")):
             (out / "recordings").mkdir(exist_ok=True)
             shutil.copyfile(rrd, out / "recordings" / rrd.name)
-    ctx.log_metrics(trials=n)
+    ctx.log_metrics(**cell_metrics(read_csv(out / "trials.csv")))  # k/n per cell, per table, in total

@@ -348,14 +348,18 @@ def paired_comparison(rows: Sequence[Row], method: str, baseline: str, cells: Se
     )
 
 
+# Each method against the random baseline on the cells of the table it is scored in.
+RANDOM_COMPARISONS: tuple[tuple[str, tuple[Cell, ...]], ...] = (
+    ("uncond", TABLE1), ("uncond-30", TABLE1), ("goal", TABLE2), ("goal-30", TABLE2),
+    ("scene_flow", TABLE2), ("oracle", (*TABLE1, *TABLE2)),
+)
+
+
 def comparison_table(rows: Sequence[Row]) -> Table:
     """Every method against the random baseline (and the oracle's level), paired on shared seeds."""
     header = ("Method", "vs", "Paired trials", "Method k", "Baseline k", "McNemar p (one-sided)", "Cells with separated intervals")
     body = []
-    for m, cells in (
-        ("uncond", TABLE1), ("uncond-30", TABLE1), ("goal", TABLE2), ("goal-30", TABLE2),
-        ("scene_flow", TABLE2), ("oracle", (*TABLE1, *TABLE2)),
-    ):
+    for m, cells in RANDOM_COMPARISONS:
         c = paired_comparison(rows, m, "random", cells)
         if c.n_pairs == 0:
             continue

@@ -136,3 +136,24 @@ def merge_csvs(paths: Iterable[Path], out: Path) -> int:
         seen.add(k)
     Path(out).write_text(to_csv(rows), encoding="utf-8")
     return len(rows)
+
+
+def cell_metrics(rows: Iterable[Mapping[str, str]]) -> dict[str, int]:
+    """Stage metrics of a results table: successes and trials per cell, per table and in total.
+
+    Keys ``<table>.<cell>.successes`` / ``<table>.<cell>.trials``, ``<table>.successes`` /
+    ``<table>.trials`` and ``successes`` / ``trials``: the engine reads every such pair
+    as a success rate k/n (``palmcast runs``, ``palmcast diff``).
+    """
+    out: dict[str, int] = {}
+
+    def add(prefix: str, ok: bool) -> None:
+        out[prefix + "successes"] = out.get(prefix + "successes", 0) + int(ok)
+        out[prefix + "trials"] = out.get(prefix + "trials", 0) + 1
+
+    for r in sorted(rows, key=_sort_key):
+        ok = r["success"] == "1"
+        add(f"{r['table']}.{r['cell']}.", ok)
+        add(f"{r['table']}.", ok)
+        add("", ok)
+    return out
