@@ -43,8 +43,23 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--dry-run", "-n", action="store_true", help="only say what would run and why")
     r.add_argument("-j", "--jobs", type=int, default=1, help="units (stages, shards) to run at once")
     r.add_argument("--keep-going", "-k", action="store_true", help="after a failure, keep building what does not depend on it")
-    r.add_argument("--json", action="store_true", help="print the run record as JSON")
+    r.add_argument("--json", action="store_true", help="print the run record as JSON (a sweep: its comparison)")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
+    r.add_argument("--name", default=None, help="a named run: publish under NAME, not the profile (default with --set: named after the overrides)")
+    r.add_argument("--sweep", action="append", default=[], metavar="KEY=V1,V2", help="run the grid of these values as named runs and compare them")
+
+    rs = sub.add_parser("runs", help="run records, newest first, with their headline metrics")
+    rs.add_argument("--profile", "-p", default=None, help="only runs of this profile")
+    rs.add_argument("--name", default=None, metavar="GLOB", help="only runs whose name matches")
+    rs.add_argument("-n", "--limit", type=int, default=20, help="at most N runs (0: all)")
+    rs.add_argument("--json", action="store_true")
+
+    df = sub.add_parser("diff", help="parameters, metrics and success rates that differ between two runs")
+    df.add_argument("a", help="run id (or prefix), run name, profile, or KEY=VALUE[,KEY=VALUE] against the profile")
+    df.add_argument("b")
+    df.add_argument("--profile", "-p", default=None, help="the profile KEY=VALUE sides are set against")
+    df.add_argument("--all", action="store_true", help="also what is equal")
+    df.add_argument("--json", action="store_true")
 
     s = sub.add_parser("status", help="which stages are up to date or stale, and why")
     s.add_argument("stages", nargs="*")
@@ -70,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser("gc", help="remove artifacts no recent run uses")
     g.add_argument("--keep-last", type=int, default=1, metavar="N", help="keep what the last N runs of each profile used")
     g.add_argument("--dry-run", "-n", action="store_true")
+    g.add_argument("--forget", action="append", default=[], metavar="NAME", help="drop these named runs (globs) first; their artifacts go unless a profile or another run needs them")
     return p
 
 
@@ -83,16 +99,47 @@ def _project(args: argparse.Namespace) -> Project:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    if args.jobs < 1:
+        raise UsageError(f"palmcast run: -j must be >= 1, got {args.jobs}")
+    project = _project(args)
+    if args.sweep:
+        return _sweep(args, project)
+    return _run_plan(args, project, project.plan(args.profile, args.sets, args.name))[1]
+
+
+def _sweep(args: argparse.Namespace, project: Project) -> int:
+    from palmcast.engine.sweep import comparison, parse_axes, plan_points, write_comparison
+
+    prefix, plans = plan_points(project, args.profile, args.sets, args.sweep, args.name)  # all checked before any work
+    records, code = [], 0
+    for plan in plans:
+        if not args.quiet:
+            print(f"== {plan.name}", file=sys.stderr if args.json else sys.stdout)
+        if code and not args.keep_going:
+            records.append(None)
+            continue
+        rec, c = _run_plan(args, project, plan, print_json=False)
+        records.append(rec)
+        code = code or c
+    if args.dry_run:
+        return code
+    cmp = comparison(prefix, parse_axes(args.sweep), plans, records)
+    d = write_comparison(project.root, cmp)
+    if args.json:
+        print(json.dumps(cmp, indent=1, sort_keys=True))
+    else:
+        print(f"sweep: {len(plans)} points; comparison {project.rel(d / 'sweep.md')} and sweep.json")
+    return code
+
+
+def _run_plan(args: argparse.Namespace, project: Project, plan: Plan, print_json: bool = True) -> tuple[dict[str, Any] | None, int]:
+    """Build one plan; returns (its run record, or None after --dry-run; the exit code)."""
     from palmcast.engine.reporter import PlainReporter
     from palmcast.engine.resolve import select
     from palmcast.engine.runner import Runner, RunOptions, write_record
 
-    if args.jobs < 1:
-        raise UsageError(f"palmcast run: -j must be >= 1, got {args.jobs}")
     t0 = time.monotonic()
     started = datetime.now(UTC).isoformat(timespec="milliseconds")
-    project = _project(args)
-    plan = project.plan(args.profile, args.sets)
     names = select(plan, args.stages, args.until)
     forced: set[str] = set()
     for f in args.force:
@@ -105,9 +152,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         for n, a in runner.actions.items():
             (runner.rep.reused if a["action"] == "reused" else runner.rep.planned)(n, a["reason"])
         project.keymaker.save()
-        if args.json:
-            print(json.dumps({"profile": plan.profile, "stages": runner.actions}, indent=1))
-        return 0
+        if args.json and print_json:
+            print(json.dumps({"profile": plan.profile, "name": plan.name, "stages": runner.actions}, indent=1))
+        return None, 0
     rep: Any = runner.rep
     for n, a in runner.actions.items():
         if a["action"] == "reused":
@@ -123,12 +170,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     record = runner.summarise(status, started, t0)
     path = write_record(project, record)
     project.keymaker.save()
-    if args.json:
+    if args.json and print_json:
         print(json.dumps(record, indent=1, sort_keys=True))
     built = sum(1 for a in record["stages"].values() if a["action"] == "built")
     reused = sum(1 for a in record["stages"].values() if a["action"] == "reused")
     if status == "ok":
-        rep.line(f"ok: {built} built, {reused} reused in {record['duration_s']:.2f} s (record {project.rel(path)})")
+        named = f"; published as '{plan.name}'" if plan.name else ""
+        rep.line(f"ok: {built} built, {reused} reused in {record['duration_s']:.2f} s (record {project.rel(path)}{named})")
     for n, a in record["stages"].items():
         if a["action"] == "failed":
             unit = next((u for u in runner.units.values() if u.instance == n and u.status == "failed"), None)
@@ -138,7 +186,35 @@ def cmd_run(args: argparse.Namespace) -> int:
                 print("  " + tail.replace("\n", "\n  "), file=sys.stderr)
     if status == "interrupted":
         print("palmcast: interrupted; temporary builds were removed", file=sys.stderr)
-    return record["exit_code"]
+    return record, record["exit_code"]
+
+
+def cmd_runs(args: argparse.Namespace) -> int:
+    import fnmatch
+
+    from palmcast.engine.runs import load_records, runs_table
+
+    project = _project(args)
+    recs = [r for r in load_records(project.root) if (args.profile is None or r.get("profile") == args.profile)
+            and (args.name is None or fnmatch.fnmatchcase(r.get("name") or "", args.name))]
+    recs = recs[: args.limit] if args.limit > 0 else recs
+    if args.json:
+        print(json.dumps(recs, indent=1, sort_keys=True))
+    elif recs:
+        print(runs_table(recs))
+    else:
+        print("no runs recorded (runs/ is empty)")
+    return 0
+
+
+def cmd_diff(args: argparse.Namespace) -> int:
+    from palmcast.engine.diff import compare, markdown, side
+
+    project = _project(args)
+    d = compare(side(project, args.a, args.profile), side(project, args.b, args.profile), args.all)
+    project.keymaker.save()
+    print(json.dumps(d, indent=1, sort_keys=True) if args.json else markdown(d))
+    return 0
 
 
 def _match(plan: Plan, pattern: str) -> list[str]:
@@ -254,7 +330,7 @@ def cmd_gc(args: argparse.Namespace) -> int:
     if args.keep_last < 1:
         raise UsageError(f"palmcast gc: --keep-last must be >= 1, got {args.keep_last}")
     project = _project(args)
-    removed, kept, scratch = collect(project, args.keep_last, args.dry_run)
+    removed, kept, scratch = collect(project, args.keep_last, args.dry_run, args.forget)
     verb = "would remove" if args.dry_run else "removed"
     for k in removed:
         print(f"{verb} {k}")
@@ -264,7 +340,8 @@ def cmd_gc(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "status": cmd_status, "dag": cmd_dag, "show": cmd_show, "verify": cmd_verify, "gc": cmd_gc}
+COMMANDS = {"run": cmd_run, "status": cmd_status, "dag": cmd_dag, "show": cmd_show, "verify": cmd_verify, "gc": cmd_gc,
+            "runs": cmd_runs, "diff": cmd_diff}
 
 
 def entry(argv: list[str] | None = None) -> int:

@@ -18,11 +18,22 @@ def _with_shards(key: str, comp: dict[str, Any]) -> set[str]:
     return {key} | ({shard_key(key, i, n) for i in range(n)} if n else set())
 
 
-def live_keys(project: Project, keep_last: int) -> set[str]:
-    """Keys used by the latest-index of every profile and by the last ``keep_last`` runs of each profile."""
+def forgotten(project: Project, patterns: list[str]) -> list[str]:
+    """Named runs (not profiles) whose name matches one of ``patterns`` (globs): ``gc --forget``."""
+    import fnmatch
+
+    return [n for n in project.store.latest_profiles()
+            if n not in project.spec.profiles and any(fnmatch.fnmatchcase(n, p) for p in patterns)]
+
+
+def live_keys(project: Project, keep_last: int, forget: list[str] = ()) -> set[str]:
+    """Keys used by the latest-index of every profile and named run, by the last ``keep_last`` runs of
+    each (profile or name), and by what each profile's plan would build now; ``forget``: named runs to drop."""
     store = project.store
-    keep: set[str] = set()
+    keep: set[str] = current_keys(project)
     for prof in store.latest_profiles():
+        if prof in forget:
+            continue
         for e in store.latest(prof).values():
             keep |= _with_shards(e["key"], e.get("components", {}))
     runs = sorted((project.root / "runs").glob("*.json"), reverse=True)
@@ -32,8 +43,8 @@ def live_keys(project: Project, keep_last: int) -> set[str]:
             rec = json.loads(r.read_text())
         except (OSError, ValueError):
             continue
-        prof = rec.get("profile", "")
-        if per_profile.get(prof, 0) >= keep_last:
+        prof = rec.get("name") or rec.get("profile", "")
+        if per_profile.get(prof, 0) >= keep_last or prof in forget:
             continue
         per_profile[prof] = per_profile.get(prof, 0) + 1
         for st in rec.get("stages", {}).values():
@@ -69,13 +80,19 @@ def orphaned_scratch(project: Project, keep: set[str]) -> list[str]:
     return [k for k in present if k not in wanted]
 
 
-def collect(project: Project, keep_last: int = 1, dry_run: bool = False) -> tuple[list[str], int, list[str]]:
+def collect(project: Project, keep_last: int = 1, dry_run: bool = False, forget: list[str] = ()) -> tuple[list[str], int, list[str]]:
     """Remove (or list, with ``dry_run``) every unreferenced artifact and orphaned scratch directory;
-    returns (removed artifact keys, kept artifact count, removed scratch keys)."""
+    returns (removed artifact keys, kept artifact count, removed scratch keys). ``forget``: globs of
+    named runs whose latest index is dropped first (their artifacts go unless something else uses them)."""
     from filelock import Timeout
 
     store = project.store
-    keep = live_keys(project, keep_last)
+    names = forgotten(project, list(forget))
+    keep = live_keys(project, keep_last, names)
+    if not dry_run:
+        for n in names:
+            rmtree(store.base / "latest" / n)
+            store.latest_file(n).unlink(missing_ok=True)
     all_keys = store.keys()
     dead = [k for k in all_keys if k not in keep]
     scratch = orphaned_scratch(project, keep)

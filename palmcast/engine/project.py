@@ -30,10 +30,10 @@ class Project:
         spec = load_spec(root / SPEC_FILE, cache / "spec")
         return cls(root, spec, Store(root), cache)
 
-    def plan(self, profile: str | None, overrides: list[str] | dict[str, Any] = ()) -> Plan:
+    def plan(self, profile: str | None, overrides: list[str] | dict[str, Any] = (), name: str | None = None) -> Plan:
         from palmcast.engine.params_schema import check_plan
 
-        plan = resolve(self.spec, profile, overrides)
+        plan = resolve(self.spec, profile, overrides, name)
         check_plan(plan, self.cache_dir)  # every parameter against its stage's types:, before any work
         return plan
 

@@ -76,8 +76,12 @@ def profile_chain(spec: Spec, name: str) -> list[str]:
     return chain[::-1]
 
 
-def resolve(spec: Spec, profile: str | None, overrides: list[str] | dict[str, Any] = ()) -> Plan:
-    """Apply profile and overrides; expand and check every stage instance."""
+def resolve(spec: Spec, profile: str | None, overrides: list[str] | dict[str, Any] = (), run_name: str | None = None) -> Plan:
+    """Apply profile and overrides; expand and check every stage instance.
+
+    A plan with overrides is a named run (``name``, else one derived from the
+    overrides): it publishes under its name, never over the profile's own results.
+    """
     name = profile or spec.data.get("default_profile") or ("smoke" if "smoke" in spec.profiles else sorted(spec.profiles)[0])
     chain = profile_chain(spec, name)
     params: dict[str, Any] = {}
@@ -100,7 +104,11 @@ def resolve(spec: Spec, profile: str | None, overrides: list[str] | dict[str, An
         for p in parts[:-1]:
             cur = cur[p]
         cur[parts[-1]] = value
-    plan = Plan(spec, name, params, ov)
+    from palmcast.engine.runs import check_name, derived_name
+
+    if run_name is not None:
+        check_name(spec, run_name)
+    plan = Plan(spec, name, params, ov, name=run_name or (derived_name(name, ov) if ov else None))
 
     templates = {t: s for t, s in spec.stages.items() if s.get("profiles") is None or name in s["profiles"]}
     for t, s in spec.stages.items():
@@ -243,7 +251,7 @@ def _instance(spec, plan, t, s, variant, vparams, bindings, used, templates, var
         publish = dict(pub)
     for o, p in list(publish.items()):
         try:
-            p2 = p.format(profile=plan.profile, variant=variant or "", stage=t)
+            p2 = p.format(profile=plan.label, variant=variant or "", stage=t)
         except (KeyError, IndexError, ValueError):
             raise spec.error((*where, "publish"), f"{p!r}: only {{profile}}, {{variant}} and {{stage}} may be substituted") from None
         if p2.startswith("/") or ".." in Path(p2).parts or p2.split("/")[0] in ("artifacts", "runs", ".palmcast", ".git"):

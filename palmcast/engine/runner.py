@@ -25,7 +25,9 @@ from typing import Any
 from palmcast.engine.explain import explain_all
 from palmcast.engine.keys import Keyed, shard_key
 from palmcast.engine.project import Project
+from palmcast.engine.platform_info import platform_info
 from palmcast.engine.publish import publish_output
+from palmcast.engine.runs import record_facts
 from palmcast.engine.spec import Plan
 
 ENGINE_PARENT = str(Path(__file__).resolve().parents[2])
@@ -241,6 +243,8 @@ class Runner:
                 "components": k.components,
                 "profile": self.plan.profile,
                 "overrides": self.plan.overrides,
+                "name": self.plan.name,
+                "platform": platform_info(),
                 "run": self.id,
                 "commit": self.p.commit(),
                 "python": sys.version.split()[0],
@@ -413,7 +417,7 @@ class Runner:
             if store.complete(k.key):
                 latest[name] = {"key": k.key, "components": k.components, "run": self.id}
         if latest:
-            store.update_latest(self.plan.profile, latest)
+            store.update_latest(self.plan.label, latest)  # a named run publishes under its name
         for name in latest:
             inst = self.keyed[name].instance
             for out, dest in inst.publish.items():
@@ -431,6 +435,7 @@ class Runner:
             "host": os.uname().nodename,
             "jobs": self.opt.jobs,
             "stages": stages,
+            **record_facts(store, self.plan, self.keyed, stages),
         }
 
 

@@ -108,6 +108,12 @@ class Plan:
     params: dict[str, Any]
     overrides: dict[str, Any]
     instances: dict[str, Instance] = field(default_factory=dict)
+    name: str | None = None  # a named run (``--name``, or derived from ``--set``): publishes under it
+
+    @property
+    def label(self) -> str:
+        """Where this plan publishes (``artifacts/latest/<label>``, ``{profile}`` in publish paths)."""
+        return self.name or self.profile
 
     def downstream(self) -> dict[str, list[str]]:
         out: dict[str, list[str]] = {n: [] for n in self.instances}

@@ -168,9 +168,11 @@ def test_gc_keeps_what_latest_runs_use(tmp_path):
     st = Store(root)
     before = set(st.keys())
     code, out, _ = cli(root, "gc", "--dry-run")
+    assert code == 0 and "would remove 0 artifacts" in out  # p.n=5 is a named run (smoke+n=5): kept
+    code, out, _ = cli(root, "gc", "--dry-run", "--forget", "smoke+*")
     assert code == 0 and "would remove 1 artifacts and 0 orphaned scratch directories" in out  # p.n=5's rep
     assert set(st.keys()) == before
-    code, out, _ = cli(root, "gc")
+    code, out, _ = cli(root, "gc", "--forget", "smoke+n=5")
     assert "removed 1 artifacts" in out
     rec = run(root)
     assert {s["action"] for s in rec["stages"].values()} == {"reused"}

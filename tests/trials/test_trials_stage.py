@@ -66,6 +66,8 @@ def test_random_trials_rows_and_shards_merge_byte_identically(tmp_path, inputs):
                      shard_outputs=shards, variant="random", show_progress=False)
     stage.merge(m)
     assert (tmp_path / "merged" / "trials.csv").read_bytes() == (tmp_path / "out" / "trials.csv").read_bytes()
+    assert (m.metrics["trials"], m.metrics["successes"]) == (5, whole.metrics["successes"])  # k/n as metrics
+    assert sum(v for k, v in m.metrics.items() if k.count(".") == 2 and k.endswith(".trials")) == 5
     for png in (tmp_path / "out" / "examples").iterdir():
         assert (tmp_path / "merged" / "examples" / png.name).read_bytes() == png.read_bytes()
 

@@ -1,0 +1,140 @@
+"""``palmcast diff A B``: what differs between two runs (parameters, metrics, success rates).
+
+A side is a run record (an id, a unique id prefix, or a run's name: its newest
+successful run), a profile (its plan as the store holds it now), or ``--set``
+expressions against the profile (``train.train.epochs=2,train.model.beta=0.05``:
+the profile's plan with those overrides, as the store holds it). Metrics are
+compared only for stages whose keys differ (the same key is the same artifact);
+a success-rate pair ``X.successes``/``X.trials`` is shown with its Wilson 95%
+interval and whether the two intervals overlap.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from typing import TYPE_CHECKING, Any
+
+from palmcast.engine.errors import UsageError
+from palmcast.engine.runs import find_record, fmt_value, is_rate, rates
+
+if TYPE_CHECKING:
+    from palmcast.engine.project import Project
+
+Z95 = 1.959963984540054
+_SPLIT = re.compile(r",(?=\s*[A-Za-z_][A-Za-z0-9_.-]*=)")
+
+
+def wilson(k: int, n: int) -> tuple[float, float]:
+    """Wilson score 95% interval of k successes in n trials (the whole [0, 1] when n is 0)."""
+    if n <= 0:
+        return 0.0, 1.0
+    p, z2 = k / n, Z95 * Z95
+    denom = 1 + z2 / n
+    centre = (p + z2 / (2 * n)) / denom
+    half = Z95 / denom * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
+    return (0.0 if k == 0 else max(0.0, centre - half)), (1.0 if k == n else min(1.0, centre + half))
+
+
+def _leaves(d: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(d, dict) and d:
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            out.update(_leaves(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+    return {prefix: d} if prefix else {}
+
+
+def _from_plan(project: Project, profile: str | None, sets: list[str], label: str) -> dict[str, Any]:
+    plan = project.plan(profile, sets)
+    keyed = project.keymaker.keys(plan)
+    stages = {}
+    for n, k in keyed.items():
+        built = project.store.complete(k.key)
+        stages[n] = {"key": k.key, "metrics": project.store.manifest(k.key).get("metrics", {}) if built else {},
+                     "built": built}
+    return {"label": label, "profile": plan.profile, "params": plan.params, "stages": stages}
+
+
+def side(project: Project, ref: str, profile: str | None) -> dict[str, Any]:
+    """One side of a diff (see the module docstring)."""
+    if "=" in ref:
+        return _from_plan(project, profile, [s.strip() for s in _SPLIT.split(ref)], ref)
+    if ref in project.spec.profiles:
+        return _from_plan(project, ref, [], ref)
+    rec = find_record(project.root, ref)
+    if rec is None:
+        raise UsageError(f"palmcast diff: '{ref}' is no run id, run name, profile or KEY=VALUE expression "
+                         "(see `palmcast runs`)")
+    params = rec.get("params")
+    if params is None:  # a record from before params were recorded: its profile's plan plus its overrides
+        params = project.plan(rec.get("profile"), dict(rec.get("overrides") or {})).params
+    label = rec["id"] + (f" ({rec['name']})" if rec.get("name") else "")
+    return {"label": label, "profile": rec.get("profile"), "params": params,
+            "stages": {n: {"key": s.get("key"), "metrics": s.get("metrics", {}), "built": "metrics" in s}
+                       for n, s in rec.get("stages", {}).items()}}
+
+
+def compare(a: dict[str, Any], b: dict[str, Any], everything: bool = False) -> dict[str, Any]:
+    """Parameters that differ, metrics of stages whose keys differ (with deltas), success rates."""
+    pa, pb = _leaves(a["params"]), _leaves(b["params"])
+    params = [{"parameter": p, "a": pa.get(p), "b": pb.get(p)} for p in sorted(set(pa) | set(pb))
+              if pa.get(p, KeyError) != pb.get(p, KeyError)]
+    metrics, cells = [], []
+    for stage in [*a["stages"], *(s for s in b["stages"] if s not in a["stages"])]:
+        sa, sb = a["stages"].get(stage, {}), b["stages"].get(stage, {})
+        if sa.get("key") == sb.get("key") and not everything:
+            continue
+        ma, mb = sa.get("metrics", {}), sb.get("metrics", {})
+        ra, rb = rates(ma), rates(mb)
+        paired = {m for mm in (ma, mb) for m in mm if is_rate(mm, m) or (m.endswith("trials") and is_rate(mm, m[:-6] + "successes"))}
+        for m in sorted(set(ma) | set(mb)):
+            if m in paired:
+                continue
+            va, vb = ma.get(m), mb.get(m)
+            if va == vb and not everything:
+                continue
+            num = all(isinstance(v, int | float) and not isinstance(v, bool) for v in (va, vb))
+            metrics.append({"stage": stage, "metric": m, "a": va, "b": vb, "delta": (vb - va) if num else None})
+        for cell in sorted(set(ra) | set(rb)):
+            ka, kb = ra.get(cell), rb.get(cell)
+            if ka == kb and not everything:
+                continue
+            ia, ib = (wilson(*ka) if ka else None), (wilson(*kb) if kb else None)
+            overlap = None if ia is None or ib is None else not (ia[0] > ib[1] or ib[0] > ia[1])
+            cells.append({"stage": stage, "cell": cell or "all", "a": list(ka) if ka else None, "b": list(kb) if kb else None,
+                          "a_interval": ia, "b_interval": ib, "overlap": overlap})
+    return {"a": a["label"], "b": b["label"], "params": params, "metrics": metrics, "rates": cells}
+
+
+def _v(v: Any) -> str:
+    return "–" if v is None else (json.dumps(v) if isinstance(v, list | dict | bool) else fmt_value(v))
+
+
+def _rate(kn: list[int] | None, iv: tuple[float, float] | None) -> str:
+    return "–" if kn is None or iv is None else f"{kn[0]}/{kn[1]} [{iv[0]:.2f}, {iv[1]:.2f}]"
+
+
+def markdown(d: dict[str, Any]) -> str:
+    """The comparison as Markdown: three tables (empty ones say so)."""
+    out = [f"# diff: A = {d['a']}, B = {d['b']}", "", "## Parameters", ""]
+    if d["params"]:
+        out += ["| parameter | A | B |", "|---|---|---|"]
+        out += [f"| {p['parameter']} | {_v(p['a'])} | {_v(p['b'])} |" for p in d["params"]]
+    else:
+        out.append("No parameter differs.")
+    out += ["", "## Metrics (stages whose keys differ)", ""]
+    if d["metrics"]:
+        out += ["| stage | metric | A | B | B − A |", "|---|---|---|---|---|"]
+        out += [f"| {m['stage']} | {m['metric']} | {_v(m['a'])} | {_v(m['b'])} | {_v(m['delta'])} |" for m in d["metrics"]]
+    else:
+        out.append("No metric differs.")
+    out += ["", "## Success rates (Wilson 95% intervals)", ""]
+    if d["rates"]:
+        out += ["| stage | cell | A | B | overlap |", "|---|---|---|---|---|"]
+        out += [f"| {c['stage']} | {c['cell']} | {_rate(c['a'], c['a_interval'])} | {_rate(c['b'], c['b_interval'])} | "
+                f"{'–' if c['overlap'] is None else ('yes' if c['overlap'] else 'NO')} |" for c in d["rates"]]
+    else:
+        out.append("No success rate differs.")
+    return "\n".join(out)
