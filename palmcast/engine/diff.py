@@ -59,11 +59,11 @@ def _from_plan(project: Project, profile: str | None, sets: list[str], label: st
 
 def side(project: Project, ref: str, profile: str | None) -> dict[str, Any]:
     """One side of a diff (see the module docstring)."""
-    if "=" in ref:
-        return _from_plan(project, profile, [s.strip() for s in _SPLIT.split(ref)], ref)
     if ref in project.spec.profiles:
         return _from_plan(project, ref, [], ref)
-    rec = find_record(project.root, ref)
+    rec = find_record(project.root, ref)  # a run's name may hold '=' (smoke+k=2): records first
+    if rec is None and "=" in ref:
+        return _from_plan(project, profile, [s.strip() for s in _SPLIT.split(ref)], ref)
     if rec is None:
         raise UsageError(f"palmcast diff: '{ref}' is no run id, run name, profile or KEY=VALUE expression "
                          "(see `palmcast runs`)")
