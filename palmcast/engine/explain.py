@@ -85,7 +85,8 @@ def params_prefix(plan: Plan, name: str) -> str:
 
 def explain_all(plan: Plan, keyed: dict[str, Keyed], store: Store) -> dict[str, dict[str, Any]]:
     """``{stage: {"state": "up-to-date"|"stale", "key", "causes": [...]}}`` in topological order."""
-    latest = store.latest(plan.profile)
+    # a named run compares with its own last run, else with the profile's (what --set changes)
+    latest = {**store.latest(plan.profile), **(store.latest(plan.name) if plan.name else {})}
     out: dict[str, dict[str, Any]] = {}
     for name, k in keyed.items():
         if store.complete(k.key):

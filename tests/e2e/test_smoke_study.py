@@ -81,32 +81,41 @@ def test_one_training_parameter_reruns_exactly_its_dependants(study: tuple[Path,
     with FileLock(str(root) + ".rerun.lock"):
         dry = palmcast(root, "run", "--profile", "tiny", "--set", "train.train.epochs=2", "--dry-run", "--json")
         assert dry.returncode == 0, dry.stderr
+        latest = (root / "artifacts" / "latest" / "tiny.json").read_text()
         changed = run_json(root, "--set", "train.train.epochs=2")
-        run_json(root)  # leave the store as the other tests expect
+        assert (root / "artifacts" / "latest" / "tiny.json").read_text() == latest  # a named run: tiny+epochs=2
+        assert changed["name"] == "tiny+epochs=2" and (root / "reports" / "tiny+epochs=2" / "report.md").is_file()
     expected = ({f"train[{v}]" for v in MODEL_VARIANTS} | {f"evaluate[{v}]" for v in MODEL_VARIANTS}
                 | {f"trials[{v}]" for v in MODEL_VARIANTS} | {"report"})
     assert built(changed) == expected
     assert {n for n, st in json.loads(dry.stdout)["stages"].items() if st["action"] != "reused"} == expected
 
 
-def test_seed_study_reruns_a_variant_per_training_seed(study: tuple[Path, dict]) -> None:
+def test_a_seed_sweep_shares_the_upstream_and_leaves_the_profile_alone(study: tuple[Path, dict]) -> None:
     root, _ = study
-    env = dict(os.environ, PYTHONPATH=str(root), MUJOCO_GL="egl")
-    script = [sys.executable, str(root / "scripts" / "seed_study.py"), "--root", str(root), "--profile", "tiny"]
+    targets = ["evaluate[uncond]", "trials[uncond]"]
     with FileLock(str(root) + ".rerun.lock"):
-        proc = subprocess.run([*script, "--seeds", "0,1", "--variants", "uncond"], capture_output=True, text=True,
-                              env=env, timeout=1200)
-        bad = subprocess.run([*script, "--variants", "uncond,nope"], capture_output=True, text=True, env=env)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    row = next(line for line in proc.stdout.splitlines() if line.startswith("| uncond |"))
-    # seed 0 is the study's own run: the same count as a recount of its trials table
+        latest_before = (root / "artifacts" / "latest" / "tiny.json").read_text()
+        report_before = (root / "reports" / "tiny" / "report.md").read_text()
+        proc = palmcast(root, "run", "--profile", "tiny", "-j", "2", "-q", "--name", "e2e-seeds",
+                        "--sweep", "train.train.seed=0,1", "--json", *targets)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        cmp = json.loads(proc.stdout)
+        records = {p["name"]: json.loads((root / "runs" / f"{p['run']}.json").read_text()) for p in cmp["points"]}
+        diff = palmcast(root, "diff", "e2e-seeds+seed=0", "e2e-seeds+seed=1", "--json")
+        bad = palmcast(root, "run", "--profile", "tiny", "--sweep", "train.train.seed=0,x", *targets)
+        assert (root / "artifacts" / "latest" / "tiny.json").read_text() == latest_before
+        assert (root / "reports" / "tiny" / "report.md").read_text() == report_before
+    seed0, seed1 = records["e2e-seeds+seed=0"], records["e2e-seeds+seed=1"]
+    assert built(seed0) == set()  # seed 0 is the profile's own setting: every artifact is the study's
+    assert built(seed1) == {"train[uncond]", "evaluate[uncond]", "trials[uncond]"}  # the upstream is shared
+    for name in ("synthesize", "clip", "labels", "features", "calibrate"):
+        assert seed0["stages"][name]["key"] == seed1["stages"][name]["key"]
+    rate = cmp["groups"][0]["metrics"]["trials[uncond]: all (k/n)"]
     trials = json.loads(palmcast(root, "show", "trials[uncond]", "--profile", "tiny", "--json").stdout)
     rows = (root / trials["trials[uncond]"]["outputs"]["trials"] / "trials.csv").read_text().splitlines()[1:]
-    main = [r for r in rows if ",table1," in r]
-    k = sum(int(r.split(",")[6]) for r in main)
-    assert row.split(" | ")[1].startswith(f"{k}/{len(main)} (random ")
-    assert "| seed 0 | seed 1 | mean | range |" in proc.stdout
-    latest = json.loads((root / "artifacts" / "latest" / "tiny.json").read_text())
-    assert latest["trials[uncond]"]["key"] == trials["trials[uncond]"]["key"]  # back on the profile's own seed
-    assert bad.returncode == 1 and bad.stderr.strip().splitlines() == [
-        "seed_study: variants ['uncond', 'nope']: choose from ['uncond', 'uncond-30', 'goal', 'goal-30']"]
+    assert rate["values"][0] == [sum(int(r.split(",")[6]) for r in rows), len(rows)]  # seed 0 = a recount
+    assert rate["min"] <= rate["mean"] <= rate["max"] and "| mean | range |" in (root / "reports/e2e-seeds/sweep.md").read_text()
+    assert diff.returncode == 0 and [p["parameter"] for p in json.loads(diff.stdout)["params"]] == ["train.train.seed"]
+    assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
+        "palmcast: --set train.train.seed: expected int >= 0, got 'x' (str)"]
