@@ -24,8 +24,8 @@ from typing import Any
 
 from palmcast.engine.explain import explain_all
 from palmcast.engine.keys import Keyed, shard_key
-from palmcast.engine.project import Project
 from palmcast.engine.platform_info import platform_info
+from palmcast.engine.project import Project
 from palmcast.engine.publish import publish_output
 from palmcast.engine.runs import record_facts
 from palmcast.engine.spec import Plan
