@@ -160,3 +160,13 @@ def test_every_bad_sweep_value_is_one_line_before_any_work(exp, sweep, message):
     (line,) = err.strip().splitlines()
     assert code == 2 and line.startswith(message)
     assert not counts(exp) and not (exp / "runs").exists()
+
+
+def test_derived_names_are_file_names():
+    from palmcast.engine.runs import NAME_RE, derived_name
+
+    assert derived_name("tiny", {"train.train.epochs": 2, "train.model.beta": 0.05}) == "tiny+beta=0.05+epochs=2"
+    assert derived_name("tiny", {"a.seed": 1, "b.seed": 2}) == "tiny+a.seed=1+b.seed=2"  # same last component
+    odd = derived_name("tiny", {"features.input_size": [256, 448], "x.name": "a b"})
+    assert odd.startswith("tiny+set-") and NAME_RE.match(odd)
+    assert odd == derived_name("tiny", {"x.name": "a b", "features.input_size": [256, 448]})  # order-free
