@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
-from conftest import base_spec, write_base
+import yaml
 from engine_helpers import built, cli, counts, run, write, write_spec
 
 LEAF = """
@@ -21,12 +22,13 @@ def run(ctx):
 
 
 @pytest.fixture
-def exp(tmp_path: Path) -> Path:
-    """The base project with a leaf that publishes into reports/{profile} and logs a success rate."""
-    root = tmp_path / "proj"
-    root.mkdir()
-    write_base(root)
-    spec = base_spec()
+def exp(proj: Path) -> Path:
+    """The base project (tests/engine/conftest.py) with an empty store and a leaf that publishes
+    into reports/{profile} and logs a success rate."""
+    root = proj
+    for d in ("artifacts", "runs", ".palmcast"):
+        shutil.rmtree(root / d, ignore_errors=True)
+    spec = yaml.safe_load((root / "pipeline.yaml").read_text())
     spec["profiles"]["smoke"]["params"]["leaf"] = {"k": 1, "seed": 0}
     spec["stages"]["leaf"].update(publish="reports/{profile}", types={"k": "int in [0, 10]", "seed": "int >= 0"})
     write_spec(root, spec)

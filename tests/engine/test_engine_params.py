@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import base_spec, write_base
+import yaml
 from engine_helpers import REPO, cli, counts, env, write_spec
 
 TYPES = {
@@ -18,11 +18,16 @@ TYPES = {
 }
 
 
-def typed_project(tmp_path: Path, mutate=None) -> Path:
-    root = tmp_path / "proj"
-    root.mkdir()
-    write_base(root)
-    spec = base_spec()
+@pytest.fixture
+def typed_project(proj: Path):
+    """The base project (tests/engine/conftest.py) with ``TYPES`` declared; ``mutate`` edits its spec."""
+    def make(_tmp_path: Path, mutate=None) -> Path:
+        return _typed(proj, mutate)
+    return make
+
+
+def _typed(root: Path, mutate=None) -> Path:
+    spec = yaml.safe_load((root / "pipeline.yaml").read_text())
     for stage, types in TYPES.items():
         spec["stages"][stage]["types"] = types
     if mutate:
@@ -33,10 +38,11 @@ def typed_project(tmp_path: Path, mutate=None) -> Path:
 
 def refused(root: Path, *args: str) -> str:
     """The one error line of a run that must stop before any work."""
+    records = set((root / "runs").glob("*.json"))
     code, out, err = cli(root, "run", "-q", *args)
     assert code == 2, (code, out, err)
     assert not counts(root), "a stage ran before the parameters were checked"
-    assert not (root / "runs").exists()
+    assert set((root / "runs").glob("*.json")) == records  # no run started
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
     return lines[0]
@@ -50,18 +56,18 @@ def refused(root: Path, *args: str) -> str:
     ("mid.m=10", "palmcast: --set mid.m: expected int in [0, 9], got 10 (int)"),
     ("gen.n=null", "palmcast: --set gen.n: expected int >= 1, got null (NoneType)"),
 ])
-def test_every_bad_set_value_is_one_line_before_any_work(tmp_path, override, message):
+def test_every_bad_set_value_is_one_line_before_any_work(tmp_path, typed_project, override, message):
     root = typed_project(tmp_path)
     assert refused(root, "--set", override) == message
 
 
-def test_a_float_takes_an_int_and_good_values_run(tmp_path):
+def test_a_float_takes_an_int_and_good_values_run(tmp_path, typed_project):
     root = typed_project(tmp_path)
     code, _, err = cli(root, "run", "-q", "--set", "fan.f=2", "--set", "gen.n=3")
     assert code == 0, err
 
 
-def test_choices_lists_and_null(tmp_path):
+def test_choices_lists_and_null(tmp_path, typed_project):
     def add(spec):
         spec["profiles"]["smoke"]["params"]["leaf"].update(mode="fast", size=None)
 
@@ -71,7 +77,7 @@ def test_choices_lists_and_null(tmp_path):
     assert refused(root, "--set", "leaf.size=[2]").startswith("palmcast: --set leaf.size: expected list[int >= 1] len 2 | null, got [2]")
 
 
-def test_a_bad_profile_value_names_its_line_and_profile(tmp_path):
+def test_a_bad_profile_value_names_its_line_and_profile(tmp_path, typed_project):
     def bad(spec):
         spec["profiles"]["other"]["params"]["leaf"]["k"] = -3
 
@@ -82,7 +88,7 @@ def test_a_bad_profile_value_names_its_line_and_profile(tmp_path):
     assert "k: -3" in (root / "pipeline.yaml").read_text().splitlines()[n - 1]
 
 
-def test_a_bad_variant_value_names_the_foreach_entry(tmp_path):
+def test_a_bad_variant_value_names_the_foreach_entry(tmp_path, typed_project):
     def bad(spec):
         spec["stages"]["fan"]["foreach"]["b"]["f"] = "three"
 
@@ -90,7 +96,7 @@ def test_a_bad_variant_value_names_the_foreach_entry(tmp_path):
     assert refused(root).endswith(": stages.fan.foreach.b.f: expected float > 0, got 'three' (str)")
 
 
-def test_an_undeclared_profile_parameter_is_a_typo(tmp_path):
+def test_an_undeclared_profile_parameter_is_a_typo(tmp_path, typed_project):
     def typo(spec):
         spec["profiles"]["other"]["params"]["gen"] = {"nn": 2}
 
@@ -99,7 +105,7 @@ def test_an_undeclared_profile_parameter_is_a_typo(tmp_path):
     assert line.endswith(": profiles.other.params.gen.nn: stage 'gen' declares no parameter 'nn' under types: (did you mean 'n'?)")
 
 
-def test_a_bad_type_expression_is_a_spec_error(tmp_path):
+def test_a_bad_type_expression_is_a_spec_error(tmp_path, typed_project):
     def bad(spec):
         spec["stages"]["side"]["types"] = {"s": "integer"}
 
@@ -108,7 +114,7 @@ def test_a_bad_type_expression_is_a_spec_error(tmp_path):
     assert ": stages.side.types.s: unknown type 'integer'" in line
 
 
-def test_a_checked_plan_is_remembered_so_status_imports_no_pydantic(tmp_path):
+def test_a_checked_plan_is_remembered_so_status_imports_no_pydantic(tmp_path, typed_project):
     root = typed_project(tmp_path)
     assert cli(root, "status")[0] == 0
     probe = ("import sys\nfrom palmcast.engine.cli import entry\nentry(['-C', sys.argv[1], 'status'])\n"
