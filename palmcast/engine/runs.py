@@ -103,12 +103,12 @@ def fmt_value(v: Any) -> str:
     return str(v)
 
 
-def headline_text(rec: dict[str, Any], limit: int = 6) -> str:
-    """``report: uncond 46/100, goal 41/100, ...`` (rates first, then a few other numbers)."""
+def headline_text(rec: dict[str, Any], limit: int = 8) -> str:
+    """``report: goal 41/120, ..., uncond 46/100`` (success rates, totals before cells; else a few numbers)."""
     parts = []
     for stage, m in (rec.get("headline") or {}).items():
         rs = rates(m)
-        items = [f"{x or 'all'} {k}/{n}" for x, (k, n) in rs.items()]
+        items = [f"{x or 'all'} {k}/{n}" for x, (k, n) in sorted(rs.items(), key=lambda e: (e[0].count(".") + bool(e[0]), e[0]))]
         pair_keys = {f"{x}.successes" if x else "successes" for x in rs} | {f"{x}.trials" if x else "trials" for x in rs}
         if not items:
             items = [f"{k}={fmt_value(v)}" for k, v in m.items() if k not in pair_keys and isinstance(v, int | float)]
