@@ -113,11 +113,11 @@ def _sweep(args: argparse.Namespace, project: Project) -> int:
     prefix, plans = plan_points(project, args.profile, args.sets, args.sweep, args.name)  # all checked before any work
     records, code = [], 0
     for plan in plans:
-        if not args.quiet:
-            print(f"== {plan.name}", file=sys.stderr if args.json else sys.stdout)
-        if code and not args.keep_going:
+        if code == 130 or (code and not args.keep_going):  # interrupted, or failed without -k: the rest not run
             records.append(None)
             continue
+        if not args.quiet:
+            print(f"== {plan.name}", file=sys.stderr if args.json else sys.stdout)
         rec, c = _run_plan(args, project, plan, print_json=False)
         records.append(rec)
         code = code or c

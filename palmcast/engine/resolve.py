@@ -79,7 +79,7 @@ def profile_chain(spec: Spec, name: str) -> list[str]:
 def resolve(spec: Spec, profile: str | None, overrides: list[str] | dict[str, Any] = (), run_name: str | None = None) -> Plan:
     """Apply profile and overrides; expand and check every stage instance.
 
-    A plan with overrides is a named run (``name``, else one derived from the
+    A plan with overrides is a named run (``run_name``, else one derived from the
     overrides): it publishes under its name, never over the profile's own results.
     """
     name = profile or spec.data.get("default_profile") or ("smoke" if "smoke" in spec.profiles else sorted(spec.profiles)[0])
