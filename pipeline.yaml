@@ -18,13 +18,15 @@ profiles:
         T: 7                  # poses per trajectory, first = o_1, last = goal
         offset: 0.0
         splits: [train, validation]
-        source: videos        # or rgb_frames
+        source: videos        # or rgb_frames, or an ordered preference [videos, rgb_frames]
+        hand_margin: 1        # list video frames this far either side for hand tracking (= labels.search_frames)
         backend: av
         image_size: null      # keep native size
         shards: 2
       labels:
         hand: auto            # right hand when detected, else the left (un-mirrored by FrankMocap)
         egomotion: true
+        egomotion_failure: reject   # a frame pair without a homography: reject the clip, or still (camera taken as still)
         focal_px: null
         search_frames: 1
         max_gap: 2
@@ -46,7 +48,7 @@ profiles:
       train:
         model: {d_model: 64, n_heads: 4, n_enc_layers: 2, n_dec_layers: 2, dropout: 0.1,
                 latent_dim: 16, cvae_hidden: 128, beta: 0.1, free_bits: 0.0, posterior_future: false,
-                recon_weights: [1, 1, 0.3, 0.1, 0.1, 0.1, 0.1, 0.1]}   # docs/model.md, "β and the latent", "model width"
+                recon_weights: [1, 1, 0.3, 0.1, 0.1, 0.1, 0.1, 0.1]}   # docs/model.md, "Settings and why"
         train: {epochs: 80, batch_size: 64, lr: 0.002, weight_decay: 0.01, seed: 0, subset_seed: 0}
       evaluate: {num_samples: 20, seed: 0, figures: 4}
       calibrate:
@@ -66,7 +68,8 @@ profiles:
         table3_trials: 10
         seed: 0
         scene: {width: 320, height: 240}   # must equal calibrate's width/height: one calibrated camera
-        execute: {depth_rule: surface, surface_rows: 3, grasp_at: reach}   # docs/deploy.md
+        # execute (the deploy path) and scene_flow (the baseline) keep their defaults: one place,
+        # palmcast.deploy.execute.ExecuteParams / palmcast.trials.scene_flow.FlowParams (docs/robot.md)
         examples: 1
         record: 0
         clips: 1              # GIFs of the first trial of each cell (the report shows a few)
@@ -124,6 +127,7 @@ profiles:
       clip:
         verbs: [open, close, move, put, take]          # EPIC verb keys of the ten tasks
         nouns: [drawer, cupboard, door, oven, bowl]    # EPIC noun keys (the CSV `noun` column)
+        source: [videos, rgb_frames]                   # each video from the first that holds it (mixed downloads)
         image_size: [456, 256]
       labels: {max_step_xy: 0.35}
       features: {input_size: [224, 224]}
@@ -170,7 +174,8 @@ stages:
       T: int >= 2
       offset: float >= 0
       splits: list[one of train, validation, test]
-      source: one of videos, rgb_frames
+      source: one of videos, rgb_frames | list[one of videos, rgb_frames]
+      hand_margin: int >= 0
       backend: one of av, cv2
       image_size: list[int >= 8] len 2 | null
       shards: int >= 1
@@ -182,6 +187,7 @@ stages:
     types:
       hand: one of auto, right, left
       egomotion: bool
+      egomotion_failure: one of reject, still
       focal_px: float > 0 | null
       search_frames: int >= 0
       max_gap: int >= 0

@@ -14,12 +14,10 @@ with every one recorded, as a ratio of CPU time to the unrecorded run.
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import sys
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
@@ -45,7 +43,7 @@ def model_policy(name: str):  # noqa: ANN201
     import torch
 
     from palmcast.features import encode_images, load_backbone
-    from palmcast.model import ModelConfig, TrajectoryModel
+    from palmcast.forecast.model import ModelConfig, TrajectoryModel
 
     backbone = load_backbone({"arch": "mobilenet_v2", "weights": "packaged", "input_size": [128, 128]})
     tokens = encode_images(backbone, [np.zeros((240, 320, 3), np.uint8)])
@@ -76,7 +74,7 @@ def main() -> None:
     torch.set_num_threads(1)
     scene = RobotScene.make("open_door", 0, SceneParams(randomize_camera=False))
     calib = CameraCalibration(scene.camera_intrinsics(), scene.image_size, scene.camera_to_base())
-    cfg = TrialsConfig(trials_per_cell=args.per_cell, table3_trials=1, execute=execute)
+    cfg = TrialsConfig.from_params({"trials_per_cell": args.per_cell, "table3_trials": 1, "execute": execute})
     print(f"{'method':<11} {'trials':>6} {'median wall s':>14} {'median CPU s':>13} {'trials/CPU-s':>13}")
     cpu_of: dict[str, float] = {}
     for m in args.methods.split(","):
@@ -98,7 +96,8 @@ def main() -> None:
         cpu_of[m] = statistics.median(cpu)
         print(f"{m:<11} {len(t):>6} {statistics.median(wall):>14.3f} {statistics.median(cpu):>13.3f} {len(t) / sum(cpu):>13.2f}")
     if "oracle" in cpu_of:
-        rec = TrialsConfig(trials_per_cell=args.per_cell, table3_trials=1, clips=args.per_cell, execute=execute)
+        rec = TrialsConfig.from_params({"trials_per_cell": args.per_cell, "table3_trials": 1, "clips": args.per_cell,
+                                        "execute": execute})
         _, t = run_trials("oracle", rec.specs("oracle"), OraclePolicy(), calib, rec)
         c = statistics.median(x for _, x in t)
         print(f"oracle with a GIF clip of every trial: median CPU {c:.3f} s, {c / cpu_of['oracle']:.2f}x unrecorded")

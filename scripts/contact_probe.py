@@ -1,4 +1,4 @@
-"""Does a localiser trained on the human clips find the contact in the robot's view? (palmcast.contact_probe)
+"""Does a localiser trained on the human clips find the contact in the robot's view? (palmcast.probes.contact)
 
     .venv/bin/python scripts/contact_probe.py [--profile smoke] [--head linear|conv] [--finetune]
 
@@ -27,11 +27,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from palmcast import contact_probe as cp
-from palmcast.clips import frame_paths
+from palmcast.data.clips import frame_paths
 from palmcast.features import load_backbone
 from palmcast.features.extract import preprocess, read_rgb
 from palmcast.features.hand_removal import remove_hands
+from palmcast.probes import contact as cp
 from palmcast.report.tables import OPEN_TOLERANCE
 
 
@@ -59,7 +59,7 @@ def maps_of(trunk: nn.Module, images: list[np.ndarray], cfg) -> torch.Tensor:
 
 def robot_views(trials_per_cell: int, width: int, height: int) -> tuple[list[np.ndarray], np.ndarray]:
     """Initial renders of Tables 1–2's seeded scenes and the oracle's contact pixel in each."""
-    from palmcast.oracle import oracle_trajectory
+    from palmcast.trials.oracle import oracle_trajectory
     from palmcast.trials.runner import TrialsConfig, render_initial
     from palmcast.world.robot import RobotScene
 
@@ -69,7 +69,7 @@ def robot_views(trials_per_cell: int, width: int, height: int) -> tuple[list[np.
     for s in cfg.specs("oracle"):
         if s.cell.table == "table3":
             continue
-        scene = RobotScene.make(s.task, s.seed, cfg.scene_params(), preset=s.cell.scene)
+        scene = RobotScene.make(s.task, s.seed, cfg.scene, preset=s.cell.scene)
         images.append(render_initial(scene)[0])
         contacts.append(oracle_trajectory(scene)[0, :2])
     return images, np.asarray(contacts)
@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"contact_probe: {p}: missing; run `palmcast run --profile {args.profile} --until features` first",
                   file=sys.stderr)
             return 2
-    from stages.evaluate import hand_free_frames
+    from palmcast.forecast.evaluation import hand_free_frames
 
     with open(labels / "clips.csv", newline="", encoding="utf-8") as f:
         clips = list(csv.DictReader(f))
@@ -166,5 +166,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # stages/ for hand_free_frames
     raise SystemExit(main())

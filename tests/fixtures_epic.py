@@ -2,7 +2,7 @@
 
 Videos encode each frame's 0-based index as a 12-bit block code (readable after
 lossy compression) over a textured background, so a test can tell which frame a
-reader returned. Pickles follow FORMATS.md key for key.
+reader returned. Pickles follow docs/formats.md key for key.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import csv
 import io
 import pickle
 import tarfile
+from collections import OrderedDict
 from fractions import Fraction
 from pathlib import Path
 
@@ -19,7 +20,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from palmcast.epic import FULL_COLUMNS, TEST_COLUMNS, VIDEO_INFO_COLUMNS
+from palmcast.data.epic import FULL_COLUMNS, TEST_COLUMNS, VIDEO_INFO_COLUMNS
 
 BITS = 12
 BLOCK = 8
@@ -172,7 +173,7 @@ PALM = [0, 5, 9, 13, 17]
 
 def hand_prediction(palm_px: tuple[float, float], s: float, t: tuple[float, float], rotvec: np.ndarray,
                     crop: float = 120.0, left: bool = False) -> dict:
-    """A detected hand dict whose palm centre projects to ``palm_px`` (FORMATS.md projection)."""
+    """A detected hand dict whose palm centre projects to ``palm_px`` (docs/formats.md projection)."""
     r = Rotation.from_rotvec(rotvec).as_matrix()
     joints = canonical_joints().astype(np.float64)
     if left:
@@ -199,8 +200,9 @@ def hand_prediction(palm_px: tuple[float, float], s: float, t: tuple[float, floa
     }
 
 
-def mocap_dict(image_path: str, right: dict | None, left: dict | None) -> dict:
-    """The top-level FrankMocap hand-demo pickle; an undetected hand is ``{}``."""
+def mocap_dict(image_path: str, right: dict | None, left: dict | None) -> OrderedDict:
+    """The top-level FrankMocap hand-demo pickle, an OrderedDict as upstream's ``save_pred_to_pkl``
+    writes it; an undetected hand is ``{}`` (and ``None`` in ``hand_bbox_list``)."""
     def bbox(hand: dict | None) -> np.ndarray | None:
         ratio = (hand or {}).get("bbox_scale_ratio")
         if not isinstance(ratio, float | np.floating) or "bbox_top_left" not in hand:
@@ -208,19 +210,19 @@ def mocap_dict(image_path: str, right: dict | None, left: dict | None) -> dict:
         crop = 224.0 / float(ratio)
         return np.array([*hand["bbox_top_left"], crop, crop], np.float32)
 
-    return {
-        "demo_type": "hand",
-        "smpl_type": "smplx",
-        "image_path": image_path,
-        "body_bbox_list": [None],
-        "hand_bbox_list": [{"left_hand": bbox(left), "right_hand": bbox(right)}],
-        "save_mesh": False,
-        "pred_output_list": [{"left_hand": left or {}, "right_hand": right or {}}],
-    }
+    return OrderedDict(
+        demo_type="hand",
+        smpl_type="smplx",
+        image_path=image_path,
+        body_bbox_list=[None],
+        hand_bbox_list=[{"left_hand": bbox(left), "right_hand": bbox(right)}],
+        save_mesh=False,
+        pred_output_list=[{"left_hand": left or {}, "right_hand": right or {}}],
+    )
 
 
 def pickle_name(frame: int, naming: str) -> str:
-    """``video``: 0-based ``{N-1:05d}``; ``epic``: ``frame_{N:010d}`` (FORMATS.md)."""
+    """``video``: 0-based ``{N-1:05d}``; ``epic``: ``frame_{N:010d}`` (docs/formats.md)."""
     stem = f"{frame - 1:05d}" if naming == "video" else f"frame_{frame:010d}"
     return f"{stem}_prediction_result.pkl"
 

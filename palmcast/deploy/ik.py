@@ -37,7 +37,7 @@ __all__ = ["IKParams", "IKResult", "PandaIK", "rotation_angle"]
 
 @dataclass(frozen=True)
 class IKParams:
-    """IK knobs; defaults follow SIM-NOTES (dt 0.01-ish steps, posture cost 1e-3, damping 1e-3)."""
+    """IK knobs: the paper's 10% / 20% tolerances, mink integration step, posture cost 1e-3 and damping 1e-3 (docs/robot.md, "IK")."""
 
     position_fraction: float = 0.10
     orientation_fraction: float = 0.20
@@ -52,6 +52,7 @@ class IKParams:
     orientation_cost: float = 1.0
 
     def __post_init__(self) -> None:
+        # messages start with the field's name: palmcast.config.build prefixes the path (trials.execute.ik.)
         for name in (
             "position_fraction",
             "orientation_fraction",
@@ -60,9 +61,9 @@ class IKParams:
             "dt",
         ):
             if not getattr(self, name) > 0:
-                raise IKError(f"ik.py: IKParams.{name}={getattr(self, name)} must be > 0")
+                raise IKError(f"{name}: {getattr(self, name)} must be > 0")
         if self.max_iters < 1:
-            raise IKError(f"ik.py: IKParams.max_iters={self.max_iters} must be >= 1")
+            raise IKError(f"max_iters: {self.max_iters} must be >= 1")
 
 
 @dataclass(frozen=True)

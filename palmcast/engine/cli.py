@@ -21,7 +21,27 @@ if TYPE_CHECKING:
     from palmcast.engine.spec import Plan
 
 
+class _Formatter(argparse.HelpFormatter):
+    # argparse sizes help to the terminal with shutil.get_terminal_size, which imports shutil
+    # (and zlib, bz2, lzma) on every command, --help or not; os.get_terminal_size is enough.
+    width: int | None = None
+
+    def __init__(self, prog: str, **kw: Any) -> None:
+        if _Formatter.width is None:
+            import os
+
+            try:
+                _Formatter.width = int(os.environ.get("COLUMNS") or os.get_terminal_size().columns) - 2
+            except (OSError, ValueError):
+                _Formatter.width = 78
+        super().__init__(prog, width=kw.pop("width", None) or _Formatter.width, **kw)
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *a: Any, **kw: Any) -> None:
+        kw.setdefault("formatter_class", _Formatter)
+        super().__init__(*a, **kw)
+
     def error(self, message: str) -> None:  # one line, exit 2 (argparse's own convention)
         raise UsageError(f"{self.prog}: {message} (see {self.prog.split()[0]} --help)")
 
@@ -174,13 +194,13 @@ def _run_plan(args: argparse.Namespace, project: Project, plan: Plan, print_json
         print(json.dumps(record, indent=1, sort_keys=True))
     built = sum(1 for a in record["stages"].values() if a["action"] == "built")
     reused = sum(1 for a in record["stages"].values() if a["action"] == "reused")
-    if status == "ok":
+    if record["status"] == "ok":
         named = f"; published as '{plan.name}'" if plan.name else ""
         rep.line(f"ok: {built} built, {reused} reused in {record['duration_s']:.2f} s (record {project.rel(path)}{named})")
     for n, a in record["stages"].items():
         if a["action"] == "failed":
             unit = next((u for u in runner.units.values() if u.instance == n and u.status == "failed"), None)
-            tail = runner._tail(unit.log) if unit else ""
+            tail = runner._tail(unit.log) if unit and not unit.bad_input else ""
             print(f"palmcast: stage {n} failed: {a.get('error')}; log: {a.get('log')}", file=sys.stderr)
             if tail:
                 print("  " + tail.replace("\n", "\n  "), file=sys.stderr)
@@ -230,7 +250,7 @@ def _match(plan: Plan, pattern: str) -> list[str]:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from palmcast.engine.explain import chain, explain_all
+    from palmcast.engine.explain import chain, explain_all, summary
     from palmcast.engine.resolve import select
 
     project = _project(args)
@@ -246,7 +266,7 @@ def cmd_status(args: argparse.Namespace) -> int:
         if r["state"] == "up-to-date":
             print(f"up to date  {n}")
         else:
-            print(f"stale       {n}  ({r['causes'][0]})")
+            print(f"stale       {n}  ({summary(r['causes'])})")
             if args.explain:
                 print("\n".join(chain(report, plan, n, depth=2)))
     return 0
@@ -361,6 +381,10 @@ def entry(argv: list[str] | None = None) -> int:
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as e:  # disk full, permissions, a name too long: one line naming the file
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"palmcast: {where}{e.strerror or e}", file=sys.stderr)
+        return 1
     except SystemExit as e:  # --help
         return int(e.code or 0)
     finally:

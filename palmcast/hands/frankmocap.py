@@ -1,23 +1,23 @@
 """FrankMocap hand-demo pickles (``--save_pred_pkl``): safe loading and lookup by frame.
 
 :class:`RestrictedUnpickler` admits only what the format needs: builtin containers
-and scalars (pickle opcodes, no imports) and numpy arrays, dtypes and scalars. Any
-other global (``os.system``, ``builtins.eval``, a class) raises
-:class:`UnsafePickleError` before anything is constructed, so a malicious file
-never runs code.
+and scalars (pickle opcodes, no imports), ``collections.OrderedDict`` (upstream's
+``save_pred_to_pkl`` pickles its top level as one; it is rebuilt from key/value pairs
+only) and numpy arrays, dtypes and scalars. Any other global (``os.system``,
+``builtins.eval``, a class) raises :class:`UnsafePickleError` before anything is
+constructed, so a malicious file never runs code.
 
-FrankMocap names each pickle after its input image: run on a video the frames are
-``00000, 00001, ...`` (0-based, EPIC frame N = ``{N-1:05d}``); run on EPIC's
-``rgb_frames`` they are ``frame_0000000001, ...`` (1-based). :func:`detect_naming`
-says which a video's folder uses; :func:`pickle_path` maps EPIC frame numbers.
+FrankMocap names each pickle after its input image (:mod:`palmcast.data.frankmocap_names`,
+shared with the smoke world's writer). :func:`detect_naming` says which naming a
+video's folder uses; :func:`pickle_path` maps EPIC frame numbers.
 """
 
 from __future__ import annotations
 
+import collections
 import io
 import math
 import pickle
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,24 +26,57 @@ import numpy as np
 from numpy._core import multiarray as _multiarray
 from numpy._core import numeric as _numeric
 
-NAMINGS = ("video", "epic")
+from palmcast.data.frankmocap_names import NAMINGS, NamingError, naming_of  # noqa: F401 - NAMINGS re-exported
+from palmcast.data.frankmocap_names import pickle_name as _pickle_name
+from palmcast.errors import PalmcastError
+
 HANDS = ("right_hand", "left_hand")
-_VIDEO_NAME = re.compile(r"^(\d{5,})_prediction_result\.pkl$")
-_EPIC_NAME = re.compile(r"^frame_(\d{10})_prediction_result\.pkl$")
+
+# A crafted shape (``numpy.ndarray((2**40,), "u1")``) would allocate before any check; real
+# FrankMocap arrays are kilobytes (an image crop at most a few MB).
+MAX_ARRAY_BYTES = 1 << 30
+
+
+def _bounded_ndarray(shape: Any, dtype: Any = float, *args: Any, **kwargs: Any) -> np.ndarray:
+    """``numpy.ndarray`` as a pickle calls it, refusing arrays over ``MAX_ARRAY_BYTES``
+    (also the class ``_bounded_reconstruct`` is handed in a real pickle)."""
+    dims = (shape,) if isinstance(shape, int) else tuple(shape)
+    if all(isinstance(d, int) for d in dims):
+        size = math.prod(max(d, 0) for d in dims) * np.dtype(dtype).itemsize
+        if size > MAX_ARRAY_BYTES:
+            raise ValueError(f"an array of shape {dims} ({size} bytes) exceeds the {MAX_ARRAY_BYTES}-byte bound")
+    return np.ndarray(shape, dtype, *args, **kwargs)
+
+
+def _plain_dtype(*args: Any) -> np.dtype:
+    """``numpy.dtype`` as a pickle calls it, refusing object dtypes: an object array's
+    ``__setstate__`` allocates its shape before checking the data (a second bomb)."""
+    d = np.dtype(*args)
+    if d.hasobject:
+        raise ValueError("object arrays are not part of the format")
+    return d
+
+
+def _bounded_reconstruct(subtype: Any, shape: Any, dtype: Any) -> np.ndarray:
+    if subtype is not _bounded_ndarray:
+        raise ValueError(f"_reconstruct of {subtype!r}: only numpy.ndarray is part of the format")
+    return _bounded_ndarray(shape, dtype)
+
 
 # (module, name) -> object: every global a FrankMocap pickle may reference.
 _ALLOWED: dict[tuple[str, str], Any] = {}
 for _mod in ("numpy.core.multiarray", "numpy._core.multiarray"):
-    _ALLOWED[(_mod, "_reconstruct")] = _multiarray._reconstruct
+    _ALLOWED[(_mod, "_reconstruct")] = _bounded_reconstruct
     _ALLOWED[(_mod, "scalar")] = _multiarray.scalar
 for _mod in ("numpy.core.numeric", "numpy._core.numeric"):
     _ALLOWED[(_mod, "_frombuffer")] = _numeric._frombuffer
-_ALLOWED[("numpy", "ndarray")] = np.ndarray
-_ALLOWED[("numpy", "dtype")] = np.dtype
+_ALLOWED[("numpy", "ndarray")] = _bounded_ndarray
+_ALLOWED[("numpy", "dtype")] = _plain_dtype
 _ALLOWED[("_codecs", "encode")] = __import__("_codecs").encode  # protocol-2 bytes
+_ALLOWED[("collections", "OrderedDict")] = collections.OrderedDict  # upstream's top level
 
 
-class FrankMocapError(ValueError):
+class FrankMocapError(PalmcastError, ValueError):
     """A FrankMocap output that is missing, truncated or violates the format."""
 
 
@@ -64,7 +97,7 @@ class RestrictedUnpickler(pickle.Unpickler):
         except KeyError:
             raise UnsafePickleError(
                 f"{self.source}: refuses to load global {module}.{name}; a FrankMocap pickle holds only "
-                "dicts, lists, strings, numbers, None and numpy arrays"
+                "(ordered) dicts, lists, strings, numbers, None and numpy arrays"
             ) from None
 
     def persistent_load(self, pid: Any) -> Any:
@@ -88,7 +121,7 @@ def safe_load(path: Path) -> Any:
 
 @dataclass(frozen=True)
 class HandObservation:
-    """One detected hand, the fields the palm pose needs (FORMATS.md)."""
+    """One detected hand, the fields the palm pose needs (docs/formats.md)."""
 
     camera: np.ndarray  # (3,) weak perspective (s, tx, ty)
     joints_img: np.ndarray  # (21, 3) x, y in original-image pixels
@@ -163,6 +196,8 @@ def parse_prediction(obj: Any, source: str) -> FrameHands:
     if not isinstance(outputs, list) or not outputs:
         raise FrankMocapError(f"{source}: 'pred_output_list' must be a non-empty list, got {type(outputs).__name__}")
     first = outputs[0]
+    if first is None:  # upstream's save_pred_to_pkl writes None for a frame without hand boxes
+        return FrameHands(right=None, left=None)
     if not isinstance(first, dict) or not set(HANDS) <= set(first):
         raise FrankMocapError(f"{source}: pred_output_list[0] must be a dict with keys {list(HANDS)}")
     right = _hand(first["right_hand"], f"{source}: pred_output_list[0]['right_hand']")
@@ -182,10 +217,9 @@ def detect_naming(mocap_dir: Path) -> str | None:
         return None
     found = set()
     for p in mocap_dir.iterdir():
-        if _EPIC_NAME.match(p.name):
-            found.add("epic")
-        elif _VIDEO_NAME.match(p.name):
-            found.add("video")
+        naming = naming_of(p.name)
+        if naming is not None:
+            found.add(naming)
         if len(found) == 2:
             raise FrankMocapError(
                 f"{mocap_dir}: mixes video-frame (00000_...) and EPIC (frame_0000000001_...) pickle names; "
@@ -196,11 +230,10 @@ def detect_naming(mocap_dir: Path) -> str | None:
 
 def pickle_name(frame: int, naming: str) -> str:
     """File name of EPIC frame ``frame`` (1-based) under ``naming``."""
-    if naming == "video":
-        return f"{frame - 1:05d}_prediction_result.pkl"
-    if naming == "epic":
-        return f"frame_{frame:010d}_prediction_result.pkl"
-    raise FrankMocapError(f"unknown pickle naming {naming!r}; valid: {list(NAMINGS)}")
+    try:
+        return _pickle_name(frame, naming)
+    except NamingError as e:
+        raise FrankMocapError(str(e)) from None
 
 
 def mocap_dir(root: Path, video_id: str) -> Path:

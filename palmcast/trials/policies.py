@@ -1,17 +1,17 @@
 """The policies a trial can run; each maps what it observes to trajectory rows ``h`` (T, 8).
 
-Every policy returns rows in the label space of FORMATS.md, so all of them go
+Every policy returns rows in the label space of docs/formats.md, so all of them go
 through the same deploy path (inverse projection, IK, physics):
 
 - `ModelPolicy`: the learned model. The rendered initial image (and, goal-conditioned,
   the goal image) is encoded with the features backbone the model was trained
   on; **one** sample is drawn from the prior (seeded by the trial), as in the
   paper — no sample is picked.
-- `SceneFlowPolicy`: the RAFT-3D substitute of `palmcast.scene_flow`.
+- `SceneFlowPolicy`: the RAFT-3D substitute of `palmcast.trials.scene_flow`.
 - `RandomPolicy`: start pixel uniform over the table region of the image, every
   other start coordinate and every delta component drawn independently from
   its marginal over the training trajectories.
-- `OraclePolicy`: scripted from the true object geometry (`palmcast.oracle`).
+- `OraclePolicy`: scripted from the true object geometry (`palmcast.trials.oracle`).
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ import numpy as np
 
 from palmcast.deploy.inverse_projection import CameraCalibration
 from palmcast.geometry.deltas import from_deltas, to_deltas
-from palmcast.scene_flow import FlowParams, estimate, scene_flow_trajectory
 from palmcast.trials.errors import TrialsError
+from palmcast.trials.scene_flow import FlowParams, estimate, scene_flow_trajectory
 
 
 @dataclass(frozen=True)
@@ -72,7 +72,7 @@ class ModelPolicy:
     def load(cls, name: str, checkpoint: Path, backbone_json: Path) -> ModelPolicy:
         """From train's ``checkpoint.pt`` (weights-only) and features' ``backbone.json``."""
         from palmcast.features import encode_images, load_backbone
-        from palmcast.model import load_checkpoint
+        from palmcast.forecast.model import load_checkpoint
 
         return cls(name, load_checkpoint(checkpoint), load_backbone(backbone_json), encode_images)
 
@@ -90,10 +90,8 @@ class SceneFlowPolicy:
     name = "scene_flow"
     needs_goal = True
 
-    def __init__(self, params: FlowParams | None = None, horizon: int = 7, gain: float = 1.0):
+    def __init__(self, params: FlowParams | None = None):
         self.params = params or FlowParams()
-        self.horizon = horizon
-        self.gain = gain
 
     def act(self, obs: Observation) -> np.ndarray:
         flow = estimate(
@@ -104,7 +102,7 @@ class SceneFlowPolicy:
             obs.calibration.K,
             self.params,
         )
-        return scene_flow_trajectory(flow, obs.calibration, self.horizon, self.gain)
+        return scene_flow_trajectory(flow, obs.calibration, self.params.horizon, self.params.gain)
 
 
 def table_region(calib: CameraCalibration, table_xy: tuple[tuple[float, float], tuple[float, float]]) -> np.ndarray:
@@ -153,7 +151,8 @@ class RandomPolicy:
         if key not in self._mask_cache:
             vs, us = np.nonzero(table_region(calib, self.table_xy))
             if us.size == 0:
-                raise TrialsError("policies.py: no pixel of the image shows the table; check table_xy and the calibration")
+                raise TrialsError("trials.table_xy: no pixel of the image shows the table there; "
+                                 "check trials.table_xy and the calibration")
             self._mask_cache = {key: np.stack([us, vs], axis=1)}
         return self._mask_cache[key]
 
@@ -178,7 +177,7 @@ class OraclePolicy:
 
     def __init__(self, plan: Callable[[Any, CameraCalibration], np.ndarray] | None = None):
         if plan is None:
-            from palmcast.oracle import oracle_trajectory as plan  # noqa: PLC0415
+            from palmcast.trials.oracle import oracle_trajectory as plan  # noqa: PLC0415
         self._plan = plan
 
     def act(self, obs: Observation) -> np.ndarray:

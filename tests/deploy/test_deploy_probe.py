@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from palmcast.deploy_probe import probe, start_tolerance
-from palmcast.oracle import human_shaped_trajectory, oracle_trajectory, true_calibration
+from palmcast.probes.deploy import probe, start_tolerance
+from palmcast.trials.oracle import human_shaped_trajectory, oracle_trajectory, true_calibration
 from palmcast.trials.runner import TrialsConfig
 from palmcast.world.robot import RobotScene
 
@@ -22,7 +22,7 @@ NEW = {"depth_rule": "surface", "surface_rows": 3, "grasp_at": "reach"}
 
 def test_human_shaped_rows_start_in_front_and_end_on_the_oracle():
     cfg = TrialsConfig.from_params({"scene": {"width": 320, "height": 240}})
-    scene = RobotScene.make("open_top_drawer", 3, cfg.scene_params())
+    scene = RobotScene.make("open_top_drawer", 3, cfg.scene)
     calib = true_calibration(scene)
     h = human_shaped_trajectory(scene, calib, horizon=7, approach_rows=2)
     o = oracle_trajectory(scene, calib, horizon=5)

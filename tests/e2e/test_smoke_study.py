@@ -22,7 +22,7 @@ pytestmark = pytest.mark.slow
 
 
 def palmcast(root: Path, *args: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(root), MUJOCO_GL="egl")
+    env = dict(os.environ, PYTHONPATH=str(root))
     return subprocess.run([sys.executable, "-m", "palmcast.engine", "-C", str(root), *args],
                           capture_output=True, text=True, env=env, timeout=1200)
 

@@ -4,7 +4,7 @@ A clip of a person starts before contact: h_1 is a ready pose in front of the
 handle, the contact comes two rows later. The oracle starts *at* the contact, so it
 cannot show whether a deploy setting (depth rule, when the gripper closes) works for
 what the model is trained to predict. This probe runs
-:func:`palmcast.oracle.human_shaped_trajectory` — the oracle's script preceded by a
+:func:`palmcast.trials.oracle.human_shaped_trajectory` — the oracle's script preceded by a
 human's approach — through the same trial path, per goal cell (Table 2) and deploy
 setting, and counts successes.
 
@@ -16,10 +16,6 @@ direction per scene, and counts successes per distance.
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 from collections.abc import Mapping, Sequence  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 from typing import Any  # noqa: E402
@@ -28,8 +24,8 @@ import numpy as np  # noqa: E402
 
 from palmcast.deploy.errors import DeployInputError  # noqa: E402
 from palmcast.deploy.execute import execute_trajectory  # noqa: E402
-from palmcast.oracle import human_shaped_trajectory, true_calibration  # noqa: E402
 from palmcast.trials.design import TABLE2  # noqa: E402
+from palmcast.trials.oracle import human_shaped_trajectory, true_calibration  # noqa: E402
 from palmcast.trials.runner import TrialsConfig, render_initial  # noqa: E402
 from palmcast.world.robot import RobotScene  # noqa: E402
 
@@ -71,7 +67,7 @@ def probe(
     base, specs = _plan(trials_per_cell, seed, cells, scene)
     counts: dict[str, dict[str, tuple[int, int]]] = {}
     for name, execute in settings.items():
-        params = TrialsConfig.from_params({"scene": base.scene, "execute": dict(execute)}).execute_params()
+        params = TrialsConfig.from_params({"scene": base.scene, "execute": dict(execute)}).execute
         counts[name] = _count(base, specs, params, lambda spec, h: h)
     return ProbeResult(counts)
 
@@ -92,7 +88,7 @@ def start_tolerance(
     if any(not np.isfinite(d) or d < 0 for d in offsets):
         raise ValueError(f"deploy_probe.py: offsets {list(offsets)} must be finite and >= 0")
     base, specs = _plan(trials_per_cell, seed, cells, scene)
-    params = TrialsConfig.from_params({"scene": base.scene, "execute": dict(execute)}).execute_params()
+    params = TrialsConfig.from_params({"scene": base.scene, "execute": dict(execute)}).execute
     counts: dict[str, dict[str, tuple[int, int]]] = {}
     for d in offsets:
         def shifted(spec, h, d=float(d)):
@@ -116,7 +112,7 @@ def _count(base, specs, params, transform) -> dict[str, tuple[int, int]]:
     """Execute ``transform(spec, perfect forecast)`` on each spec's scene; successes per cell."""
     per: dict[str, list[int]] = {}
     for spec in specs:
-        sc = RobotScene.make(spec.task, spec.seed, base.scene_params(), preset=spec.cell.scene)
+        sc = RobotScene.make(spec.task, spec.seed, base.scene, preset=spec.cell.scene)
         calib = true_calibration(sc)
         depth = render_initial(sc)[1]
         h = transform(spec, human_shaped_trajectory(sc, calib))
