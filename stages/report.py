@@ -17,6 +17,7 @@ from pathlib import Path
 
 from palmcast.engine import StageContext
 from palmcast.report import build
+from palmcast.report.headline import headline_metrics
 from palmcast.report.inputs import collect, variants
 
 
@@ -25,4 +26,4 @@ def run(ctx: StageContext) -> None:
     inp = collect(ctx.inputs, ctx.input_keys, ctx.input_params, str(ctx.params.get("profile", "unnamed")),
                   int(ctx.params.get("examples_per_method", 3)))
     build(inp, Path(ctx.outputs["report"]))
-    ctx.log_metrics(trials=len(inp.rows), methods=len(variants(ctx.inputs, "trials")))
+    ctx.log_metrics(trials=len(inp.rows), methods=len(variants(ctx.inputs, "trials")), **headline_metrics(inp.rows, inp.metrics))

@@ -16,6 +16,7 @@ from pathlib import Path
 from palmcast.engine import StageContext
 from palmcast.trials.design import check_method
 from palmcast.trials.outputs import merge_shards, run_shard
+from palmcast.trials.results import cell_metrics, read_csv
 from palmcast.trials.runner import TrialsConfig
 
 
@@ -32,4 +33,6 @@ def run(ctx: StageContext) -> None:
 
 def merge(ctx: StageContext) -> None:
     """Join the shards' tables (sorted, byte-stable) and example images."""
-    ctx.log_metrics(trials=merge_shards([Path(s["trials"]) for s in ctx.shard_outputs], Path(ctx.outputs["trials"])))
+    out = Path(ctx.outputs["trials"])
+    merge_shards([Path(s["trials"]) for s in ctx.shard_outputs], out)
+    ctx.log_metrics(**cell_metrics(read_csv(out / "trials.csv")))  # k/n per cell, per table, in total

@@ -20,13 +20,23 @@ def _with_shards(key: str, comp: dict[str, Any]) -> set[str]:
     return {key} | ({shard_key(key, i, n) for i in range(n)} if n else set())
 
 
-def live_keys(project: Project, keep_last: int, profiles: list[str] | None = None) -> set[str]:
-    """Keys used by the latest-index of every profile and by the last ``keep_last`` runs of each
-    profile (only of ``profiles``, when given)."""
+def forgotten(project: Project, patterns: list[str]) -> list[str]:
+    """Named runs (not profiles) whose name matches one of ``patterns`` (globs): ``gc --forget``."""
+    import fnmatch
+
+    return [n for n in project.store.latest_profiles()
+            if n not in project.spec.profiles and any(fnmatch.fnmatchcase(n, p) for p in patterns)]
+
+
+def live_keys(project: Project, keep_last: int, profiles: list[str] | None = None,
+              forget: list[str] = ()) -> set[str]:
+    """Keys used by the latest-index of every profile and named run, by the last ``keep_last`` runs of
+    each (profile or name), and by what each profile's plan would build now; ``profiles``: only those
+    profiles' own (``gc --profile``); ``forget``: named runs to drop."""
     store = project.store
-    keep: set[str] = set()
+    keep: set[str] = current_keys(project, profiles)
     for prof in store.latest_profiles():
-        if profiles is not None and prof not in profiles:
+        if prof in forget or (profiles is not None and prof not in profiles):
             continue
         for e in store.latest(prof).values():
             keep |= _with_shards(e["key"], e.get("components", {}))
@@ -40,10 +50,10 @@ def live_keys(project: Project, keep_last: int, profiles: list[str] | None = Non
         if not valid_record(rec):
             warn(r, "damaged run record ignored by gc")
             continue
-        prof = rec.get("profile", "")
-        if profiles is not None and prof not in profiles:
+        prof = rec.get("name") or rec.get("profile", "")
+        if profiles is not None and rec.get("profile", "") not in profiles:
             continue
-        if per_profile.get(prof, 0) >= keep_last:
+        if per_profile.get(prof, 0) >= keep_last or prof in forget:
             continue
         per_profile[prof] = per_profile.get(prof, 0) + 1
         for st in rec["stages"].values():
@@ -60,11 +70,11 @@ def valid_record(rec: Any) -> bool:
                            and (s.get("units") is None or is_str_map(s["units"], lambda u: isinstance(u, dict) and isinstance(u.get("key", ""), str)))))
 
 
-def current_keys(project: Project) -> set[str]:
+def current_keys(project: Project, profiles: list[str] | None = None) -> set[str]:
     """Unit keys (stages and their shards) that each profile's plan would build now; a profile
     whose plan cannot be keyed here (e.g. the paper data is absent) contributes none."""
     out: set[str] = set()
-    for prof in project.spec.profiles:
+    for prof in profiles if profiles is not None else project.spec.profiles:
         try:
             keyed = project.keymaker.keys(project.plan(prof))
         except Exception:  # noqa: BLE001 - an unkeyable profile resumes nothing here
@@ -86,25 +96,32 @@ def orphaned_scratch(project: Project, keep: set[str]) -> list[str]:
     return [k for k in present if k not in wanted]
 
 
-def collect(project: Project, keep_last: int = 1, dry_run: bool = False, profiles: list[str] | None = None) -> tuple[list[str], int, list[str]]:
+def collect(project: Project, keep_last: int = 1, dry_run: bool = False, profiles: list[str] | None = None,
+            forget: list[str] = ()) -> tuple[list[str], int, list[str]]:
     """Remove (or list, with ``dry_run``) every unreferenced artifact and orphaned scratch directory;
     returns (removed artifact keys, kept artifact count, removed scratch keys). With ``profiles``,
     only those profiles' latest builds and recent runs keep artifacts (scratch that any profile
-    would resume is kept either way: it is a build in progress, not an old result)."""
+    would resume is kept either way: it is a build in progress, not an old result). ``forget``: globs
+    of named runs whose latest index is dropped first (their artifacts go unless something else uses them)."""
     store = project.store
     with protected(store) as leased:  # a running plan's keys stay, and no run starts meanwhile
-        return _collect(project, keep_last, dry_run, leased, profiles)
+        return _collect(project, keep_last, dry_run, leased, profiles, forget)
 
 
 def _collect(project: Project, keep_last: int, dry_run: bool, leased: set[str] | None,
-             profiles: list[str] | None) -> tuple[list[str], int, list[str]]:
+             profiles: list[str] | None = None, forget: list[str] = ()) -> tuple[list[str], int, list[str]]:
     from filelock import Timeout
 
     store = project.store
-    keep = live_keys(project, keep_last, profiles)
+    names = forgotten(project, list(forget))
+    keep = live_keys(project, keep_last, profiles, names)
     all_keys = store.keys()
     if leased is None:
         return [], len(all_keys), []
+    if not dry_run:
+        for n in names:
+            rmtree(store.base / "latest" / n)
+            store.latest_file(n).unlink(missing_ok=True)
     keep |= leased
     dead = [k for k in all_keys if k not in keep]
     scratch = orphaned_scratch(project, keep)

@@ -42,10 +42,14 @@ class Project:
         spec = load_spec(root / SPEC_FILE, cache / "spec")
         return cls(root, spec, Store(root), cache)
 
-    def plan(self, profile: str | None, overrides: list[str] | dict[str, Any] = ()) -> Plan:
+    def plan(self, profile: str | None, overrides: list[str] | dict[str, Any] = (), name: str | None = None) -> Plan:
+        from palmcast.engine.params_schema import check_plan
+
         if profile is not None:
             self.check_profile(profile)
-        return resolve(self.spec, profile, overrides)
+        plan = resolve(self.spec, profile, overrides, name)
+        check_plan(plan, self.cache_dir)  # every parameter against its stage's types:, before any work
+        return plan
 
     def check_profile(self, name: str) -> None:
         """A profile asked for on the command line must exist (blamed on --profile, not the file)."""

@@ -25,9 +25,11 @@ from typing import Any
 from palmcast.engine.executor import Done, Executor
 from palmcast.engine.explain import explain_all, summary
 from palmcast.engine.keys import Keyed, shard_key
+from palmcast.engine.platform_info import platform_info
 from palmcast.engine.project import Project
 from palmcast.engine.publish import publish_output
 from palmcast.engine.resources import Resources
+from palmcast.engine.runs import record_facts
 from palmcast.engine.spec import Plan
 
 ENGINE_PARENT = str(Path(__file__).resolve().parents[2])
@@ -350,6 +352,8 @@ class Runner:
                 "components": k.components,
                 "profile": self.plan.profile,
                 "overrides": self.plan.overrides,
+                "name": self.plan.name,
+                "platform": platform_info(),
                 "run": self.id,
                 "commit": self.p.commit(),
                 "python": sys.version.split()[0],
@@ -514,7 +518,7 @@ class Runner:
             if store.complete(k.key):
                 latest[name] = {"key": k.key, "components": k.components, "run": self.id}
         if latest:
-            store.update_latest(self.plan.profile, latest)
+            store.update_latest(self.plan.label, latest)  # a named run publishes under its name
         for name in latest:
             if not self._publish(name, stages[name]):
                 status = "failed"
@@ -535,6 +539,7 @@ class Runner:
             "jobs": self.opt.jobs,
             "executor": self.executor.name,
             "stages": stages,
+            **record_facts(store, self.plan, self.keyed, stages),
         }
 
 

@@ -16,6 +16,7 @@ Name = Annotated[str, StringConstraints(pattern=r"^[a-z][a-z0-9_-]*$", max_lengt
 OutputName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z_][A-Za-z0-9_-]*$", max_length=MAX_NAME)]
 Variant = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", max_length=MAX_NAME)]
 ParamPath = Annotated[str, StringConstraints(pattern=r"^[A-Za-z_][A-Za-z0-9_-]*(\.[A-Za-z_][A-Za-z0-9_-]*)*$")]
+TypePath = Annotated[str, StringConstraints(pattern=r"^([A-Za-z_][A-Za-z0-9_-]*|\*)(\.([A-Za-z_][A-Za-z0-9_-]*|\*))*$")]
 Entry = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9_./-]+\.py(:[A-Za-z_][A-Za-z0-9_]*)?$")]
 
 
@@ -47,6 +48,7 @@ class StageSpec(Strict):
     profiles: list[Name] | None = None
     publish: str | dict[OutputName, str] | None = None
     resources: ResourcesSpec | None = None
+    types: dict[TypePath, str] | None = None  # param path -> type expression (params_schema.py)
 
     @field_validator("outputs")
     @classmethod

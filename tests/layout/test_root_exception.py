@@ -7,8 +7,7 @@ import pkgutil
 import palmcast
 from palmcast.errors import PalmcastError
 
-# Temporary: replaced by `palmcast run --sweep` (issue 18); not part of the study's rooms.
-NOT_YET = {"palmcast.probes.seed_study"}
+NOT_YET: set[str] = set()  # modules not yet under the root exception (none)
 
 
 def _study_modules() -> list[str]:
