@@ -43,12 +43,16 @@ profiles:
         hand_pad: 0.25
         align_goal: true      # warp the goal frame into o_1's view: the robot's camera does not move
         shards: 2
+        device: auto          # auto (CUDA when there is one, else the CPU), cpu, cuda or cuda:N (docs/model.md)
+        bf16: true            # on CUDA: bf16 autocast for the backbone (the CPU always computes in float32)
       train:
         model: {d_model: 64, n_heads: 4, n_enc_layers: 2, n_dec_layers: 2, dropout: 0.1,
                 latent_dim: 16, cvae_hidden: 128, beta: 0.1, free_bits: 0.0, posterior_future: false,
                 recon_weights: [1, 1, 0.3, 0.1, 0.1, 0.1, 0.1, 0.1]}   # docs/model.md, "β and the latent", "model width"
         train: {epochs: 80, batch_size: 64, lr: 0.002, weight_decay: 0.01, seed: 0, subset_seed: 0}
-      evaluate: {num_samples: 20, seed: 0, figures: 4}
+        device: auto          # as features.device; on CUDA bf16 autocast, TF32, DataLoader workers
+        compile: false        # torch.compile the model (CUDA: faster steps after a minute of compiling)
+      evaluate: {num_samples: 20, seed: 0, figures: 4, device: auto}
       calibrate:
         source: robot
         task: open_top_drawer

@@ -8,7 +8,9 @@ Output ``features``: ``first.npy`` / ``goal.npy`` float16 (N, L, C), ``index.csv
 frame was encoded unwarped). Params: ``palmcast.features.BackboneConfig``
 (arch, weights: packaged | none | path, input_size [H, W], grid, seed, batch_size),
 plus ``remove_hands`` (bool), ``hand_pad`` (box padding, fraction of its size),
-``align_goal`` (bool) and ``shards`` (read by the engine).
+``align_goal`` (bool), ``shards`` (read by the engine), ``device`` (auto | cpu | cuda |
+cuda:N, `palmcast.device`) and ``bf16`` (on CUDA, bf16 autocast where the arch allows it).
+Each shard's manifest names the device, GPU, torch and CUDA versions it encoded on.
 Sharded: each shard encodes a round-robin slice of the rows; ``merge`` restores the order.
 The procedure: `palmcast.features.clip_tokens`.
 """
@@ -19,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+from palmcast.device import device_record, resolve_device
 from palmcast.engine import StageContext
-from palmcast.features import BackboneConfig, load_backbone
+from palmcast.features import BackboneConfig, FeaturesError, load_backbone
 from palmcast.features.clip_tokens import (
     STAGE_PARAMS,
     alignment_metrics,
@@ -34,12 +37,17 @@ from palmcast.features.clip_tokens import (
 
 def run(ctx: StageContext) -> None:
     """Encode this shard's rows (all rows when unsharded)."""
+    device = resolve_device(ctx.params.get("device", "auto"), "features.device")  # first: before any work
+    bf16 = ctx.params.get("bf16", True)
+    if not isinstance(bf16, bool):
+        raise FeaturesError(f"features.bf16={bf16!r}: must be true or false")
     labels_dir = Path(ctx.inputs["labels"])
     ids, frames = clip_frames(Path(ctx.inputs["clips"]), labels_dir)
     rows = list(range(len(ids)))
     if ctx.shard is not None:
         rows = ctx.shard.take(rows)
-    backbone = load_backbone(BackboneConfig.from_dict({k: v for k, v in ctx.params.items() if k not in STAGE_PARAMS}))
+    backbone = load_backbone(BackboneConfig.from_dict({k: v for k, v in ctx.params.items() if k not in STAGE_PARAMS}),
+                             device, bf16)
     hands = hand_boxes(labels_dir, len(ids)) if ctx.params.get("remove_hands", False) else None
     first, goal, flags = encode_clips(backbone, frames, rows, hands, float(ctx.params.get("hand_pad", 0.25)),
                                       bool(ctx.params.get("align_goal", False)), ctx.progress)
@@ -50,7 +58,8 @@ def run(ctx: StageContext) -> None:
     write_features(out, ids if ctx.shard is None else [ids[i] for i in rows], first, goal,
                    backbone.describe(first.shape[1]), flags)
     ctx.log_metrics(clips=len(rows), tokens=int(first.shape[1]), channels=int(first.shape[2]),
-                    pretrained=backbone.pretrained, **alignment_metrics(flags))
+                    pretrained=backbone.pretrained, **alignment_metrics(flags), bf16=backbone.bf16,
+                    **device_record(device))
 
 
 def merge(ctx: StageContext) -> None:

@@ -5,8 +5,10 @@ valid.npy, clips.csv with ``split``). Output ``model``: ``checkpoint.pt``
 (weights_only-loadable: state dict + plain config), ``config.json``, ``loss.csv``,
 ``loss.png``. Params: ``goal`` (bool), ``fraction`` (1.0 or 0.3: a seeded subset of
 the training clips), ``model`` (palmcast.forecast.model.ModelConfig fields except the
-token shape) and ``train`` (palmcast.forecast.train.TrainConfig fields except fraction).
+token shape) and ``train`` (palmcast.forecast.train.TrainConfig fields except fraction),
+``device`` (auto | cpu | cuda | cuda:N, `palmcast.device`) and ``compile`` (torch.compile).
 The per-epoch training state lives in ``ctx.workdir``; a rerun that finds it resumes.
+The manifest's metrics name the device, GPU, torch and CUDA versions it trained on.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from palmcast.device import device_record, resolve_device
 from palmcast.engine import StageContext
 from palmcast.forecast.model import ModelConfig, save_checkpoint
 from palmcast.forecast.train import (
@@ -28,18 +31,23 @@ from palmcast.forecast.train import (
 
 def run(ctx: StageContext) -> None:
     p = dict(ctx.params)
+    device = resolve_device(p.pop("device", "auto"), "train.device")  # first: an absent GPU stops before any work
+    compile_model = p.pop("compile", False)
+    if not isinstance(compile_model, bool):
+        raise TrainError(f"train.compile={compile_model!r}: must be true or false")
     goal = bool(p.pop("goal", False))
     fraction = float(p.pop("fraction", 1.0))
     model_p = dict(p.pop("model", {}))
     train_p = dict(p.pop("train", {}))
     if p:
-        raise TrainError(f"train[{ctx.variant}]: unknown params {sorted(p)}; valid: goal, fraction, model, train")
+        raise TrainError(f"train[{ctx.variant}]: unknown params {sorted(p)}; valid: goal, fraction, model, train, device, compile")
     study = load_study(Path(ctx.inputs["features"]), Path(ctx.inputs["labels"]))
     tcfg = TrainConfig.from_dict({**train_p, "fraction": fraction})
     mcfg = ModelConfig.from_dict({**model_p, "goal": goal, "token_dim": study.first.shape[2],
                                   "num_tokens": study.first.shape[1], "horizon": study.traj.shape[1]})
     train_ds, val_ds = split_datasets(study, goal, tcfg)
-    model, history = train_model(mcfg, tcfg, train_ds, val_ds, Path(ctx.workdir) / "train_state.pt", ctx.log.info)
+    model, history = train_model(mcfg, tcfg, train_ds, val_ds, Path(ctx.workdir) / "train_state.pt", ctx.log.info,
+                                 device=device, compile=compile_model)
     out = Path(ctx.outputs["model"])
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(model, out / "checkpoint.pt")
@@ -50,4 +58,5 @@ def run(ctx: StageContext) -> None:
     last = history[-1]
     ctx.log_metrics(train_clips=len(train_ds), val_clips=len(val_ds), epochs=len(history),
                     train_loss=round(last["train_loss"], 5),
-                    val_loss=round(last.get("val_loss", float("nan")), 5) if "val_loss" in last else None)
+                    val_loss=round(last.get("val_loss", float("nan")), 5) if "val_loss" in last else None,
+                    **device_record(device))

@@ -22,7 +22,7 @@ from palmcast.features.extract import Backbone, encode_loaded, read_rgb
 from palmcast.features.goal_alignment import align_goal
 from palmcast.features.hand_removal import remove_hands
 
-STAGE_PARAMS = ("shards", "remove_hands", "hand_pad", "align_goal")  # the rest is BackboneConfig
+STAGE_PARAMS = ("shards", "remove_hands", "hand_pad", "align_goal", "device", "bf16")  # the rest is BackboneConfig
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:
@@ -56,25 +56,28 @@ def hand_boxes(labels_dir: Path, n: int) -> np.ndarray:
 def encode_clips(backbone: Backbone, frames: list[list[Path]], rows: list[int], hands: np.ndarray | None,
                  pad: float, align: bool, progress: Callable[..., Iterable[Any]]
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """(first, goal) tokens (n, L, C) of ``rows``, and per row whether its goal was aligned (``align`` only)."""
-    aligned: list[bool] = []  # per row, in encoding order
+    """(first, goal) tokens (n, L, C) of ``rows``, and per row whether its goal was aligned (``align`` only).
+
+    Frames are loaded by `encode_loaded`'s threads: each call writes only its own row.
+    """
+    aligned = np.zeros(len(rows), bool)  # per row of ``rows``
 
     def image(i: int, t: int) -> np.ndarray:
         img = read_rgb(frames[i][t])
         return img if hands is None else remove_hands(img, hands[i, t], pad)
 
-    def goal_image(i: int) -> np.ndarray:
+    def goal_image(j: int) -> np.ndarray:
+        i = rows[j]
         if not align:
             return image(i, -1)
         loaded = [read_rgb(p) for p in frames[i]]
         last = loaded[-1] if hands is None else remove_hands(loaded[-1], hands[i, -1], pad)
-        warped, ok = align_goal(loaded, None if hands is None else hands[i], pad, last)
-        aligned.append(ok)
+        warped, aligned[j] = align_goal(loaded, None if hands is None else hands[i], pad, last)
         return warped
 
     first = encode_loaded(backbone, lambda j: image(rows[j], 0), len(rows), progress)
-    goal = encode_loaded(backbone, lambda j: goal_image(rows[j]), len(rows), progress)
-    return first, goal, (np.asarray(aligned, bool) if align else None)
+    goal = encode_loaded(backbone, goal_image, len(rows), progress)
+    return first, goal, (aligned if align else None)
 
 
 def alignment_metrics(flags: np.ndarray | None) -> dict[str, int]:

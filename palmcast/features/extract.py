@@ -5,12 +5,23 @@ ImageNet mean/std and passed through the backbone's convolutional trunk; the
 stride-32 map (C, h, w) is optionally average-pooled to ``grid x grid`` and read
 out row-major as L = h*w tokens of C channels. Tokens are returned as float16,
 the precision they are stored in, so that deployment sees exactly what training saw.
+
+Devices: a backbone lives on one device (`load_backbone(..., device=)`). Images are
+decoded, resized and normalised by a pool of threads (OpenCV and numpy release the
+GIL) a few batches ahead of the device, pinned for an asynchronous copy on CUDA, and
+encoded channels-last; on CUDA under bf16 autocast where the arch allows it
+(``BF16_ARCHS``). On the CPU the same functions run in the same order, one thread
+ahead, so CPU tokens do not depend on the threads.
 """
 
 from __future__ import annotations
 
 import json
+import os
+from collections import deque
 from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,12 +32,16 @@ import torch
 from torch import nn
 
 from palmcast.config import strict_from_dict
+from palmcast.device import fits_in_memory, resolve_device
 from palmcast.features.backbones import ARCHS, build_backbone, load_weights
 from palmcast.features.errors import FeaturesError
 from palmcast.features.weights import resolve_weights
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
+# convolutions, BatchNorm and ReLU(6) only: under bf16 autocast their tokens stay close to float32's
+# (tests/model/test_device.py measures it with the CPU's bf16 autocast)
+BF16_ARCHS = ("resnet18", "resnet50", "mobilenet_v2")
 
 
 @dataclass
@@ -73,6 +88,8 @@ class Backbone:
     weights_path: str | None
     weights_sha256: str | None
     channels: int
+    device: torch.device = field(default_factory=lambda: torch.device("cpu"))
+    bf16: bool = False  # bf16 autocast (CUDA only)
 
     @torch.inference_mode()
     def token_grid(self) -> list[int]:
@@ -80,7 +97,7 @@ class Backbone:
         if self.config.grid is not None:
             return [int(self.config.grid)] * 2
         h, w = self.config.input_size
-        return list(self.model.forward_tokens(torch.zeros(1, 3, h, w)).shape[2:])
+        return list(self.model.forward_tokens(torch.zeros(1, 3, h, w, device=self.device)).shape[2:])
 
     def describe(self, num_tokens: int | None = None) -> dict[str, Any]:
         """The backbone.json record: enough to encode new images the same way."""
@@ -101,8 +118,14 @@ class Backbone:
         }
 
 
-def load_backbone(cfg: BackboneConfig | dict[str, Any] | str | Path) -> Backbone:
-    """Build a frozen backbone from a config, its dict, or a ``backbone.json`` path."""
+def load_backbone(cfg: BackboneConfig | dict[str, Any] | str | Path, device: str | torch.device = "cpu",
+                  bf16: bool = True) -> Backbone:
+    """Build a frozen backbone from a config, its dict, or a ``backbone.json`` path, on ``device``.
+
+    ``device``: auto, cpu, cuda or cuda:N (`palmcast.device`); ``bf16``: on CUDA, encode
+    under bf16 autocast when the arch is in BF16_ARCHS (ignored on the CPU).
+    """
+    dev = device if isinstance(device, torch.device) else resolve_device(device, "features.device")
     if isinstance(cfg, (str, Path)):
         path = Path(cfg)
         try:
@@ -122,8 +145,9 @@ def load_backbone(cfg: BackboneConfig | dict[str, Any] | str | Path) -> Backbone
     if path is not None:
         load_weights(model, path)
     model.eval().requires_grad_(False)
-    model = model.to(memory_format=torch.channels_last)
-    return Backbone(model, cfg, path is not None, str(path) if path else None, digest, int(model.out_channels))
+    model = model.to(dev, memory_format=torch.channels_last)
+    return Backbone(model, cfg, path is not None, str(path) if path else None, digest, int(model.out_channels),
+                    dev, bool(bf16) and dev.type == "cuda" and cfg.arch in BF16_ARCHS)
 
 
 def preprocess(images: Sequence[np.ndarray], cfg: BackboneConfig) -> torch.Tensor:
@@ -140,18 +164,64 @@ def preprocess(images: Sequence[np.ndarray], cfg: BackboneConfig) -> torch.Tenso
     return x
 
 
+def decode_workers(device: torch.device) -> int:
+    """Threads that decode and resize ahead of the device: one beside the CPU's own compute, else up to 16."""
+    if device.type != "cuda":
+        return 1
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(16, cores))
+
+
+def _autocast(backbone: Backbone) -> AbstractContextManager[Any]:
+    # load_backbone sets bf16 on CUDA only; the CPU's bf16 autocast serves the test of BF16_ARCHS
+    return torch.autocast(backbone.device.type, dtype=torch.bfloat16) if backbone.bf16 else nullcontext()
+
+
 @torch.inference_mode()
-def encode_images(backbone: Backbone, images: Sequence[np.ndarray]) -> np.ndarray:
-    """Encode RGB uint8 images into tokens: (N, L, C) float16, L = h*w row-major."""
+def _tokens(backbone: Backbone, x: torch.Tensor) -> np.ndarray:
+    """One preprocessed batch (B, 3, h, w), channels_last -> tokens (B, L, C) float16, on the backbone's device."""
     cfg = backbone.config
-    chunks = []
-    for start in range(0, len(images), cfg.batch_size):
-        x = preprocess(images[start : start + cfg.batch_size], cfg)
+    x = x.to(backbone.device, non_blocking=x.is_pinned())  # strides kept: still channels_last
+    with _autocast(backbone):
         fmap = backbone.model.forward_tokens(x)  # (B, C, h, w)
         if cfg.grid is not None:
             fmap = nn.functional.adaptive_avg_pool2d(fmap, cfg.grid)  # (B, C, g, g)
-        tokens = fmap.flatten(2).transpose(1, 2)  # (B, L, C)
-        chunks.append(tokens.float().numpy().astype(np.float16))
+    tokens = fmap.flatten(2).transpose(1, 2)  # (B, L, C)
+    return tokens.float().cpu().numpy().astype(np.float16)
+
+
+def _encode_batches(backbone: Backbone, prepare: Callable[[int], torch.Tensor], count: int,
+                    workers: int | None, progress: Callable[..., Iterable[Any]] | None) -> list[np.ndarray]:
+    """Tokens of batches 0 .. count-1, in order; ``prepare(b)`` (decode, resize, normalise) runs in threads ahead."""
+    workers = decode_workers(backbone.device) if workers is None else max(1, int(workers))
+    cuda = backbone.device.type == "cuda"
+
+    def ready(b: int) -> torch.Tensor:
+        x = prepare(b)  # (B, 3, h, w), a channels_last view of (B, h, w, 3)
+        return x.permute(0, 2, 3, 1).pin_memory().permute(0, 3, 1, 2) if cuda else x
+
+    pool = ThreadPoolExecutor(workers, thread_name_prefix="palmcast-decode")
+    ahead = min(count, 2 * workers)  # batches decoded ahead: bounded memory, the device never waits on one thread
+    pending: deque[Future[torch.Tensor]] = deque(pool.submit(ready, b) for b in range(ahead))
+    chunks = []
+    try:
+        it = progress(range(count), count, "features") if progress else range(count)
+        with fits_in_memory(backbone.device, "features.batch_size", backbone.config.batch_size):
+            for b in it:
+                x = pending.popleft().result()
+                if b + ahead < count:
+                    pending.append(pool.submit(ready, b + ahead))
+                chunks.append(_tokens(backbone, x))
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    return chunks
+
+
+def encode_images(backbone: Backbone, images: Sequence[np.ndarray], workers: int | None = None) -> np.ndarray:
+    """Encode RGB uint8 images into tokens: (N, L, C) float16, L = h*w row-major."""
+    bs = backbone.config.batch_size
+    chunks = _encode_batches(backbone, lambda b: preprocess(images[b * bs : (b + 1) * bs], backbone.config),
+                             -(-len(images) // bs), workers, None)
     if not chunks:
         return np.zeros((0, 0, backbone.channels), np.float16)
     return np.ascontiguousarray(np.concatenate(chunks, 0))
@@ -170,12 +240,19 @@ def encode_loaded(
     load: Callable[[int], np.ndarray],
     n: int,
     progress: Callable[[Iterable[Any], int, str], Iterable[Any]] | None = None,
+    workers: int | None = None,
 ) -> np.ndarray:
-    """Encode images ``load(0) .. load(n - 1)`` batch by batch (bounded memory): (n, L, C) float16."""
+    """Encode images ``load(0) .. load(n - 1)`` batch by batch (bounded memory): (n, L, C) float16.
+
+    ``load`` runs in ``workers`` threads (None: `decode_workers`), so it must be
+    thread-safe; the tokens come back in index order.
+    """
     bs = backbone.config.batch_size
-    starts = range(0, n, bs)
-    it = progress(starts, len(starts), "features") if progress else starts
-    chunks = [encode_images(backbone, [load(j) for j in range(s, min(s + bs, n))]) for s in it]
+
+    def prepare(b: int) -> torch.Tensor:
+        return preprocess([load(j) for j in range(b * bs, min((b + 1) * bs, n))], backbone.config)
+
+    chunks = _encode_batches(backbone, prepare, -(-n // bs), workers, progress)
     if not chunks:
         raise FeaturesError("no images to encode")
     return np.concatenate(chunks, 0)
@@ -185,7 +262,8 @@ def encode_paths(
     backbone: Backbone,
     paths: Sequence[Path],
     progress: Callable[[Iterable[Any], int, str], Iterable[Any]] | None = None,
+    workers: int | None = None,
 ) -> np.ndarray:
     """Encode image files batch by batch (bounded memory): (N, L, C) float16."""
-    return encode_loaded(backbone, lambda i: read_rgb(paths[i]), len(paths), progress)
+    return encode_loaded(backbone, lambda i: read_rgb(paths[i]), len(paths), progress, workers)
 

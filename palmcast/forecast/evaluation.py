@@ -19,6 +19,7 @@ from typing import Any
 import cv2
 
 from palmcast.data.clips import frame_paths
+from palmcast.device import check_device_name, configure, fits_in_memory, resolve_device
 from palmcast.features import encode_paths, load_backbone
 from palmcast.forecast import evaluate as ev
 from palmcast.forecast.figures import draw_forecast
@@ -30,18 +31,21 @@ BASELINES = ("zero_motion", "random_train", "nearest_neighbours")
 
 @dataclass(frozen=True)
 class EvaluateParams:
-    """``evaluate.*``: K samples per clip (20 in the paper), the sampling seed, figures to draw."""
+    """``evaluate.*``: K samples per clip (20 in the paper), the sampling seed, figures to draw, the device."""
 
     num_samples: int = 20
     seed: int = 0
     figures: int = 4
+    device: str = "auto"  # where the K samples of every clip are drawn (palmcast.device)
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> EvaluateParams:
         p = dict(params)
-        out = cls(int(p.pop("num_samples", 20)), int(p.pop("seed", 0)), int(p.pop("figures", 4)))
+        out = cls(int(p.pop("num_samples", 20)), int(p.pop("seed", 0)), int(p.pop("figures", 4)),
+                  check_device_name(p.pop("device", "auto"), "evaluate.device"))
         if p:
-            raise ev.EvaluationError(f"evaluate.{sorted(p)[0]}: unknown parameter; valid: num_samples, seed, figures")
+            raise ev.EvaluationError(f"evaluate.{sorted(p)[0]}: unknown parameter; "
+                                     "valid: num_samples, seed, figures, device")
         return out
 
 
@@ -86,8 +90,16 @@ def trained_rows(model_dir: Path, train_rows):
 def evaluate_model(model_dir: Path, features_dir: Path, labels_dir: Path, truth_dir: Path | None,
                    clips_dir: Path | None, params: EvaluateParams, variant: str | None, out: Path) -> dict[str, Any]:
     """Write ``metrics.json``, ``metrics.md`` (and ``trajectories/``) into ``out``; returns headline metrics."""
+    dev = resolve_device(params.device, "evaluate.device")
+    configure(dev)
+    model = load_checkpoint(model_dir / "checkpoint.pt").to(dev)  # K samples per clip batched on the device
+    with fits_in_memory(dev, "evaluate.num_samples", params.num_samples):
+        return _evaluate(model, model_dir, features_dir, labels_dir, truth_dir, clips_dir, params, variant, out)
+
+
+def _evaluate(model, model_dir: Path, features_dir: Path, labels_dir: Path, truth_dir: Path | None,
+              clips_dir: Path | None, params: EvaluateParams, variant: str | None, out: Path) -> dict[str, Any]:
     k, seed = params.num_samples, params.seed
-    model = load_checkpoint(model_dir / "checkpoint.pt")
     study = load_study(features_dir, labels_dir)
     tr, va = study.rows(("train",)), study.rows(VAL_SPLITS)
     if len(va) == 0:
@@ -168,7 +180,7 @@ def hand_free_start(truth: Path, features_dir: Path, model, study, va, k: int, s
     rows = [j for j in sorted(frames) if study.valid[va[j], 0]]
     if not rows:
         return None
-    backbone = load_backbone(features_dir / "backbone.json")
+    backbone = load_backbone(features_dir / "backbone.json", device=model.start_mean.device)
     tokens = encode_paths(backbone, [frames[j] for j in rows])  # (n, L, C)
     sel = va[rows]
     goal = study.goal[sel] if model.cfg.goal else None

@@ -237,12 +237,12 @@ class CVAEHead(nn.Module):
 
     def posterior(self, zd: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(…, D), (…, P) (or (…, T·P) with posterior_future) -> μ, log σ²: (…, Z) each."""
-        mu, logvar = self.enc(torch.cat([zd, u], dim=-1)).chunk(2, dim=-1)
+        mu, logvar = self.enc(torch.cat([zd, u], dim=-1)).float().chunk(2, dim=-1)  # float32 under bf16 autocast
         return mu, logvar.clamp(-12.0, 8.0)
 
     def decode(self, z: torch.Tensor, zd: torch.Tensor) -> torch.Tensor:
         """(…, Z), (…, D) -> û: (…, P)."""
-        return self.dec(torch.cat([z, zd], dim=-1))
+        return self.dec(torch.cat([z, zd], dim=-1)).float()  # the loss and the samples in float32 under autocast
 
 
 # ------------------------------------------------------------------------------- the model
@@ -331,7 +331,7 @@ class TrajectoryModel(nn.Module):
         m = mask.float()
         err = (u_hat - u) ** 2  # (B, T, P)
         if self.cfg.recon_weights is not None:
-            err = err * torch.tensor(self.cfg.recon_weights, dtype=err.dtype)
+            err = err * torch.tensor(self.cfg.recon_weights, dtype=err.dtype, device=err.device)
         recon = (err.sum(-1) * m).sum(1)  # (B,)
         kl_elem = 0.5 * (mu**2 + logvar.exp() - 1.0 - logvar)  # (B, T, Z)
         kl = (kl_elem.sum(-1) * m).sum(1)  # (B,)
@@ -354,6 +354,8 @@ class TrajectoryModel(nn.Module):
         """K trajectories per image from the prior, feeding back its own predictions.
 
         first/goal: (N, L, C) tokens. Returns (N, K, T, 8) float64 absolute poses.
+        Computed on the model's device; the prior's draws come from a CPU generator,
+        so every device samples the same z for the same seed.
         """
         if num_samples < 1:
             raise ModelError(f"num_samples={num_samples}: must be >= 1")
@@ -363,22 +365,23 @@ class TrajectoryModel(nn.Module):
         g = torch.as_tensor(np.asarray(goal), dtype=torch.float32) if goal is not None else None
         self._check_tokens(f, g)
         N, K, T, P = f.shape[0], num_samples, self.cfg.horizon, self.cfg.pose_dim
+        dev = self.start_mean.device
         gen = torch.Generator().manual_seed(int(seed))
         chunk = max(1, 1024 // K)  # images per pass: bounded memory, the same draws for the same call
         parts = []
         for s in range(0, N, chunk):
-            fs = f[s : s + chunk]
-            gs = g[s : s + chunk] if (g is not None and self.cfg.goal) else None
+            fs = f[s : s + chunk].to(dev)
+            gs = g[s : s + chunk].to(dev) if (g is not None and self.cfg.goal) else None
             ze = self.encoder(fs, gs).repeat_interleave(K, dim=0)  # (n*K, S, D)
-            u = torch.zeros(ze.shape[0], 0, P)
+            u = torch.zeros(ze.shape[0], 0, P, device=dev)
             for _t in range(T):
                 zd = self.decoder(u, ze)[:, -1]  # (n*K, D): z^d_t
-                z = torch.randn(ze.shape[0], self.cfg.latent_dim, generator=gen)  # prior N(0, I)
+                z = torch.randn(ze.shape[0], self.cfg.latent_dim, generator=gen).to(dev)  # prior N(0, I)
                 u = torch.cat([u, self.head.decode(z, zd)[:, None]], dim=1)  # (n*K, t+1, P)
             parts.append(u)
         h1, deltas = self.unstandardise(torch.cat(parts, 0))
         self.train(was_training)
-        traj = from_deltas(h1.double().numpy(), deltas.double().numpy())  # (N*K, T, P)
+        traj = from_deltas(h1.double().cpu().numpy(), deltas.double().cpu().numpy())  # (N*K, T, P)
         return traj.reshape(N, K, T, P)
 
     def sample(
@@ -402,8 +405,15 @@ class TrajectoryModel(nn.Module):
 
 
 def checkpoint_dict(model: TrajectoryModel) -> dict[str, Any]:
-    """What checkpoint.pt holds: plain types and tensors only, so weights_only=True loads it."""
-    return {"format": CHECKPOINT_FORMAT, "config": asdict(model.cfg), "state_dict": model.state_dict()}
+    """What checkpoint.pt holds: plain types and tensors only, so weights_only=True loads it.
+
+    Tensors are saved from the CPU whatever device the model is on, so a checkpoint's
+    bytes name no device and it loads anywhere.
+    """
+    state = model.state_dict()
+    for name, tensor in state.items():  # in place: the state dict's type and metadata stay as saved
+        state[name] = tensor.cpu()
+    return {"format": CHECKPOINT_FORMAT, "config": asdict(model.cfg), "state_dict": state}
 
 
 def save_checkpoint(model: TrajectoryModel, path: str | Path) -> None:

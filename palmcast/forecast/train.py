@@ -6,6 +6,18 @@ the CVAE's reparameterisation noise) is reseeded at the start of each epoch. So 
 epoch depends only on the weights and optimiser state it starts from, which the
 per-epoch training state holds: a run interrupted after epoch e and resumed gives
 the byte-identical checkpoint of an uninterrupted run.
+
+Devices (``device``: auto, cpu, cuda, cuda:N; `palmcast.device`): the model is built
+and its normaliser fitted on the CPU, then moved, so every device starts from the same
+weights. On CUDA the forward pass runs under bf16 autocast (the loss in float32),
+float32 matmuls use TF32, AdamW is fused, and batches are gathered by DataLoader
+workers into pinned memory; ``compile`` wraps the model in ``torch.compile``. On the
+CPU the same loop runs without workers and with none of those settings, so its
+results are those of the CPU-only code. Deterministic on one device: the same batch
+order, the same seeds, ``torch.use_deterministic_algorithms(True)`` (on CUDA with
+cuBLAS's fixed workspace and cuDNN's autotuner off); with ``compile`` Inductor's
+generated kernels are deterministic for one GPU and torch version, but not promised.
+A state saved on one device resumes on another (its tensors load through the CPU).
 """
 
 from __future__ import annotations
@@ -16,6 +28,7 @@ import json
 import math
 import os
 from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,6 +37,7 @@ import numpy as np
 import torch
 
 from palmcast.config import strict_from_dict
+from palmcast.device import configure, fits_in_memory, loader_workers, resolve_device
 from palmcast.forecast.model import ModelConfig, ModelError, TrajectoryModel
 from palmcast.geometry.deltas import to_deltas
 
@@ -135,28 +149,67 @@ def lr_at(step: int, total: int, cfg: TrainConfig) -> float:
     return cfg.lr * (cfg.min_lr_frac + (1 - cfg.min_lr_frac) * 0.5 * (1 + math.cos(math.pi * p)))
 
 
-def _batch(ds: Dataset, idx: np.ndarray, model: TrajectoryModel) -> tuple[torch.Tensor, ...]:
-    first = torch.from_numpy(ds.first[idx].astype(np.float32))  # (B, L, C)
-    goal = None if ds.goal is None else torch.from_numpy(ds.goal[idx].astype(np.float32))
-    u = model.standardise(
-        torch.from_numpy(ds.h1[idx].astype(np.float32)), torch.from_numpy(ds.deltas[idx].astype(np.float32))
-    )  # (B, T, P)
-    mask = torch.from_numpy(ds.mask[idx])  # (B, T)
-    return first, goal, u, mask
+class Batches(torch.utils.data.Dataset):
+    """Item i: the clips ``batches[i]`` as stored (tokens stay float16 until they reach the device).
+
+    A map-style dataset of whole batches, so DataLoader workers gather one batch per
+    item (``batch_size=None``) in the order given.
+    """
+
+    def __init__(self, ds: Dataset, batches: list[np.ndarray]):
+        self.ds, self.batches = ds, batches
+
+    def __len__(self) -> int:
+        return len(self.batches)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        idx, ds = self.batches[i], self.ds
+        out = {"first": torch.from_numpy(ds.first[idx]),  # (B, L, C)
+               "h1": torch.from_numpy(ds.h1[idx].astype(np.float32)),  # (B, P)
+               "deltas": torch.from_numpy(ds.deltas[idx].astype(np.float32)),  # (B, T-1, P)
+               "mask": torch.from_numpy(ds.mask[idx])}  # (B, T)
+        if ds.goal is not None:
+            out["goal"] = torch.from_numpy(ds.goal[idx])
+        return out
+
+
+def _on_device(b: dict[str, torch.Tensor], model: TrajectoryModel, dev: torch.device) -> tuple[torch.Tensor | None, ...]:
+    """A gathered batch -> the model's (first, goal, u, mask) on ``dev``, tokens as float32."""
+    nb = dev.type == "cuda"  # from pinned memory the copy overlaps the previous step
+    first = b["first"].to(dev, non_blocking=nb).float()
+    goal = b["goal"].to(dev, non_blocking=nb).float() if "goal" in b else None
+    u = model.standardise(b["h1"].to(dev, non_blocking=nb), b["deltas"].to(dev, non_blocking=nb))  # (B, T, P)
+    return first, goal, u, b["mask"].to(dev, non_blocking=nb)
+
+
+def _autocast(dev: torch.device) -> AbstractContextManager[Any]:
+    """bf16 autocast for the Transformer on CUDA (the CVAE head returns float32); nothing on the CPU."""
+    return torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else nullcontext()
+
+
+def _loader(ds: Dataset, batches: list[np.ndarray], dev: torch.device, workers: int) -> torch.utils.data.DataLoader:
+    # its own generator: a DataLoader draws a base seed, which must not come from the global RNG
+    return torch.utils.data.DataLoader(
+        Batches(ds, batches), batch_size=None, shuffle=False, num_workers=workers,
+        pin_memory=dev.type == "cuda", generator=torch.Generator().manual_seed(0),
+        prefetch_factor=4 if workers else None,
+    )
 
 
 @torch.no_grad()
 def evaluate_loss(model: TrajectoryModel, ds: Dataset, batch_size: int, seed: int) -> dict[str, float]:
-    """Teacher-forced loss on a dataset in eval mode (fixed posterior noise seed)."""
+    """Teacher-forced loss on a dataset in eval mode (fixed posterior noise seed), on the model's device."""
+    dev = model.start_mean.device
     model.eval()
     totals = {"loss": 0.0, "recon": 0.0, "kl": 0.0}
-    with torch.random.fork_rng(devices=[]):
+    batches = Batches(ds, [np.arange(s, min(s + batch_size, len(ds))) for s in range(0, len(ds), batch_size)])
+    with torch.random.fork_rng(devices=[dev] if dev.type == "cuda" else []):
         torch.manual_seed(seed)
-        for s in range(0, len(ds), batch_size):
-            idx = np.arange(s, min(s + batch_size, len(ds)))
-            out = model(*_batch(ds, idx, model))
+        for i in range(len(batches)):
+            with _autocast(dev):
+                out = model(*_on_device(batches[i], model, dev))
             for k in totals:
-                totals[k] += float(out[k]) * len(idx)
+                totals[k] += float(out[k]) * len(batches.batches[i])
     model.train()
     return {k: v / max(1, len(ds)) for k, v in totals.items()}
 
@@ -182,28 +235,38 @@ def train_model(
     val_ds: Dataset | None = None,
     state_path: Path | None = None,
     log: Callable[[str], None] | None = None,
+    device: str | torch.device = "auto",
+    compile: bool = False,
+    workers: int | None = None,
 ) -> tuple[TrajectoryModel, list[dict[str, float]]]:
-    """Train (or resume) and return the model and one history row per epoch.
+    """Train (or resume) and return the model (on ``device``) and one history row per epoch.
 
     ``state_path``: where the per-epoch training state (model, optimiser, history) is
     kept; if it holds a state for the same configs and data, training resumes after
-    its last completed epoch.
+    its last completed epoch (whatever device wrote it). ``device``: auto, cpu, cuda
+    or cuda:N; ``compile``: torch.compile the model; ``workers``: DataLoader workers
+    (None: none on the CPU, sized to the machine on CUDA).
     """
     if len(train_ds) == 0:
         raise TrainError("no training clips with valid labels")
     if model_cfg.goal and train_ds.goal is None:
         raise TrainError("goal-conditioned training needs goal tokens (features goal.npy)")
+    dev = device if isinstance(device, torch.device) else resolve_device(device, "train.device")
+    configure(dev)
+    workers = loader_workers(dev) if workers is None else int(workers)
     torch.use_deterministic_algorithms(True)
     torch.set_num_threads(train_cfg.threads)
     torch.manual_seed(train_cfg.seed)
     model = TrajectoryModel(model_cfg)
     model.set_normalizer(train_ds.h1, train_ds.deltas, train_ds.mask, train_ds.first)
+    model.to(dev)
     decay = [p for n, p in model.named_parameters() if p.ndim >= 2 and "pos" not in n and "kind" not in n]
     no_decay = [p for n, p in model.named_parameters() if not (p.ndim >= 2 and "pos" not in n and "kind" not in n)]
     opt = torch.optim.AdamW(
         [{"params": decay, "weight_decay": train_cfg.weight_decay}, {"params": no_decay, "weight_decay": 0.0}],
-        lr=train_cfg.lr, betas=(0.9, 0.99),
+        lr=train_cfg.lr, betas=(0.9, 0.99), fused=True if dev.type == "cuda" else None,
     )
+    step_fn = torch.compile(model) if compile else model
     n = len(train_ds)
     bs = min(train_cfg.batch_size, n)
     steps_per_epoch = n // bs  # drop the ragged last batch: every step sees bs clips
@@ -227,22 +290,26 @@ def train_model(
     for epoch in range(start_epoch, train_cfg.epochs):
         torch.manual_seed(train_cfg.seed * 100_003 + epoch)
         order = np.random.default_rng([train_cfg.seed, epoch]).permutation(n)
-        sums = {"loss": 0.0, "recon": 0.0, "kl": 0.0}
-        for i in range(steps_per_epoch):
-            step = epoch * steps_per_epoch + i
-            lr = lr_at(step, total, train_cfg)
-            for g in opt.param_groups:
-                g["lr"] = lr
-            out = model(*_batch(train_ds, order[i * bs : (i + 1) * bs], model))
-            opt.zero_grad(set_to_none=True)
-            out["loss"].backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), train_cfg.grad_clip)
-            opt.step()
-            for k in sums:
-                sums[k] += float(out[k].detach())
-        row = {"epoch": epoch + 1, "lr": lr, **{f"train_{k}": v / steps_per_epoch for k, v in sums.items()}}
-        if val_ds is not None and len(val_ds):
-            row.update({f"val_{k}": v for k, v in evaluate_loss(model, val_ds, bs, train_cfg.seed).items()})
+        batches = [order[i * bs : (i + 1) * bs] for i in range(steps_per_epoch)]
+        parts: dict[str, list[torch.Tensor]] = {"loss": [], "recon": [], "kl": []}
+        with fits_in_memory(dev, "train.train.batch_size", bs):
+            for i, b in enumerate(_loader(train_ds, batches, dev, workers)):
+                step = epoch * steps_per_epoch + i
+                lr = lr_at(step, total, train_cfg)
+                for g in opt.param_groups:
+                    g["lr"] = lr
+                with _autocast(dev):
+                    out = step_fn(*_on_device(b, model, dev))
+                opt.zero_grad(set_to_none=True)
+                out["loss"].backward()
+                torch.nn.utils.clip_grad_norm_(model.parameters(), train_cfg.grad_clip)
+                opt.step()
+                for k in parts:  # kept on the device: no synchronisation per step
+                    parts[k].append(out[k].detach())
+            sums = {k: sum(torch.stack(v).tolist()) for k, v in parts.items()}  # summed in step order, as floats
+            row = {"epoch": epoch + 1, "lr": lr, **{f"train_{k}": v / steps_per_epoch for k, v in sums.items()}}
+            if val_ds is not None and len(val_ds):
+                row.update({f"val_{k}": v for k, v in evaluate_loss(model, val_ds, bs, train_cfg.seed).items()})
         history.append(row)
         if log:
             log(" ".join(f"{k}={v:.4g}" for k, v in row.items()))
