@@ -58,13 +58,15 @@ def configure(device: torch.device) -> None:
     """Process-wide settings for computing on ``device`` deterministically; nothing on the CPU.
 
     On CUDA: TF32 matmuls and convolutions (the float32 tensor cores), cuDNN's
-    autotuner off (it may pick a different kernel per run) and the cuBLAS workspace
-    that ``torch.use_deterministic_algorithms(True)`` requires (it must be set before
-    cuBLAS starts, hence here, before the first CUDA kernel).
+    autotuner off (it may pick a different kernel per run), deterministic algorithms
+    (an op without one raises instead of varying between runs) and the cuBLAS
+    workspace they require (set before cuBLAS starts, hence here, before the first
+    CUDA kernel).
     """
     if device.type != "cuda":
         return
     os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    torch.use_deterministic_algorithms(True)
     torch.backends.cuda.matmul.fp32_precision = "tf32"
     torch.backends.cudnn.conv.fp32_precision = "tf32"
     torch.backends.cudnn.benchmark = False

@@ -257,3 +257,15 @@ def test_a_cpu_checkpoint_names_no_device(tmp_path):
     save_checkpoint(model, tmp_path / "checkpoint.pt")
     data = (tmp_path / "checkpoint.pt").read_bytes()
     assert b"cuda" not in data and load_checkpoint(tmp_path / "checkpoint.pt").cfg == model.cfg
+
+
+@pytest.mark.slow
+def test_compile_trains_the_same_model_and_saves_plain_names(dataset, tmp_path):
+    """train.compile on the CPU (Inductor's C++ backend): same parameters' names, a loss close to eager's."""
+    mc, tc = small_cfgs(epochs=1)
+    eager, h_eager = train_model(mc, tc, dataset, device="cpu")
+    compiled, h_compiled = train_model(mc, tc, dataset, device="cpu", compile=True)
+    save_checkpoint(compiled, tmp_path / "checkpoint.pt")
+    back = load_checkpoint(tmp_path / "checkpoint.pt")
+    assert list(back.state_dict()) == list(eager.state_dict())  # no "_orig_mod." prefixes
+    assert abs(h_compiled[0]["train_loss"] - h_eager[0]["train_loss"]) < 0.05 * abs(h_eager[0]["train_loss"])

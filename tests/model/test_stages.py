@@ -157,11 +157,14 @@ def test_train_and_evaluate_stages(tmp_path, tiny_study):
     assert torch.load(m / "checkpoint.pt", weights_only=True)["config"]["goal"] is True
     assert load_checkpoint(m / "checkpoint.pt").cfg.num_tokens == 4
     assert len((m / "loss.csv").read_text().splitlines()) == 3 and ctx.metrics["train_clips"] == 30
+    if not torch.cuda.is_available():  # device: auto (the default) is the CPU here, and the manifest says so
+        assert ctx.metrics["device"] == "cpu" and ctx.metrics["torch_version"] == torch.__version__
     truth = clips.parent / "truth"
     ev_ctx = _ctx(tmp_path, "metrics", {"num_samples": 5, "seed": 0}, {**ins, "model": m, "truth": truth}, "metrics",
                   variant="goal")
     evaluate_stage.run(ev_ctx)
     rec = json.loads((tmp_path / "metrics" / "metrics.json").read_text())
+    assert ev_ctx.metrics["torch_version"] == torch.__version__ and "cuda_version" in ev_ctx.metrics
     assert set(rec["methods"]) == {"model", "zero_motion", "random_train", "nearest_neighbours", "noise"}
     assert rec["methods"]["model"]["overall"]["clips"] == 10
     assert "open_door" in rec["methods"]["model"]["per_task"]
