@@ -70,7 +70,8 @@ def configure(device: torch.device) -> None:
     torch.backends.cuda.matmul.fp32_precision = "tf32"
     torch.backends.cudnn.conv.fp32_precision = "tf32"
     torch.backends.cudnn.benchmark = False
-    torch.cuda.set_device(device)
+    if device.index is not None:  # torch.device("cuda") means the current device
+        torch.cuda.set_device(device)
 
 
 def device_record(device: torch.device) -> dict[str, Any]:
