@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 from synthetic import make_split
+from test_stages import tiny_study  # noqa: F401, F811 - the fixture
 from test_train import small_cfgs
 
 from palmcast.device import (
@@ -269,3 +270,34 @@ def test_compile_trains_the_same_model_and_saves_plain_names(dataset, tmp_path):
     back = load_checkpoint(tmp_path / "checkpoint.pt")
     assert list(back.state_dict()) == list(eager.state_dict())  # no "_orig_mod." prefixes
     assert abs(h_compiled[0]["train_loss"] - h_eager[0]["train_loss"]) < 0.05 * abs(h_eager[0]["train_loss"])
+
+
+@no_cuda
+def test_the_pipelines_device_params_reach_the_stages(tmp_path, tiny_study):  # noqa: F811
+    """features, train and evaluate with their params as pipeline.yaml resolves them (device: auto)."""
+    from test_stages import _ctx
+
+    from palmcast.engine.resolve import resolve
+    from palmcast.engine.spec import load_spec
+    from stages import evaluate as evaluate_stage
+    from stages import features as features_stage
+    from stages import train as train_stage
+
+    plan = resolve(load_spec(REPO / "pipeline.yaml", None), "tiny", [
+        "features.remove_hands=false", "features.align_goal=false", "features.shards=1", "features.input_size=[64, 64]",
+        "train.train.epochs=1", "train.model.d_model=16", "train.model.cvae_hidden=16", "evaluate.figures=0"])
+    params = {name: plan.instances[name].params for name in ("features", "train[goal]", "evaluate[goal]")}
+    assert {params["features"]["device"], params["train[goal]"]["device"], params["evaluate[goal]"]["device"]} == {"auto"}
+    clips, labels = tiny_study
+    feats = _ctx(tmp_path, "features", params["features"], {"clips": clips, "labels": labels}, "features")
+    features_stage.run(feats)
+    ins = {"features": tmp_path / "features", "labels": labels}
+    train = _ctx(tmp_path, "model", params["train[goal]"], ins, "model", variant="goal")
+    train_stage.run(train)
+    ev = _ctx(tmp_path, "metrics", params["evaluate[goal]"], {**ins, "model": tmp_path / "model"}, "metrics", variant="goal")
+    evaluate_stage.run(ev)
+    for ctx in (feats, train, ev):
+        assert ctx.metrics["device"] == "cpu" and ctx.metrics["torch_version"] == torch.__version__
+    assert feats.metrics["bf16"] is False
+    with pytest.raises(ValueError, match="train.compile='yes': must be true or false"):
+        train_stage.run(_ctx(tmp_path, "m2", {**params["train[goal]"], "compile": "yes"}, ins, "model"))
