@@ -260,12 +260,21 @@ def test_a_cpu_checkpoint_names_no_device(tmp_path):
     assert b"cuda" not in data and load_checkpoint(tmp_path / "checkpoint.pt").cfg == model.cfg
 
 
-@pytest.mark.slow
-def test_compile_trains_the_same_model_and_saves_plain_names(dataset, tmp_path):
-    """train.compile on the CPU (Inductor's C++ backend): same parameters' names, a loss close to eager's."""
+def test_compile_trains_the_same_model_and_saves_plain_names(dataset, tmp_path, monkeypatch):
+    """train.compile: the model goes through TorchDynamo (here with its eager backend: Inductor's C++
+    compile takes minutes on 2 cores), saves plain parameter names and trains as eager does."""
+    calls = []
+    real = torch.compile
+
+    def dynamo_only(model, **kw):
+        calls.append(type(model).__name__)
+        return real(model, backend="eager", **kw)
+
+    monkeypatch.setattr(torch, "compile", dynamo_only)
     mc, tc = small_cfgs(epochs=1)
     eager, h_eager = train_model(mc, tc, dataset, device="cpu")
     compiled, h_compiled = train_model(mc, tc, dataset, device="cpu", compile=True)
+    assert calls == ["TrajectoryModel"]
     save_checkpoint(compiled, tmp_path / "checkpoint.pt")
     back = load_checkpoint(tmp_path / "checkpoint.pt")
     assert list(back.state_dict()) == list(eager.state_dict())  # no "_orig_mod." prefixes
