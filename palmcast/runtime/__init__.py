@@ -1,0 +1,1 @@
+"""Where the study computes: the torch device a stage runs on, chosen once and recorded."""
