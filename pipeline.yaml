@@ -23,7 +23,8 @@ profiles:
         image_size: null      # keep native size
         shards: 2
       labels:
-        hand: auto            # right hand when detected, else the left (un-mirrored by FrankMocap)
+        hand: right           # the paper predicts right hands
+        mirror_left: false    # true: left-hand clips kept, labels and frames mirrored together
         egomotion: true
         focal_px: null
         search_frames: 1
@@ -97,6 +98,7 @@ profiles:
         third_person_fraction: 0.15
         left_hand_fraction: 0.25
         shards: 2
+      labels: {hand: auto, mirror_left: true}   # a quarter of the smoke videos are left-handed
       report: {profile: smoke}
     inputs:
       clip.epic: synthesize.epic

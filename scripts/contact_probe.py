@@ -29,7 +29,8 @@ from torch import nn
 
 from palmcast.data.clips import frame_paths
 from palmcast.features import load_backbone
-from palmcast.features.extract import preprocess, read_rgb
+from palmcast.features.clip_tokens import clip_image
+from palmcast.features.extract import preprocess
 from palmcast.features.hand_removal import remove_hands
 from palmcast.probes import contact as cp
 from palmcast.report.tables import OPEN_TOLERANCE
@@ -124,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     train_imgs, train_xy = [], []
     for i, r in enumerate(clips):
         if r.get("split") == "train" and valid[i, row]:
-            img = read_rgb(frames[i][0])
+            img = clip_image(frames[i][0], r.get("mirrored") == "1")  # as the features stage sees it
             img = img if hands is None else remove_hands(img, hands[i, 0], args.hand_pad)
             got = cp.moved_copies(img, traj[i, row, :2], rng, args.copies)
             train_imgs += got[0]
@@ -140,7 +141,8 @@ def main(argv: list[str] | None = None) -> int:
     if free:
         vi, vy = [], []
         for j, path in sorted(free.items()):
-            got = cp.moved_copies(read_rgb(path), traj[val[j], row, :2], rng, 6)
+            got = cp.moved_copies(clip_image(path, clips[val[j]].get("mirrored") == "1"), traj[val[j], row, :2],
+                                  rng, 6)
             vi += got[0]
             vy += got[1]
         sets["validation hand-free renders, moved"] = (maps_of(trunk, vi, backbone.config), np.array(vy))

@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from palmcast.features import encode_paths, load_backbone
+from palmcast.features import encode_loaded, load_backbone
+from palmcast.features.clip_tokens import clip_image
 from palmcast.forecast.train import VAL_SPLITS, load_study
 from palmcast.probes.start import fit_probe, start_cells
 
@@ -66,7 +67,9 @@ def main(argv: list[str] | None = None) -> int:
         free = hand_free_frames(truth, study.clips)
         if all(int(i) in free for i in np.concatenate([tr, va])):
             backbone = load_backbone(features / "backbone.json")
-            enc = encode_paths(backbone, [free[int(i)] for i in np.concatenate([tr, va])])
+            both = [int(i) for i in np.concatenate([tr, va])]  # mirrored as the features stage mirrors clips
+            enc = encode_loaded(backbone, lambda m: clip_image(free[both[m]], study.clips[both[m]].get("mirrored") == "1"),
+                                len(both))
             sets["hand-free renders"] = (enc[: len(tr)], enc[len(tr):])
     for name, (xt, xv) in sets.items():
         for wd in (0.01, 0.1, 1.0):

@@ -28,6 +28,7 @@ from palmcast.features.clip_tokens import (
     encode_clips,
     hand_boxes,
     merge_features,
+    mirrored_rows,
     write_features,
 )
 
@@ -42,7 +43,8 @@ def run(ctx: StageContext) -> None:
     backbone = load_backbone(BackboneConfig.from_dict({k: v for k, v in ctx.params.items() if k not in STAGE_PARAMS}))
     hands = hand_boxes(labels_dir, len(ids)) if ctx.params.get("remove_hands", False) else None
     first, goal, flags = encode_clips(backbone, frames, rows, hands, float(ctx.params.get("hand_pad", 0.25)),
-                                      bool(ctx.params.get("align_goal", False)), ctx.progress)
+                                      bool(ctx.params.get("align_goal", False)), ctx.progress,
+                                      mirrored_rows(labels_dir))
     out = Path(ctx.outputs["features"])
     out.mkdir(parents=True, exist_ok=True)
     if ctx.shard is not None:

@@ -1,6 +1,8 @@
 """Tokens of each labelled clip's first frame (o_1) and goal (last) frame: the features stage's procedure.
 
-Rows follow labels' ``clips.csv``. Hands (labels' ``hand_boxes.npy``) are inpainted
+Rows follow labels' ``clips.csv``. A clip whose labels were mirrored (left hands, its
+``mirrored`` column) has its frames mirrored before anything else, so that image and labels
+agree (labels' hand boxes are already in the mirrored frame). Hands (labels' ``hand_boxes.npy``) are inpainted
 before encoding when asked (`palmcast.features.hand_removal`); with ``align_goal`` the
 goal frame is warped into the first frame's view (`palmcast.features.goal_alignment`).
 A sharded run writes its rows' order (``rows.npy``) so `merge_features` can restore it.
@@ -40,6 +42,17 @@ def clip_frames(clips_dir: Path, labels_dir: Path) -> tuple[list[str], list[list
     return ids, [frames[c] for c in ids]
 
 
+def mirrored_rows(labels_dir: Path) -> np.ndarray:
+    """(N,) bool: whether labels mirrored each clip (a clips.csv without the column: none)."""
+    return np.array([r.get("mirrored", "0") == "1" for r in read_csv(labels_dir / "clips.csv")], bool)
+
+
+def clip_image(path: Path, mirrored: bool) -> np.ndarray:
+    """A clip frame as the features see it: RGB, mirrored left-right when its labels are."""
+    img = read_rgb(path)
+    return np.ascontiguousarray(img[:, ::-1]) if mirrored else img
+
+
 def hand_boxes(labels_dir: Path, n: int) -> np.ndarray:
     """labels' (N, T, 2, 8) hands, checked against the clip count and frames per clip."""
     path = labels_dir / "hand_boxes.npy"
@@ -54,19 +67,21 @@ def hand_boxes(labels_dir: Path, n: int) -> np.ndarray:
 
 
 def encode_clips(backbone: Backbone, frames: list[list[Path]], rows: list[int], hands: np.ndarray | None,
-                 pad: float, align: bool, progress: Callable[..., Iterable[Any]]
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """(first, goal) tokens (n, L, C) of ``rows``, and per row whether its goal was aligned (``align`` only)."""
+                 pad: float, align: bool, progress: Callable[..., Iterable[Any]],
+                 mirrored: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(first, goal) tokens (n, L, C) of ``rows``, and per row whether its goal was aligned (``align`` only).
+    ``mirrored`` (N,) bool: clips whose frames are mirrored first (see :func:`mirrored_rows`)."""
     aligned: list[bool] = []  # per row, in encoding order
+    flip = np.zeros(len(frames), bool) if mirrored is None else np.asarray(mirrored, bool)
 
     def image(i: int, t: int) -> np.ndarray:
-        img = read_rgb(frames[i][t])
+        img = clip_image(frames[i][t], bool(flip[i]))
         return img if hands is None else remove_hands(img, hands[i, t], pad)
 
     def goal_image(i: int) -> np.ndarray:
         if not align:
             return image(i, -1)
-        loaded = [read_rgb(p) for p in frames[i]]
+        loaded = [clip_image(p, bool(flip[i])) for p in frames[i]]
         last = loaded[-1] if hands is None else remove_hands(loaded[-1], hands[i, -1], pad)
         warped, ok = align_goal(loaded, None if hands is None else hands[i], pad, last)
         aligned.append(ok)

@@ -19,7 +19,8 @@ from typing import Any
 import cv2
 
 from palmcast.data.clips import frame_paths
-from palmcast.features import encode_paths, load_backbone
+from palmcast.features import encode_loaded, load_backbone
+from palmcast.features.clip_tokens import clip_image
 from palmcast.forecast import evaluate as ev
 from palmcast.forecast.figures import draw_forecast
 from palmcast.forecast.model import load_checkpoint
@@ -169,8 +170,9 @@ def hand_free_start(truth: Path, features_dir: Path, model, study, va, k: int, s
     if not rows:
         return None
     backbone = load_backbone(features_dir / "backbone.json")
-    tokens = encode_paths(backbone, [frames[j] for j in rows])  # (n, L, C)
     sel = va[rows]
+    flip = [study.clips[i].get("mirrored") == "1" for i in sel]  # as the features stage saw the clip
+    tokens = encode_loaded(backbone, lambda m: clip_image(frames[rows[m]], flip[m]), len(rows))  # (n, L, C)
     goal = study.goal[sel] if model.cfg.goal else None
     true_xy = study.traj[sel, 0, :2]
     free = model.sample_batch(tokens, goal, k, seed)[:, :, 0]  # (n, K, 8)

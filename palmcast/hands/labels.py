@@ -53,7 +53,9 @@ class LabelConfig:
     """Parameters of the labels stage (``LabelConfig.from_params`` validates a params dict)."""
 
     hand: str = "right"  # right | left | auto (the hand detected in more of the clip's frames)
-    mirror_left: bool = False  # express left-hand tracks in the mirrored (right-hand) frame
+    # Left-hand tracks are kept only mirrored into the right-hand frame, and the features stage
+    # then mirrors those clips' frames too (clips.csv's ``mirrored``): image and labels together.
+    mirror_left: bool = False
     egomotion: bool = False  # map later frames into frame 1 with chained homographies
     focal_px: float | None = None  # focal length (native pixels) to also compensate camera rotation
     image_size: tuple[int, int] | None = None  # (W, H) of the images FrankMocap saw; None: the clip's native size
@@ -68,6 +70,9 @@ class LabelConfig:
     def __post_init__(self) -> None:
         if self.hand not in HAND_CHOICES:
             raise LabelError(f"labels param hand={self.hand!r}; valid: {list(HAND_CHOICES)}")
+        if self.hand != "right" and not self.mirror_left:
+            raise LabelError(f"labels param hand={self.hand!r} needs mirror_left: true (left-hand labels are "
+                             "kept only mirrored, with their frames mirrored too); or use hand: right")
         if self.focal_px is not None and not (math.isfinite(self.focal_px) and self.focal_px > 0):
             raise LabelError(f"labels param focal_px={self.focal_px!r} must be null or a positive number")
         if isinstance(self.search_frames, bool) or not isinstance(self.search_frames, int) or self.search_frames < 0:
@@ -244,12 +249,23 @@ def label_clip(row: dict[str, str], hands_root: Path, clips_dir: Path, naming: s
         else:
             continue
         known[t] = True
-    if hand == "left" and cfg.mirror_left:
+    boxes = hand_boxes(frames, size)
+    if hand == "left":  # LabelConfig allows a left hand only with mirror_left
         poses[known] = mirror_pose(poses[known])
+        boxes = mirror_boxes(boxes)
     track = build_track(poses, known, cfg.trajectory())
     track = replace(track, detected=detected)
     return ClipLabel(cid, vid, track, hand, naming, track.reason, track.detail, missing,
-                     int((known & ~detected).sum()), hand_boxes(frames, size))
+                     int((known & ~detected).sum()), boxes)
+
+
+def mirror_boxes(boxes: np.ndarray) -> np.ndarray:
+    """:func:`hand_boxes` (..., 8) of a horizontally mirrored image (slots keep FrankMocap's right/left)."""
+    out = np.array(boxes, dtype=np.float64, copy=True)
+    out[..., 0] = 1.0 - boxes[..., 0] - boxes[..., 2]
+    out[..., 4] = 1.0 - boxes[..., 4]
+    out[..., 6] = 1.0 - boxes[..., 6]
+    return out
 
 
 def hand_boxes(frames: list[FrameHands], size: tuple[int, int]) -> np.ndarray:
@@ -286,7 +302,8 @@ def label_clips(rows: list[dict[str, str]], hands_root: Path, clips_dir: Path, c
             out.rejections.append(lab)
             continue
         size = cfg.image_size or (int(row["width"]), int(row["height"]))
-        out.rows.append(row | {"width": str(size[0]), "height": str(size[1]), "hand": lab.hand,
+        out.rows.append(row | {"width": str(size[0]), "height": str(size[1]),
+                               "mirrored": "1" if lab.hand == "left" else "0", "hand": lab.hand,
                                "naming": lab.naming or ""})
         out.trajectories.append(lab.track.poses)
         out.detected.append(lab.track.detected)

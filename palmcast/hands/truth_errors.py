@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from palmcast.geometry import angle_deg, exp_so3
+from palmcast.hands.palm_pose import mirror_pose
 
 _ARRAYS = ("palm_world", "palm_rot_world", "palm_cam", "palm_rot_cam", "joints_cam", "cam_to_world")
 
@@ -79,6 +80,8 @@ def truth_errors(trajectories: np.ndarray, valid: np.ndarray, rows: list[dict[st
         r1, c1 = cam1[:3, :3], cam1[:3, 3]
         for t, f in enumerate(frames):
             h = trajectories[n, t].astype(np.float64)
+            if row.get("mirrored") == "1":  # labels of a mirrored clip: back into the video's own frame
+                h = mirror_pose(h)
             uv = np.array([h[0] * int(row["width"]) * sx, h[1] * int(row["height"]) * sy])
             true1 = _project(k, r1.T @ (tr["palm_world"][f] - c1))
             truef = _project(k, tr["palm_cam"][f])

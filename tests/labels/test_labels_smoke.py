@@ -58,7 +58,7 @@ def test_clip_frames_equal_the_decoded_video_frames(world: dict[str, Path]) -> N
 
 def test_labels_match_truth_within_the_synthesizers_noise(world: dict[str, Path]) -> None:
     noise = json.loads((world["truth"] / "params.json").read_text())["noise"]
-    q = run_labels(world, {"hand": "auto"}, "labels")
+    q = run_labels(world, {"hand": "auto", "mirror_left": True}, "labels")
     assert q["clips_kept"] >= 8 and q["truth"]["hand_mismatch"] == 0
     t = q["truth"]
     # Palm centre: mean of 5 joints with sigma joint_sigma (m) each, seen at ~0.3-1 m with fx ~ 150 px.
@@ -71,7 +71,7 @@ def test_labels_match_truth_within_the_synthesizers_noise(world: dict[str, Path]
 
 
 def test_egomotion_brings_labels_into_the_first_frames_camera(world: dict[str, Path]) -> None:
-    plain = run_labels(world, {"hand": "auto"}, "labels_plain")["truth"]
-    ego = run_labels(world, {"hand": "auto", "egomotion": True}, "labels_ego")["truth"]
+    plain = run_labels(world, {"hand": "auto", "mirror_left": True}, "labels_plain")["truth"]
+    ego = run_labels(world, {"hand": "auto", "mirror_left": True, "egomotion": True}, "labels_ego")["truth"]
     assert plain["camera_motion_px"]["mean"] > 0.5  # the head moves
     assert ego["palm_px_frame1"]["mean"] < plain["palm_px_frame1"]["mean"]

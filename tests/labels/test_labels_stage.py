@@ -13,7 +13,7 @@ import pytest
 from palmcast.data.clips import INDEX_COLUMNS, write_png, write_table
 from palmcast.engine import StageContext
 from palmcast.geometry import angle_deg, exp_so3
-from palmcast.hands import LabelError, UnsafePickleError
+from palmcast.hands import LabelError, UnsafePickleError, mirror_pose
 from stages import labels as labels_stage
 from tests.fixtures_epic import (
     hand_prediction,
@@ -92,7 +92,7 @@ def expected(t: int, compensated: bool) -> np.ndarray:
 
 @pytest.mark.parametrize("egomotion", [False, True])
 def test_stage_outputs(tmp_path: Path, egomotion: bool) -> None:
-    out = run(tmp_path, {"hand": "auto", "egomotion": egomotion})
+    out = run(tmp_path, {"hand": "auto", "mirror_left": True, "egomotion": egomotion})
     traj, valid = np.load(out / "trajectories.npy"), np.load(out / "valid.npy")
     assert traj.dtype == np.float32 and traj.shape == (2, T, 8) and valid.shape == (2, T)
     assert valid[0].tolist() == [True, True, False, True, True, True, True] and valid[1].all()
@@ -100,6 +100,8 @@ def test_stage_outputs(tmp_path: Path, egomotion: bool) -> None:
     for t in range(T):
         for n in range(2):
             want = expected(t, egomotion)
+            if n == 1:  # the left hand: its labels are mirrored into the right-hand frame
+                want = mirror_pose(want)
             if n == 0 and t == 2:
                 want[:2] = (expected(1, egomotion)[:2] + expected(3, egomotion)[:2]) / 2  # interpolated
                 if not egomotion:
@@ -112,7 +114,8 @@ def test_stage_outputs(tmp_path: Path, egomotion: bool) -> None:
     clips = (out / "clips.csv").read_text().splitlines()
     assert clips[0].startswith("clip_id,") and clips[0].endswith(",hand,naming")
     assert [c.split(",")[0] for c in clips[1:]] == ["P01_01_0", "P01_02_0"]
-    assert clips[1].endswith(",right,video") and clips[2].endswith(",left,epic")
+    assert clips[0].endswith(",mirrored,hand,naming")
+    assert clips[1].endswith(",0,right,video") and clips[2].endswith(",1,left,epic")
     q = json.loads((out / "quality.json").read_text())
     assert q["rejections"] == {"bad_pickle": 1, "hand_never_visible": 1, "no_hand_outputs": 1}
     assert q["naming"] == {"epic": 1, "none": 1, "video": 1} and q["clips_kept"] == 2
@@ -122,15 +125,17 @@ def test_stage_outputs(tmp_path: Path, egomotion: bool) -> None:
     assert boxes.shape == (2, T, 2, 8) and boxes.dtype == np.float32
     seen = np.isfinite(boxes[..., 0])
     assert seen[0, :, 0].tolist() == valid[0].tolist() and not seen[0, :, 1].any()  # clip 0: the right hand
-    assert seen[1, :, 1].all()  # clip 1: the left hand
+    assert seen[1, :, 1].all()  # clip 1: the left hand (mirrored with its labels)
+    lx, _, lw, _ = boxes[1, 0, 1, :4]  # the mirrored box still holds the mirrored palm label
+    assert lx <= traj[1, 0, 0] <= lx + lw and not (lx <= 1 - traj[1, 0, 0] <= lx + lw)
     assert np.allclose(boxes[0, 0, 0, 2:4], [100.0 / W, 100.0 / H])  # the 100 px crop, normalised
     x, y, w, h = boxes[0, 0, 0, :4]
     assert x <= boxes[0, 0, 0, 4] <= x + w and y <= boxes[0, 0, 0, 5] <= y + h  # the wrist lies in its box
 
 
 def test_stage_is_deterministic(tmp_path: Path) -> None:
-    a = run(tmp_path / "a", {"hand": "auto", "egomotion": True})
-    b = run(tmp_path / "b", {"hand": "auto", "egomotion": True})
+    a = run(tmp_path / "a", {"hand": "auto", "mirror_left": True, "egomotion": True})
+    b = run(tmp_path / "b", {"hand": "auto", "mirror_left": True, "egomotion": True})
     for name in ("trajectories.npy", "valid.npy", "quality.json", "clips.csv"):
         assert hashlib.sha256((a / name).read_bytes()).digest() == hashlib.sha256((b / name).read_bytes()).digest()
 
@@ -155,6 +160,9 @@ def test_nothing_kept_and_bad_params(tmp_path: Path) -> None:
         run(tmp_path, {"hand": "right", "max_missing": 0})
     with pytest.raises(LabelError, match=r"hand='both'; valid: \['right', 'left', 'auto'\]"):
         run(tmp_path / "x", {"hand": "both"})
+    for hand in ("auto", "left"):  # left hands only when image and labels are mirrored together
+        with pytest.raises(LabelError, match=rf"hand='{hand}' needs mirror_left: true"):
+            run(tmp_path / f"u{hand}", {"hand": hand})
     with pytest.raises(LabelError, match=r"unknown labels params \['T'\]"):
         run(tmp_path / "y", {"T": 7})
 
@@ -165,7 +173,7 @@ def test_missing_sampled_frame_is_taken_from_a_neighbouring_video_frame(tmp_path
     near = hand_prediction(tuple(palm1 + SHIFT * 2), s, tuple(tr), rv, crop=100.0)
     write_mocap(hands, "P01_01", FRAMES[2] + 1, "video", mocap_dict("x.jpg", near, None))
     out = tmp_path / "out" / "labels"
-    ctx = StageContext("labels", {"hand": "auto", "search_frames": 1}, {"clips": clips, "hands": hands},
+    ctx = StageContext("labels", {"hand": "auto", "mirror_left": True, "search_frames": 1}, {"clips": clips, "hands": hands},
                        {"labels": out}, tmp_path, show_progress=False)
     labels_stage.run(ctx)
     traj, valid = np.load(out / "trajectories.npy"), np.load(out / "valid.npy")
