@@ -93,6 +93,9 @@ profiles:
         fps: [10.0, 12.0]
         width: 456
         height: 256
+        frame_sizes: [[456, 256], [320, 240]]   # 16:9 and 4:3 videos (the robot camera is 4:3)
+        viewpoints: robot_range   # or ego_locked: the former world, gaze on the contact (ablation)
+        free_motion: all_directions
         participants: 4
         validation_fraction: 0.2
         third_person_fraction: 0.15

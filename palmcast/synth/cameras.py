@@ -7,7 +7,15 @@ OpenCV camera-to-world rotation ``R`` (3, 3) whose columns are the camera's x
 of a MuJoCo camera with vertical field of view ``fovy`` at ``W × H``:
 ``fy = (H/2) / tan(fovy/2)``, ``fx = fy``, ``cx = (W − 1)/2``, ``cy = (H − 1)/2``.
 
-Robot-camera exclusion. The robot world's camera range lives in
+Two kinds of egocentric head (``synthesize.viewpoints``). ``robot_range`` (the default,
+:class:`ViewHead`): per action, a viewpoint drawn to span the robot camera's distance, height
+and yaw off the object's front (``VIEW_*`` below; ``palmcast.world.robot_camera``), with the
+gaze decoupled from the contact: the contact is put at a random pixel of the central ~70% of
+the frame. ``ego_locked`` (:class:`EgoHead`, the former world kept for an ablation): a head
+close in front of the counter whose gaze follows the attended object, every frame kept out of
+the robot camera's range.
+
+Robot-camera exclusion (``ego_locked`` only). The robot world's camera range lives in
 ``palmcast.world.robot_camera`` (a workspace frame with the same axes as the
 kitchen's — objects face ``−y`` in both — centred on an object on the table).
 :func:`in_robot_range` checks a pose against it with every object placement as
@@ -28,6 +36,9 @@ from palmcast.world import robot_camera as rc
 __all__ = [
     "CameraPose",
     "EgoHead",
+    "View",
+    "ViewHead",
+    "sample_view_head",
     "ThirdPerson",
     "in_robot_range",
     "intrinsics",
@@ -152,6 +163,86 @@ def sample_ego_head(rng: np.random.Generator) -> EgoHead:
         phase=tuple(float(v) for v in rng.uniform(0, 2 * np.pi, 3)),  # type: ignore[arg-type]
         pitch_bias=float(rng.uniform(-0.03, 0.06)),
         roll=float(rng.uniform(-0.04, 0.04)),
+    )
+
+
+# robot_range viewpoints, relative to the attended point (its contact) and the object's front.
+# The robot camera: 0.8-1.4 m from the workspace centre, 0.4-0.9 m above the table, 22-53 deg
+# off an object's front in the trial scenes, fovy 45 at 4:3 (palmcast.world.robot_camera).
+VIEW_DISTANCE = (0.75, 1.40)  # m, camera centre to the attended point
+VIEW_HEIGHT = (0.35, 0.90)  # m above the counter top
+VIEW_YAW_DEG = (0.0, 60.0)  # |yaw| off the object's front, either side
+VIEW_FOVY_DEG = (40.0, 65.0)
+VIEW_CENTRAL = 0.70  # the contact lands anywhere in the central 70% of the frame (each axis)
+
+
+@dataclass(frozen=True)
+class View:
+    """One action's viewpoint: ``distance`` to and ``height`` (above the counter) of the camera,
+    ``yaw`` (rad) off the object's front, the pixel fractions ``(u, v)`` where the attended point
+    appears, and ``roll`` (rad)."""
+
+    distance: float
+    height: float
+    yaw: float
+    u: float
+    v: float
+    roll: float
+
+
+@dataclass(frozen=True)
+class ViewHead:
+    """A head that sees each action from its own :class:`View` (``views[k]`` for action ``k``), the
+    object's front turned by ``fronts[k]`` (rad, 0 = facing −y), and moves between views in the gaps."""
+
+    fovy: float
+    views: tuple[View, ...]
+    fronts: tuple[float, ...]
+    width: int
+    height: int
+    sway: float
+    sway_hz: tuple[float, float, float]
+    phase: tuple[float, float, float]
+
+    def pose(self, t: float, focus: np.ndarray, slot: float, counter_h: float) -> CameraPose:
+        """The camera at time ``t`` attending to ``focus`` (3,) at viewpoint ``slot`` (see FrameSpec)."""
+        i0 = int(np.clip(np.floor(slot), 0, len(self.views) - 1))
+        i1 = min(i0 + 1, len(self.views) - 1)
+        w = float(np.clip(slot - i0, 0.0, 1.0))
+        a, b = self.views[i0], self.views[i1]
+        mix = lambda x, y: (1 - w) * x + w * y  # noqa: E731
+        dist, height = mix(a.distance, b.distance), mix(a.height, b.height)
+        az = mix(self.fronts[i0] + a.yaw, self.fronts[i1] + b.yaw)
+        u, v, roll = mix(a.u, b.u), mix(a.v, b.v), mix(a.roll, b.roll)
+        focus = np.asarray(focus, float)
+        s = np.array([np.sin(2 * np.pi * f * t + p) for f, p in zip(self.sway_hz, self.phase, strict=True)])
+        dz = counter_h + height - focus[2]
+        r = float(np.sqrt(max(dist**2 - dz**2, 0.2**2)))
+        pos = focus + np.array([r * np.sin(az), -r * np.cos(az), dz]) + self.sway * s
+        g = focus - pos
+        f = (self.height / 2.0) / np.tan(np.deg2rad(self.fovy) / 2.0)
+        # pan/tilt away from the attended point so that it appears at (u, v) of the frame
+        cam_az = np.arctan2(g[1], g[0]) + np.arctan((u - 0.5) * self.width / f)
+        cam_el = np.arctan2(g[2], np.hypot(g[0], g[1])) + np.arctan((v - 0.5) * self.height / f)
+        look = pos + np.array([np.cos(cam_el) * np.cos(cam_az), np.cos(cam_el) * np.sin(cam_az), np.sin(cam_el)])
+        return look_at(pos, look, roll + 0.01 * s[2])
+
+
+def sample_view_head(rng: np.random.Generator, fronts: list[float], width: int, height: int) -> ViewHead:
+    """A robot_range head for a video whose actions face ``fronts`` (rad): one random View per action."""
+    lo = (1.0 - VIEW_CENTRAL) / 2.0
+    views = []
+    for _ in fronts:
+        dist = float(rng.uniform(*VIEW_DISTANCE))
+        h = float(rng.uniform(VIEW_HEIGHT[0], min(VIEW_HEIGHT[1], 0.85 * dist)))
+        yaw = float(np.deg2rad(rng.uniform(*VIEW_YAW_DEG)) * rng.choice([-1.0, 1.0]))
+        views.append(View(dist, h, yaw, float(rng.uniform(lo, 1 - lo)), float(rng.uniform(lo, 1 - lo)),
+                          float(rng.uniform(-0.04, 0.04))))
+    return ViewHead(
+        fovy=float(rng.uniform(*VIEW_FOVY_DEG)), views=tuple(views), fronts=tuple(float(f) for f in fronts),
+        width=int(width), height=int(height), sway=float(rng.uniform(0.002, 0.008)),
+        sway_hz=tuple(float(v) for v in rng.uniform(0.2, 0.7, 3)),  # type: ignore[arg-type]
+        phase=tuple(float(v) for v in rng.uniform(0, 2 * np.pi, 3)),  # type: ignore[arg-type]
     )
 
 

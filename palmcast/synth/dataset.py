@@ -42,6 +42,10 @@ from palmcast.world import kitchen as kt
 __all__ = ["SynthParams", "VideoPlan", "merge_shards", "plan_dataset", "record_shard"]
 
 
+VIEWPOINTS = ("robot_range", "ego_locked")
+FREE_MOTIONS = ("all_directions", "sideways")
+
+
 @dataclass(frozen=True)
 class SynthParams:
     """Parameters of the ``synthesize`` stage (``from_params`` names any unknown key)."""
@@ -52,6 +56,13 @@ class SynthParams:
     fps: tuple[float, ...] = (10.0,)
     width: int = 456
     height: int = 256
+    # [[W, H], ...] cycled over videos (shuffled) like fps; empty: every video is width x height
+    frame_sizes: tuple[tuple[int, int], ...] = ()
+    # robot_range: heads span the robot camera's viewpoints, gaze decoupled from the contact;
+    # ego_locked: the former world (gaze on the contact, robot viewpoints excluded), an ablation
+    viewpoints: str = "robot_range"
+    # all_directions: the bowl and the veggies move any way on the counter; sideways: mostly ±x (former)
+    free_motion: str = "all_directions"
     participants: int = 4
     validation_fraction: float = 0.2
     third_person_fraction: float = 0.15
@@ -74,10 +85,13 @@ class SynthParams:
             raise SynthError(
                 f"synthesize: fps={self.fps} must be a non-empty list of positive rates"
             )
-        if not (16 <= self.width <= 640 and 16 <= self.height <= 480):
-            raise SynthError(
-                f"synthesize: resolution {self.width}x{self.height}; valid: 16..640 x 16..480"
-            )
+        for w, h in ((self.width, self.height), *self.frame_sizes):
+            if not (16 <= w <= 640 and 16 <= h <= 480):
+                raise SynthError(f"synthesize: resolution {w}x{h}; valid: 16..640 x 16..480")
+        if self.viewpoints not in VIEWPOINTS:
+            raise SynthError(f"synthesize: viewpoints={self.viewpoints!r}; valid: {list(VIEWPOINTS)}")
+        if self.free_motion not in FREE_MOTIONS:
+            raise SynthError(f"synthesize: free_motion={self.free_motion!r}; valid: {list(FREE_MOTIONS)}")
         if not 1 <= self.participants <= 99:
             raise SynthError(f"synthesize: participants={self.participants}; valid: 1..99")
         for name in ("validation_fraction", "third_person_fraction", "left_hand_fraction"):
@@ -97,6 +111,11 @@ class SynthParams:
         for key in ("actions_per_video", "gap_seconds"):
             if key in kw:
                 kw[key] = tuple(kw[key])
+        if "frame_sizes" in kw:
+            try:
+                kw["frame_sizes"] = tuple((int(w), int(h)) for w, h in kw["frame_sizes"])
+            except (TypeError, ValueError):
+                raise SynthError(f"synthesize: frame_sizes={kw['frame_sizes']!r} must be a list of [W, H]") from None
         if "fps" in kw:
             kw["fps"] = tuple(
                 float(f)
@@ -128,6 +147,8 @@ class VideoPlan:
     tasks: list[str]
     initial: dict[str, dict[str, float]]
     layout: kt.KitchenLayout
+    width: int = 456
+    height: int = 256
 
 
 def _ranges(layout: kt.KitchenLayout) -> dict[tuple[str, str], float]:
@@ -204,6 +225,8 @@ def plan_dataset(params: SynthParams) -> list[VideoPlan]:
     # balanced, shuffled (so neither correlates with the other nor with the shards' round-robin)
     namings = [("video", "epic")[i % 2] for i in rng.permutation(n)]
     rates = [params.fps[i % len(params.fps)] for i in rng.permutation(n)]
+    sizes_in = params.frame_sizes or ((params.width, params.height),)
+    sizes = [sizes_in[i % len(sizes_in)] for i in rng.permutation(n)] if params.frame_sizes else [sizes_in[0]] * n
     plans: list[VideoPlan] = []
     per_participant: dict[str, int] = {}
     for k, (tasks, initial, layout, seed_index) in enumerate(drafts):
@@ -224,6 +247,8 @@ def plan_dataset(params: SynthParams) -> list[VideoPlan]:
                 tasks=tasks,
                 initial=initial,
                 layout=layout,
+                width=int(sizes[k][0]),
+                height=int(sizes[k][1]),
             )
         )
     return plans
@@ -254,13 +279,15 @@ def record_shard(
         rng = np.random.default_rng([params.seed, plan.index, 29])
         kit = kt.build_kitchen(plan.layout, plan.side)
         data = kit.new_data()
-        timeline = build_timeline(kit, data, plan.tasks, plan.side, rng, gap=params.gap_seconds)
+        timeline = build_timeline(kit, data, plan.tasks, plan.side, rng, gap=params.gap_seconds,
+                                  free_motion=params.free_motion)
         front_y, h = -plan.layout.counter_half[1], plan.layout.counter_height
         centres = [np.array([p.x, p.y, p.z]) for p in plan.layout.placements.values()]
-        head = _camera(plan, timeline, rng, front_y, h, centres)
+        head = _camera(plan, timeline, rng, front_y, h, centres, params.viewpoints)
         settings = RecordSettings(
-            fps=plan.fps, width=params.width, height=params.height, camera=plan.camera, naming=plan.naming,
+            fps=plan.fps, width=plan.width, height=plan.height, camera=plan.camera, naming=plan.naming,
             margin=params.pickle_margin, min_visible=params.min_visible, noise=params.noise,
+            exclude_robot_range=params.viewpoints == "ego_locked",
         )  # fmt: skip
         rec = record_video(
             kit, timeline, head, settings, plan.video_id, plan.participant, plan.side, rng,
@@ -282,7 +309,7 @@ def record_shard(
         videos.append(
             {"video_id": plan.video_id, "participant_id": plan.participant, "split": plan.split, "camera": plan.camera,
              "hand": plan.side, "naming": plan.naming, "fps": plan.fps, "frames": rec.frames, "duration": rec.duration,
-             "width": params.width, "height": params.height, "tasks": plan.tasks}
+             "width": plan.width, "height": plan.height, "tasks": plan.tasks}
         )  # fmt: skip
     summary = {
         "rows": rows,
@@ -304,8 +331,13 @@ def _camera(
     front_y: float,
     h: float,
     centres: list[np.ndarray],
-) -> cm.EgoHead | cm.ThirdPerson:
-    """The video's camera; egocentric heads are redrawn until no frame falls in the robot camera's range."""
+    viewpoints: str = "ego_locked",
+) -> cm.EgoHead | cm.ViewHead | cm.ThirdPerson:
+    """The video's camera. ``robot_range``: a :class:`ViewHead` (one viewpoint per action);
+    ``ego_locked``: egocentric heads redrawn until no frame falls in the robot camera's range."""
+    if plan.camera == "ego" and viewpoints == "robot_range":
+        fronts = [plan.layout.placements[a.task.kind].yaw for a in timeline.actions]
+        return cm.sample_view_head(rng, fronts, plan.width, plan.height)
     if plan.camera == "third":
         third = cm.sample_third_person(rng, front_y, h)
         if cm.in_robot_range(third.pose(), centres):

@@ -55,6 +55,7 @@ class RecordSettings:
     margin: int = 2
     min_visible: float = 0.5
     noise: fm.MocapNoise = fm.MocapNoise()
+    exclude_robot_range: bool = True  # refuse a frame whose camera falls in the robot camera's range
 
 
 @dataclass(frozen=True)
@@ -118,7 +119,7 @@ def _frame_of(t: float, fps: float) -> int:
 def record_video(
     kit: Kitchen,
     timeline: Timeline,
-    head: cm.EgoHead | cm.ThirdPerson,
+    head: cm.EgoHead | cm.ViewHead | cm.ThirdPerson,
     settings: RecordSettings,
     video_id: str,
     participant: str,
@@ -185,8 +186,13 @@ def record_video(
             data, fs.palm_pos, _mat(fs.palm_quat), dict(zip(FINGER_JOINTS, fs.fingers, strict=True))
         )
         apply_world_state(kit, data, fs.state)
-        pose = third_pose if third_pose is not None else head.pose(t, fs.focus, front_y, counter_h)
-        if cm.in_robot_range(pose, robot_centres):
+        if third_pose is not None:
+            pose = third_pose
+        elif isinstance(head, cm.ViewHead):
+            pose = head.pose(t, fs.focus, fs.slot, counter_h)
+        else:
+            pose = head.pose(t, fs.focus, front_y, counter_h)
+        if settings.exclude_robot_range and cm.in_robot_range(pose, robot_centres):
             raise SynthError(
                 f"record.py: {video_id} frame {frame}: camera falls in the robot camera's pose range"
             )

@@ -182,8 +182,12 @@ def build_action(
     side: str,
     rng: np.random.Generator,
     t0: float,
+    free_motion: str = "sideways",
 ) -> tuple[Action, WorldState]:
-    """Script ``task`` starting at video time ``t0`` from state ``st``; returns the action and the state after it."""
+    """Script ``task`` starting at video time ``t0`` from state ``st``; returns the action and the state after it.
+
+    ``free_motion``: ``all_directions`` moves the bowl and sweeps the veggies any way on the counter
+    (the robot's goals ask for any direction); ``sideways`` mostly along ±x (the former world)."""
     if not feasible(task, st, kit):
         raise SynthError(
             f"script.py: task {task.id} is not feasible from the current state {st.joints}"
@@ -195,7 +199,7 @@ def build_action(
     a3 = float(rng.uniform(0.76, 0.82))
     n = int(np.floor(duration * SAMPLE_HZ)) + 1
     ts = np.arange(n) / SAMPLE_HZ  # (S,) seconds since t0
-    frame_at, state_at, grip, pose0, back = _manipulation(kit, scratch, st, task, info, side, rng)
+    frame_at, state_at, grip, pose0, back = _manipulation(kit, scratch, st, task, info, side, rng, free_motion)
     u_end = 1.0
     # contact pose in the moving frame
     f0p, f0r = frame_at(0.0)
@@ -297,7 +301,7 @@ def _small_rotation(rng: np.random.Generator, max_angle: float) -> np.ndarray:
     return _mat(q)
 
 
-def _manipulation(kit, scratch, st, task, info, side, rng):  # noqa: ANN001, ANN202
+def _manipulation(kit, scratch, st, task, info, side, rng, free_motion="sideways"):  # noqa: ANN001, ANN202
     """``(frame_at(u), state_at(u), grip, (palm_pos0, palm_rot0), back_dir)`` for a task.
 
     ``frame_at`` gives the moving handle frame (position, rotation) at progress u;
@@ -350,9 +354,15 @@ def _manipulation(kit, scratch, st, task, info, side, rng):  # noqa: ANN001, ANN
         return frame_at, state_at, "pinch" if knob else "hook", (pos, hand_rotation(f, n, side)), -f
     if kind == "bowl":
         pose0 = st.poses[(kind, "bowl")].copy()
-        ang = float(rng.choice([0.0, np.pi])) + float(rng.uniform(-0.5, 0.5))
-        dist = float(rng.uniform(0.12, 0.22))
-        d = dist * np.array([np.cos(ang), 0.4 * np.sin(ang), 0.0])
+        if free_motion == "all_directions":
+            ang = float(rng.uniform(-np.pi, np.pi))
+            dist = float(rng.uniform(0.10, 0.20))
+            # towards the person at most 9 cm: the bowl stands 14 cm behind the counter's front edge
+            d = np.array([dist * np.cos(ang), max(dist * np.sin(ang), -0.09), 0.0])
+        else:
+            ang = float(rng.choice([0.0, np.pi])) + float(rng.uniform(-0.5, 0.5))
+            dist = float(rng.uniform(0.12, 0.22))
+            d = dist * np.array([np.cos(ang), 0.4 * np.sin(ang), 0.0])
         dyaw = float(rng.uniform(-0.4, 0.4))
 
         def state_at(u: float) -> WorldState:
@@ -380,9 +390,13 @@ def _manipulation(kit, scratch, st, task, info, side, rng):  # noqa: ANN001, ANN
         pieces = [b for b in info.free_bodies]
         p0 = np.array([st.poses[(kind, b)][:3] for b in pieces])  # (P, 3)
         centre = p0.mean(axis=0)
-        sign = 1.0 if rng.random() < 0.5 else -1.0
-        dvec = np.array([sign, float(rng.uniform(-0.3, 0.3)), 0.0])
-        dvec /= np.linalg.norm(dvec)
+        if free_motion == "all_directions":
+            ang = float(rng.uniform(-np.pi, np.pi))
+            dvec = np.array([np.cos(ang), np.sin(ang), 0.0])
+        else:
+            sign = 1.0 if rng.random() < 0.5 else -1.0
+            dvec = np.array([sign, float(rng.uniform(-0.3, 0.3)), 0.0])
+            dvec /= np.linalg.norm(dvec)
         dist = float(rng.uniform(0.08, 0.14))
         start = centre - dvec * 0.07
         start[2] = float(p0[:, 2].max()) + 0.045
@@ -409,6 +423,9 @@ def _manipulation(kit, scratch, st, task, info, side, rng):  # noqa: ANN001, ANN
         def frame_at(u: float) -> tuple[np.ndarray, np.ndarray]:
             return start + dvec * dist * u, r_frame
 
-        f = np.array([0.0, 1.0, 0.0]) - 0.45 * UP  # fingers forward and down, palm facing the sweep
+        # fingers forward and down, palm facing the sweep; fingers across the sweep, away from the person
+        across = np.array([-dvec[1], dvec[0], 0.0])
+        across = across if across[1] >= 0 else -across
+        f = (across if free_motion == "all_directions" else np.array([0.0, 1.0, 0.0])) - 0.45 * UP
         return frame_at, state_at, "flat", (start.copy(), hand_rotation(f, dvec, side)), -dvec
     raise SynthError(f"script.py: no script for object kind {kind!r}")

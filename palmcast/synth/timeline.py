@@ -35,6 +35,7 @@ class FrameSpec:
     state: WorldState
     focus: np.ndarray  # (3,) world point the head attends to
     action: int  # index into Timeline.actions, or -1 between actions
+    slot: float = 0.0  # which action's viewpoint the head is at: k in action k, k-1 .. k in the gap before it
 
 
 @dataclass
@@ -66,14 +67,15 @@ class Timeline:
                 quat = slerp(a.quat[i], a.quat[j], w)
                 fingers = (1 - w) * a.fingers[i] + w * a.fingers[j]
                 state = a.states[j] if w >= 0.5 else a.states[i]
-                return FrameSpec(pos, quat, fingers, state, a.focus, k)
-        for g in self.gaps:
+                return FrameSpec(pos, quat, fingers, state, a.focus, k, float(k))
+        last = len(self.actions) - 1
+        for k, g in enumerate(self.gaps):
             if g.t0 <= t <= g.t1:
-                return _gap_at(g, t)
-        return _gap_at(self.gaps[-1], self.gaps[-1].t1)
+                return _gap_at(g, t, k - 1, last)
+        return _gap_at(self.gaps[-1], self.gaps[-1].t1, len(self.gaps) - 2, last)
 
 
-def _gap_at(g: _Gap, t: float) -> FrameSpec:
+def _gap_at(g: _Gap, t: float, before: int = 0, last: int = 0) -> FrameSpec:
     """Hand path in a gap: out to the rest pose and back (long gaps) or straight across, then a hold.
 
     The hand arrives at the next action's ready pose at 80% of the gap and holds still,
@@ -81,7 +83,9 @@ def _gap_at(g: _Gap, t: float) -> FrameSpec:
     early) starts on a settled hand, as annotators mark real actions.
     """
     tau = (t - g.t0) / max(g.t1 - g.t0, 1e-9)
-    focus = g.focus0 + float(min_jerk((tau - 0.15) / 0.6)) * (g.focus1 - g.focus0)
+    w_focus = float(min_jerk((tau - 0.15) / 0.6))
+    focus = g.focus0 + w_focus * (g.focus1 - g.focus0)
+    slot = float(np.clip(before + w_focus, 0.0, last))  # the head moves to the next viewpoint as it looks there
     if g.rest is None:
         w = float(min_jerk(tau / 0.8))
         pos = g.start[0] + w * (g.end[0] - g.start[0])
@@ -97,7 +101,7 @@ def _gap_at(g: _Gap, t: float) -> FrameSpec:
         pos = g.rest[0] + w * (g.end[0] - g.rest[0])
         quat = slerp(g.rest[1], g.end[1], w)
     return FrameSpec(
-        np.asarray(pos, float), np.asarray(quat, float), _RELAXED.copy(), g.state, focus, -1
+        np.asarray(pos, float), np.asarray(quat, float), _RELAXED.copy(), g.state, focus, -1, slot
     )
 
 
@@ -122,6 +126,7 @@ def build_timeline(
     lead_in: tuple[float, float] = (1.1, 1.6),
     gap: tuple[float, float] = (0.7, 1.9),
     tail: float = 0.8,
+    free_motion: str = "sideways",
 ) -> Timeline:
     """Script ``tasks`` in order from the state in ``data``; gaps of ``gap`` seconds (uniform) between them."""
     scratch = mujoco.MjData(kit.model)
@@ -136,7 +141,7 @@ def build_timeline(
     prev_end: tuple[np.ndarray, np.ndarray] | None = None
     prev_focus: np.ndarray | None = None
     for k, tid in enumerate(tasks):
-        action, after = build_action(kit, scratch, st, get_task(tid), side, rng, t)
+        action, after = build_action(kit, scratch, st, get_task(tid), side, rng, t, free_motion)
         start = (action.pos[0], action.quat[0])
         focus1 = action.focus
         if prev_end is None:

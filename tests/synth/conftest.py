@@ -17,6 +17,7 @@ TINY_PARAMS = {
     "fps": [10.0, 12.5],
     "width": 320,
     "height": 180,
+    "frame_sizes": [[320, 180], [240, 180]],  # 16:9 and 4:3 frames, cycled over videos
     "participants": 2,
     "validation_fraction": 0.34,
     "third_person_fraction": 0.34,

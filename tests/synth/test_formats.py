@@ -51,7 +51,9 @@ def test_csvs_have_exact_columns_and_parse(tiny_world: dict[str, Path]) -> None:
         assert s.narration_id.startswith(s.video_id + "_") and s.video_id.startswith(
             s.participant_id + "_"
         )
-    assert {info[v].width for v in info} == {320} and {info[v].height for v in info} == {180}
+    assert {info[v].width for v in info} == {320, 240} and {info[v].height for v in info} == {180}
+    videos = json.loads((tiny_world["truth"] / "videos.json").read_text())
+    assert all((info[v].width, info[v].height) == (videos[v]["width"], videos[v]["height"]) for v in info)
     assert {info[v].fps for v in info} == {10.0, 12.5}
 
 
@@ -75,7 +77,7 @@ def test_videos_decode_with_the_project_reader(tiny_world: dict[str, Path]) -> N
         with open_reader(path, "av") as r:
             assert r.num_frames == v["frames"]
             first, last = r.read([1, v["frames"]])
-        assert first.shape == (180, 320, 3) and first.dtype == np.uint8
+        assert first.shape == (v["height"], v["width"], 3) and first.dtype == np.uint8
         assert first.std() > 5 and last.std() > 5  # a real picture, not a blank frame
 
 

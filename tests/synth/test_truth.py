@@ -115,7 +115,7 @@ def test_hand_free_renders_of_first_and_last_frames(tiny_world: dict[str, Path])
                     free = cv2.imread(
                         str(tiny_world["truth"] / vid / "frames" / f"{a['index']:03d}_{which}.png")
                     )
-                    assert free is not None and free.shape == (180, 320, 3)
+                    assert free is not None and free.shape == (v["height"], v["width"], 3)
                     shown = r.read([frame])[0][:, :, ::-1]  # RGB -> BGR
                     diff = np.abs(free.astype(int) - shown.astype(int)).max(axis=2)
                     if visible[frame - 1] > 0.5:
@@ -123,18 +123,50 @@ def test_hand_free_renders_of_first_and_last_frames(tiny_world: dict[str, Path])
                     assert (diff < 25).mean() > 0.6  # and the rest of the picture is the same
 
 
-def test_no_view_falls_in_the_robot_camera_range(tiny_world: dict[str, Path]) -> None:
-    cameras = set()
+def test_robot_range_heads_cover_the_robot_cameras_viewpoints(tiny_world: dict[str, Path]) -> None:
+    """The default world (viewpoints: robot_range): ego frames fall in the robot camera's range, the
+    contact is seen off the image centre, and third-person views stay high and fixed."""
+    in_range = seen = 0
+    contacts = []
     for vid, v in _videos(tiny_world).items():
-        cameras.add(v["camera"])
-        poses = np.load(tiny_world["truth"] / vid / "cam_to_world.npy")  # (N, 4, 4)
+        poses = np.load(tiny_world["truth"] / vid / "cam_to_world.npy")
         meta = _meta(tiny_world, vid)
         centres = [np.array(p[:3]) for p in meta["placements"].values()]
-        assert len(centres) == 5
-        for t in poses[:: max(1, len(poses) // 60)]:
-            for c in centres:
-                assert not rc.pose_in_range(t[:3, 3] - c, t[:3, 2]), (vid, v["camera"])
         if v["camera"] == "third":
-            assert np.allclose(poses, poses[0])  # fixed viewpoint
-            assert poses[0][2, 3] - centres[0][2] > rc.HEIGHT_RANGE[1]
+            assert np.allclose(poses, poses[0]) and poses[0][2, 3] - centres[0][2] > rc.HEIGHT_RANGE[1]
+            continue
+        for t in poses:
+            seen += 1
+            in_range += any(rc.pose_in_range(t[:3, 3] - c, t[:3, 2]) for c in centres)
+        px = np.load(tiny_world["truth"] / vid / "joints_px.npy")
+        for a in meta["actions"]:
+            contacts.append(np.nanmean(px[a["manip_start_frame"] - 1, [0, 5, 9, 13, 17]], 0) / [v["width"], v["height"]])
+    assert in_range > 0.1 * seen, (in_range, seen)
+    c = np.array(contacts)
+    assert c[:, 0].std() > 0.08 and c[:, 1].std() > 0.06  # not locked on the image centre (was 0.004)
+
+
+def test_ego_locked_views_never_fall_in_the_robot_camera_range() -> None:
+    """The ablation world (viewpoints: ego_locked): no frame's camera in the robot camera's range."""
+    from palmcast.synth.dataset import SynthParams, _camera, plan_dataset
+    from palmcast.synth.record import frame_times
+    from palmcast.synth.timeline import build_timeline
+    from palmcast.world import kitchen as kt
+    from tests.synth.conftest import TINY_PARAMS
+
+    params = SynthParams.from_params({**TINY_PARAMS, "viewpoints": "ego_locked"})
+    cameras = set()
+    for plan in plan_dataset(params):
+        rng = np.random.default_rng([params.seed, plan.index, 29])
+        kit = kt.build_kitchen(plan.layout, plan.side)
+        timeline = build_timeline(kit, kit.new_data(), plan.tasks, plan.side, rng, gap=params.gap_seconds)
+        front_y, h = -plan.layout.counter_half[1], plan.layout.counter_height
+        centres = [np.array([p.x, p.y, p.z]) for p in plan.layout.placements.values()]
+        head = _camera(plan, timeline, rng, front_y, h, centres, "ego_locked")
+        cameras.add(plan.camera)
+        for t in frame_times(timeline.duration, plan.fps)[::3]:
+            fs = timeline.at(float(t))
+            pose = head.pose() if plan.camera == "third" else head.pose(float(t), fs.focus, front_y, h)
+            for c in centres:
+                assert not rc.pose_in_range(pose.position - c, pose.rotation[:, 2]), (plan.video_id, plan.camera)
     assert cameras == {"ego", "third"}
