@@ -1,6 +1,9 @@
 """Frozen, batched encoding of images into spatial feature tokens.
 
-An image (H, W, 3) uint8 RGB is resized to ``input_size``, normalised with the
+An image (H, W, 3) uint8 RGB is fitted into ``input_size`` with its aspect kept
+(:func:`fit_image`: ``fit: pad`` letterboxes with the mean colour, ``crop`` cuts the
+centre; never stretched), the one preprocessing of clip frames and robot images alike,
+normalised with the
 ImageNet mean/std and passed through the backbone's convolutional trunk; the
 stride-32 map (C, h, w) is optionally average-pooled to ``grid x grid`` and read
 out row-major as L = h*w tokens of C channels. Tokens are returned as float16,
@@ -27,6 +30,7 @@ from palmcast.features.weights import resolve_weights
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
+FITS = ("pad", "crop")
 
 
 @dataclass
@@ -40,6 +44,7 @@ class BackboneConfig:
     seed: int = 0  # initialisation when weights is 'none'
     batch_size: int = 32
     weights_sha256: str | None = None  # when set, the checkpoint must have this digest
+    fit: str = "pad"  # pad | crop: how an image of another aspect fits input_size (never stretched)
     mean: tuple[float, float, float] = IMAGENET_MEAN
     std: tuple[float, float, float] = IMAGENET_STD
     extra: dict[str, Any] = field(default_factory=dict)
@@ -53,6 +58,8 @@ class BackboneConfig:
         self.input_size = size  # type: ignore[assignment]
         if self.grid is not None and int(self.grid) < 1:
             raise FeaturesError(f"grid {self.grid!r} invalid; give a positive int or null")
+        if self.fit not in FITS:
+            raise FeaturesError(f"fit {self.fit!r} invalid; valid: {', '.join(FITS)}")
         if int(self.batch_size) < 1:
             raise FeaturesError(f"batch_size {self.batch_size!r} invalid; give a positive int")
         self.mean = tuple(float(v) for v in self.mean)  # type: ignore[assignment]
@@ -126,6 +133,28 @@ def load_backbone(cfg: BackboneConfig | dict[str, Any] | str | Path) -> Backbone
     return Backbone(model, cfg, path is not None, str(path) if path else None, digest, int(model.out_channels))
 
 
+def fit_image(img: np.ndarray, size: tuple[int, int], fit: str = "pad",
+              fill: Sequence[float] = IMAGENET_MEAN) -> np.ndarray:
+    """(H, W, 3) uint8 -> (h, w, 3) uint8 at ``size`` = (h, w), one scale for both axes.
+
+    ``pad``: the whole image, centred, the border filled with ``fill`` (0..1; the mean colour
+    normalises to zero); ``crop``: the image covers ``size`` and its centre is kept."""
+    h, w = size
+    ih, iw = img.shape[:2]
+    scale = min(h / ih, w / iw) if fit == "pad" else max(h / ih, w / iw)
+    nh, nw = max(1, round(ih * scale)), max(1, round(iw * scale))
+    interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+    resized = cv2.resize(img, (nw, nh), interpolation=interp) if (nh, nw) != (ih, iw) else img
+    if fit == "crop":
+        top, left = (nh - h) // 2, (nw - w) // 2
+        return np.ascontiguousarray(resized[top : top + h, left : left + w])
+    out = np.empty((h, w, 3), np.uint8)
+    out[:] = np.round(np.asarray(fill, float) * 255).astype(np.uint8)
+    top, left = (h - nh) // 2, (w - nw) // 2
+    out[top : top + nh, left : left + nw] = resized
+    return out
+
+
 def preprocess(images: Sequence[np.ndarray], cfg: BackboneConfig) -> torch.Tensor:
     """List of (H, W, 3) uint8 RGB -> (B, 3, h, w) float32 normalised, channels_last."""
     h, w = cfg.input_size
@@ -133,8 +162,7 @@ def preprocess(images: Sequence[np.ndarray], cfg: BackboneConfig) -> torch.Tenso
     for i, img in enumerate(images):
         if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
             raise FeaturesError(f"image {i}: expected (H, W, 3) uint8 RGB, got {img.shape} {img.dtype}")
-        interp = cv2.INTER_AREA if img.shape[0] >= h else cv2.INTER_LINEAR
-        out[i] = cv2.resize(img, (w, h), interpolation=interp)
+        out[i] = fit_image(img, (h, w), cfg.fit, cfg.mean)
     out = (out / 255.0 - np.asarray(cfg.mean, np.float32)) / np.asarray(cfg.std, np.float32)
     x = torch.from_numpy(out).permute(0, 3, 1, 2)  # (B, 3, h, w), a channels_last view
     return x
