@@ -47,6 +47,7 @@ profiles:
       train:
         model: {d_model: 64, n_heads: 4, n_enc_layers: 2, n_dec_layers: 2, dropout: 0.1,
                 latent_dim: 16, cvae_hidden: 128, beta: 0.1, free_bits: 0.0, posterior_future: false,
+                temperature: auto,   # τ of the prior chosen on validation clips (docs/model.md)
                 recon_weights: [1, 1, 0.3, 0.1, 0.1, 0.1, 0.1, 0.1]}   # docs/model.md, "β and the latent", "model width"
         train: {epochs: 80, batch_size: 64, lr: 0.002, weight_decay: 0.01, seed: 0, subset_seed: 0}
       evaluate: {num_samples: 20, seed: 0, figures: 4}

@@ -3,7 +3,9 @@
 Inputs: ``features`` (first.npy, goal.npy, index.csv), ``labels`` (trajectories.npy,
 valid.npy, clips.csv with ``split``). Output ``model``: ``checkpoint.pt``
 (weights_only-loadable: state dict + plain config), ``config.json``, ``loss.csv``,
-``loss.png``. Params: ``goal`` (bool), ``fraction`` (1.0 or 0.3: a seeded subset of
+``loss.png``, and with ``model.temperature: auto`` ``temperature.json`` (the sweep on
+validation clips, palmcast.forecast.temperature) and ``temperature.png`` (spread against
+error). Params: ``goal`` (bool), ``fraction`` (1.0 or 0.3: a seeded subset of
 the training clips), ``model`` (palmcast.forecast.model.ModelConfig fields except the
 token shape) and ``train`` (palmcast.forecast.train.TrainConfig fields except fraction).
 The per-epoch training state lives in ``ctx.workdir``; a rerun that finds it resumes.
@@ -12,11 +14,15 @@ The per-epoch training state lives in ``ctx.workdir``; a rerun that finds it res
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 from palmcast.engine import StageContext
+from palmcast.forecast import temperature
+from palmcast.forecast.figures import draw_spread_vs_error
 from palmcast.forecast.model import ModelConfig, save_checkpoint
 from palmcast.forecast.train import (
+    VAL_SPLITS,
     TrainConfig,
     TrainError,
     load_study,
@@ -34,6 +40,9 @@ def run(ctx: StageContext) -> None:
     train_p = dict(p.pop("train", {}))
     if p:
         raise TrainError(f"train[{ctx.variant}]: unknown params {sorted(p)}; valid: goal, fraction, model, train")
+    auto_tau = model_p.get("temperature") == "auto"  # chosen on validation clips after training
+    if auto_tau:
+        model_p.pop("temperature")
     study = load_study(Path(ctx.inputs["features"]), Path(ctx.inputs["labels"]))
     tcfg = TrainConfig.from_dict({**train_p, "fraction": fraction})
     mcfg = ModelConfig.from_dict({**model_p, "goal": goal, "token_dim": study.first.shape[2],
@@ -42,12 +51,22 @@ def run(ctx: StageContext) -> None:
     model, history = train_model(mcfg, tcfg, train_ds, val_ds, Path(ctx.workdir) / "train_state.pt", ctx.log.info)
     out = Path(ctx.outputs["model"])
     out.mkdir(parents=True, exist_ok=True)
+    tau = None
+    if auto_tau:
+        va = study.rows(VAL_SPLITS)
+        if len(va) == 0:
+            raise TrainError(f"train[{ctx.variant}]: model.temperature auto needs validation clips; give a number")
+        tau = temperature.sweep(model, study.first[va], study.goal[va] if goal else None, study.traj[va],
+                                study.valid[va])
+        model.cfg = mcfg = replace(mcfg, temperature=tau["chosen"])
+        (out / "temperature.json").write_text(json.dumps(tau, indent=2, sort_keys=True) + "\n")
+        draw_spread_vs_error(tau, out / "temperature.png")
     save_checkpoint(model, out / "checkpoint.pt")
     record = {"model": mcfg.__dict__, "train": tcfg.__dict__, "variant": ctx.variant,
               "train_clips": len(train_ds), "val_clips": len(val_ds), "parameters": model.num_parameters()}
     (out / "config.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
     write_history(history, out / "loss.csv", out / "loss.png")
     last = history[-1]
-    ctx.log_metrics(train_clips=len(train_ds), val_clips=len(val_ds), epochs=len(history),
+    ctx.log_metrics(train_clips=len(train_ds), val_clips=len(val_ds), epochs=len(history), temperature=mcfg.temperature,
                     train_loss=round(last["train_loss"], 5),
                     val_loss=round(last.get("val_loss", float("nan")), 5) if "val_loss" in last else None)

@@ -12,7 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-__all__ = ["draw_forecast"]
+__all__ = ["draw_forecast", "draw_spread_vs_error"]
 
 LABEL = (60, 190, 60)  # BGR
 SAMPLE = (50, 50, 220)
@@ -42,3 +42,32 @@ def draw_forecast(frame_rgb: np.ndarray, samples: np.ndarray, truth: np.ndarray,
         cv2.putText(img, title, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (250, 250, 250), 1, cv2.LINE_AA)
     if not cv2.imwrite(str(path), img):
         raise OSError(f"{path}: could not write the forecast figure")
+
+
+def draw_spread_vs_error(record: dict, path: Path) -> None:
+    """``path``: the temperature sweep (palmcast.forecast.temperature.sweep) as spread against error,
+    one point per τ (energy score, best-of-K and mean ADE), the chosen τ ringed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = record["sweep"]
+    spread = [r["spread"] for r in rows]
+    fig, ax = plt.subplots(figsize=(5.2, 3.6))
+    for key, label in (("energy_score", "energy score (the rule)"), ("ade_best", f"best-of-{record['num_samples']} ADE"),
+                       ("ade_mean", "mean ADE")):
+        ax.plot(spread, [r[key] for r in rows], marker="o", label=label)
+        for r in rows:
+            if r["temperature"] == record["chosen"]:
+                ax.scatter([r["spread"]], [r[key]], s=140, facecolors="none", edgecolors="k")
+    for r in rows:
+        ax.annotate(f"τ {r['temperature']:g}", (r["spread"], r["ade_mean"]), fontsize=7,
+                    textcoords="offset points", xytext=(2, 4))
+    ax.set_xlabel("spread of the samples (normalised image units)")
+    ax.set_ylabel("error on validation clips")
+    ax.set_title(f"Sampling temperature: chosen τ = {record['chosen']:g} ({record['clips']} clips)", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80, metadata={"Software": None})
+    plt.close(fig)

@@ -69,6 +69,7 @@ class ModelConfig:
     # carry where the motion is going and samples stay coherent over steps
     posterior_future: bool = False
     goal: bool = False  # goal-conditioned: the encoder also sees f_g
+    temperature: float = 1.0  # τ: prior samples z ~ N(0, τ² I) (sampling only; palmcast.forecast.temperature)
 
     def __post_init__(self) -> None:
         positive = ("token_dim", "num_tokens", "horizon", "pose_dim", "d_model", "n_heads",
@@ -93,6 +94,10 @@ class ModelConfig:
                 raise ModelError(f"ModelConfig.recon_weights={self.recon_weights!r}: must be {self.pose_dim} "
                                  "non-negative numbers, not all 0 (or null)")
             self.recon_weights = [float(x) for x in w]
+        if isinstance(self.temperature, bool) or not isinstance(self.temperature, (int, float)) \
+                or not 0 < float(self.temperature) < 100:
+            raise ModelError(f"ModelConfig.temperature={self.temperature!r}: must be a number in (0, 100)")
+        self.temperature = float(self.temperature)
         if not isinstance(self.goal, bool):
             raise ModelError(f"ModelConfig.goal={self.goal!r}: must be true or false")
 
@@ -349,12 +354,15 @@ class TrajectoryModel(nn.Module):
 
     @torch.no_grad()
     def sample_batch(
-        self, first: np.ndarray, goal: np.ndarray | None = None, num_samples: int = 20, seed: int = 0
+        self, first: np.ndarray, goal: np.ndarray | None = None, num_samples: int = 20, seed: int = 0,
+        temperature: float | None = None,
     ) -> np.ndarray:
-        """K trajectories per image from the prior, feeding back its own predictions.
+        """K trajectories per image from the prior N(0, τ² I), feeding back its own predictions.
 
-        first/goal: (N, L, C) tokens. Returns (N, K, T, 8) float64 absolute poses.
+        first/goal: (N, L, C) tokens; τ = ``temperature``, else the config's. Returns (N, K, T, 8)
+        float64 absolute poses.
         """
+        tau = float(self.cfg.temperature if temperature is None else temperature)
         if num_samples < 1:
             raise ModelError(f"num_samples={num_samples}: must be >= 1")
         was_training = self.training
@@ -373,7 +381,7 @@ class TrajectoryModel(nn.Module):
             u = torch.zeros(ze.shape[0], 0, P)
             for _t in range(T):
                 zd = self.decoder(u, ze)[:, -1]  # (n*K, D): z^d_t
-                z = torch.randn(ze.shape[0], self.cfg.latent_dim, generator=gen)  # prior N(0, I)
+                z = tau * torch.randn(ze.shape[0], self.cfg.latent_dim, generator=gen)  # prior N(0, τ² I)
                 u = torch.cat([u, self.head.decode(z, zd)[:, None]], dim=1)  # (n*K, t+1, P)
             parts.append(u)
         h1, deltas = self.unstandardise(torch.cat(parts, 0))
