@@ -51,6 +51,8 @@ profiles:
                 recon_weights: [1, 1, 0.3, 0.1, 0.1, 0.1, 0.1, 0.1]}   # docs/model.md, "β and the latent", "model width"
         train: {epochs: 80, batch_size: 64, lr: 0.002, weight_decay: 0.01, seed: 0, subset_seed: 0}
       evaluate: {num_samples: 20, seed: 0, figures: 4}
+      # the gate before a policy is trusted: frozen human-clip tokens -> robot-view contact (docs/model.md)
+      localisation: {row: 3, scenes_per_cell: 4, seed: 1000, width: 320, height: 240, min_gain: 2.0}
       calibrate:
         source: robot
         task: open_top_drawer
@@ -190,6 +192,11 @@ stages:
       clips: clip.clips        # frames for the sampled-vs-labelled trajectory figures
       truth: null
     outputs: [metrics]
+
+  localisation:
+    params: localisation
+    inputs: {features: features.features, labels: labels.labels}
+    outputs: [gate]
 
   calibrate:
     params: calibrate
