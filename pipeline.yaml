@@ -121,6 +121,7 @@ profiles:
       train:
         train: {epochs: 3}
       evaluate: {num_samples: 5}
+      localisation: {scenes_per_cell: 1}
       calibrate: {views: 10}
       trials: {trials_per_cell: 1, table3_trials: 1}
       report: {profile: tiny}
