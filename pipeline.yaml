@@ -113,6 +113,14 @@ profiles:
       labels.truth: synthesize.truth
       evaluate.truth: synthesize.truth
 
+  # The ablation: the former, viewpoint-excluded human videos (gaze locked on the contact, no frame in the
+  # robot camera's range); everything else as smoke. How much transfer owes to viewpoint coverage.
+  smoke-ego-locked:
+    extends: smoke
+    params:
+      synthesize: {viewpoints: ego_locked}
+      report: {profile: smoke-ego-locked}
+
   # A reduced smoke study for the end-to-end test (tests/e2e): same code, fewer clips and trials.
   tiny:
     extends: smoke
@@ -150,7 +158,7 @@ profiles:
 
 stages:
   synthesize:
-    profiles: [smoke, tiny]
+    profiles: [smoke, smoke-ego-locked, tiny]
     params: synthesize
     shards: synthesize.shards
     outputs: [epic, annotations, hands, truth, sheets]

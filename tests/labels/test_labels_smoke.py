@@ -13,7 +13,10 @@ import pytest
 
 from palmcast.engine import StageContext
 
-SYNTH = {"clips_per_task": 1, "participants": 1, "actions_per_video": [5, 5], "width": 228, "height": 128, "seed": 3}
+# ego_locked: the world whose head follows the gaze and moves within a clip, which the ego-motion test
+# needs (robot_range heads hold each action's viewpoint, a few mm of sway; tests/synth covers that world)
+SYNTH = {"clips_per_task": 1, "participants": 1, "actions_per_video": [5, 5], "width": 228, "height": 128, "seed": 3,
+         "viewpoints": "ego_locked"}
 OUTS = ("epic", "annotations", "hands", "truth", "sheets")
 
 pytestmark = pytest.mark.slow
