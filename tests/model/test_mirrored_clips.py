@@ -47,7 +47,7 @@ def test_mirrored_boxes_cover_the_hand_in_the_mirrored_frame(tmp_path: Path) -> 
     flipped = clip_image(tmp_path / "f.png", True)
     cleaned = remove_hands(flipped, mirror_boxes(box), 0.25)
     assert not ((cleaned[..., 0] > 200) & (cleaned[..., 1] < 80)).any()  # the blob is gone
-    assert ((remove_hands(flipped, box, 0.25)[..., 0] > 200)).any()  # unmirrored boxes miss it
+    assert (remove_hands(flipped, box, 0.25)[..., 0] > 200).any()  # unmirrored boxes miss it
     assert np.allclose(mirror_boxes(mirror_boxes(box)), box, equal_nan=True)
     assert img.shape == flipped.shape
 
