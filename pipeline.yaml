@@ -24,7 +24,8 @@ profiles:
         image_size: null      # keep native size
         shards: 2
       labels:
-        hand: auto            # right hand when detected, else the left (un-mirrored by FrankMocap)
+        hand: right           # the paper predicts right hands
+        mirror_left: false    # true: left-hand clips kept, labels and frames mirrored together
         egomotion: true
         egomotion_failure: reject   # a frame pair without a homography: reject the clip, or still (camera taken as still)
         focal_px: null
@@ -50,11 +51,14 @@ profiles:
       train:
         model: {d_model: 64, n_heads: 4, n_enc_layers: 2, n_dec_layers: 2, dropout: 0.1,
                 latent_dim: 16, cvae_hidden: 128, beta: 0.1, free_bits: 0.0, posterior_future: false,
+                temperature: auto,   # τ of the prior chosen on validation clips (docs/model.md)
                 recon_weights: [1, 1, 0.3, 0.1, 0.1, 0.1, 0.1, 0.1]}   # docs/model.md, "Settings and why"
         train: {epochs: 80, batch_size: 64, lr: 0.002, weight_decay: 0.01, seed: 0, subset_seed: 0}
         device: auto          # as features.device; on CUDA bf16 autocast, TF32, DataLoader workers
         compile: false        # torch.compile the model (CUDA: faster steps after a minute of compiling)
       evaluate: {num_samples: 20, seed: 0, figures: 4, device: auto}
+      # the gate before a policy is trusted: frozen human-clip tokens -> robot-view contact (docs/model.md)
+      localisation: {row: 3, scenes_per_cell: 4, seed: 1000, width: 320, height: 240, min_gain: 2.0}
       calibrate:
         source: robot
         task: open_top_drawer
@@ -105,11 +109,15 @@ profiles:
         fps: [10.0, 12.0]
         width: 456
         height: 256
+        frame_sizes: [[456, 256], [320, 240]]   # 16:9 and 4:3 videos (the robot camera is 4:3)
+        viewpoints: robot_range   # or ego_locked: the former world, gaze on the contact (ablation)
+        free_motion: all_directions
         participants: 4
         validation_fraction: 0.2
         third_person_fraction: 0.15
         left_hand_fraction: 0.25
         shards: 2
+      labels: {hand: auto, mirror_left: true}   # a quarter of the smoke videos are left-handed
       report: {profile: smoke}
     inputs:
       clip.epic: synthesize.epic
@@ -117,6 +125,14 @@ profiles:
       labels.hands: synthesize.hands
       labels.truth: synthesize.truth
       evaluate.truth: synthesize.truth
+
+  # The ablation: the former, viewpoint-excluded human videos (gaze locked on the contact, no frame in the
+  # robot camera's range); everything else as smoke. How much transfer owes to viewpoint coverage.
+  smoke-ego-locked:
+    extends: smoke
+    params:
+      synthesize: {viewpoints: ego_locked}
+      report: {profile: smoke-ego-locked}
 
   # A reduced smoke study for the end-to-end test (tests/e2e): same code, fewer clips and trials.
   tiny:
@@ -126,6 +142,7 @@ profiles:
       train:
         train: {epochs: 3}
       evaluate: {num_samples: 5}
+      localisation: {scenes_per_cell: 1}
       calibrate: {views: 10}
       trials: {trials_per_cell: 1, table3_trials: 1}
       report: {profile: tiny}
@@ -155,7 +172,7 @@ profiles:
 
 stages:
   synthesize:
-    profiles: [smoke, tiny]
+    profiles: [smoke, smoke-ego-locked, tiny]
     params: synthesize
     shards: synthesize.shards
     outputs: [epic, annotations, hands, truth, sheets]
@@ -171,6 +188,9 @@ stages:
       third_person_fraction: float in [0, 1]
       left_hand_fraction: float in [0, 1]
       shards: int >= 1
+      frame_sizes: list[list[int >= 8] len 2]
+      viewpoints: one of robot_range, ego_locked
+      free_motion: one of all_directions, sideways
 
   clip:
     params: clip
@@ -196,6 +216,7 @@ stages:
     outputs: [labels]
     types:
       hand: one of auto, right, left
+      mirror_left: bool
       egomotion: bool
       egomotion_failure: one of reject, still
       focal_px: float > 0 | null
@@ -228,6 +249,9 @@ stages:
       hand_pad: float >= 0
       align_goal: bool
       shards: int >= 1
+      fit: one of pad, crop
+      device: str
+      bf16: bool
 
   train:
     params: train
@@ -252,6 +276,7 @@ stages:
       model.free_bits: float >= 0
       model.posterior_future: bool
       model.recon_weights: list[float >= 0] len 8
+      model.temperature: float > 0 | one of auto
       train.epochs: int >= 1
       train.batch_size: int >= 1
       train.lr: float > 0
@@ -262,6 +287,8 @@ stages:
       train.threads: int >= 1
       train.min_lr_frac: float in [0, 1]
       train.grad_clip: float > 0
+      device: str
+      compile: bool
 
   evaluate:
     params: evaluate
@@ -277,6 +304,19 @@ stages:
       num_samples: int >= 1
       seed: int >= 0
       figures: int >= 0
+      device: str
+
+  localisation:
+    params: localisation
+    inputs: {features: features.features, labels: labels.labels}
+    outputs: [gate]
+    types:
+      row: int >= 1
+      scenes_per_cell: int >= 1
+      seed: int >= 0
+      width: int >= 32
+      height: int >= 32
+      min_gain: float > 0
 
   calibrate:
     params: calibrate
