@@ -48,7 +48,11 @@ profiles:
                 latent_dim: 16, cvae_hidden: 128, beta: 0.1, free_bits: 0.0, posterior_future: false,
                 recon_weights: [1, 1, 0.3, 0.1, 0.1, 0.1, 0.1, 0.1]}   # docs/model.md, "β and the latent", "model width"
         train: {epochs: 80, batch_size: 64, lr: 0.002, weight_decay: 0.01, seed: 0, subset_seed: 0}
-      evaluate: {num_samples: 20, seed: 0, figures: 4}
+      evaluate: {num_samples: 20, seed: 0, figures: 4, contact_row: 3}
+      robot_views:
+        views_per_cell: 10
+        seed: 0               # = trials.seed: the views are the first trials' own scenes
+        scene: {width: 320, height: 240}   # = trials.scene: the one calibrated camera
       calibrate:
         source: robot
         task: open_top_drawer
@@ -115,6 +119,7 @@ profiles:
       evaluate: {num_samples: 5}
       calibrate: {views: 10}
       trials: {trials_per_cell: 1, table3_trials: 1}
+      robot_views: {views_per_cell: 2}
       report: {profile: tiny}
 
   # The real study: EPIC-KITCHENS-100 videos + FrankMocap outputs under data/ (docs/data.md), on a GPU.
@@ -183,7 +188,12 @@ stages:
       labels: labels.labels
       clips: clip.clips        # frames for the sampled-vs-labelled trajectory figures
       truth: null
+      robot_views: robot_views.views   # the contact on the trials' own images
     outputs: [metrics]
+
+  robot_views:
+    params: robot_views
+    outputs: [views]
 
   calibrate:
     params: calibrate

@@ -5,6 +5,8 @@ Inputs: ``model`` (train[variant]), ``features``, ``labels``. Output ``metrics``
 Optional input ``truth`` (smoke world): start-point error on hand-free renders of the
 validation clips' first frames too. Optional input ``clips``: ``metrics/trajectories/<clip_id>.png``,
 the K samples drawn over the first frame beside the labelled path, for ``figures`` validation clips.
+Optional input ``robot_views`` (robot_views.views): the contact in the robot's view on the trials'
+images against a constant and nearest neighbours, and the localisation gate.
 Params: `palmcast.forecast.evaluation.EvaluateParams` (num_samples K, seed, figures).
 The procedure and its methods: `palmcast.forecast.evaluation`.
 """
@@ -19,8 +21,9 @@ from palmcast.forecast.evaluation import EvaluateParams, evaluate_model
 
 def run(ctx: StageContext) -> None:
     params = EvaluateParams.from_params(ctx.params)
-    optional = {name: Path(ctx.inputs[name]) if name in ctx.inputs else None for name in ("truth", "clips")}
+    optional = {name: Path(ctx.inputs[name]) if name in ctx.inputs else None
+                for name in ("truth", "clips", "robot_views")}
     headline = evaluate_model(Path(ctx.inputs["model"]), Path(ctx.inputs["features"]), Path(ctx.inputs["labels"]),
                               optional["truth"], optional["clips"], params, ctx.variant,
-                              Path(ctx.outputs["metrics"]))
+                              Path(ctx.outputs["metrics"]), optional["robot_views"])
     ctx.log_metrics(**headline)

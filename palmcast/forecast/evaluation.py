@@ -23,6 +23,7 @@ from palmcast.features import encode_paths, load_backbone
 from palmcast.forecast import evaluate as ev
 from palmcast.forecast.figures import draw_forecast
 from palmcast.forecast.model import load_checkpoint
+from palmcast.forecast.robot_view import load_views, robot_view_markdown, robot_view_metrics
 from palmcast.forecast.train import VAL_SPLITS, load_study, subset_rows
 
 BASELINES = ("zero_motion", "random_train", "nearest_neighbours")
@@ -35,13 +36,18 @@ class EvaluateParams:
     num_samples: int = 20
     seed: int = 0
     figures: int = 4
+    contact_row: int = 3  # 1-based: the forecast row that grasps (smoke clips start two rows before contact)
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> EvaluateParams:
         p = dict(params)
-        out = cls(int(p.pop("num_samples", 20)), int(p.pop("seed", 0)), int(p.pop("figures", 4)))
+        out = cls(int(p.pop("num_samples", 20)), int(p.pop("seed", 0)), int(p.pop("figures", 4)),
+                  int(p.pop("contact_row", 3)))
         if p:
-            raise ev.EvaluationError(f"evaluate.{sorted(p)[0]}: unknown parameter; valid: num_samples, seed, figures")
+            raise ev.EvaluationError(f"evaluate.{sorted(p)[0]}: unknown parameter; "
+                                     "valid: num_samples, seed, figures, contact_row")
+        if out.contact_row < 1:
+            raise ev.EvaluationError(f"evaluate.contact_row: {out.contact_row} must be >= 1 (1-based row of h)")
         return out
 
 
@@ -84,7 +90,8 @@ def trained_rows(model_dir: Path, train_rows):
 
 
 def evaluate_model(model_dir: Path, features_dir: Path, labels_dir: Path, truth_dir: Path | None,
-                   clips_dir: Path | None, params: EvaluateParams, variant: str | None, out: Path) -> dict[str, Any]:
+                   clips_dir: Path | None, params: EvaluateParams, variant: str | None, out: Path,
+                   views_dir: Path | None = None) -> dict[str, Any]:
     """Write ``metrics.json``, ``metrics.md`` (and ``trajectories/``) into ``out``; returns headline metrics."""
     k, seed = params.num_samples, params.seed
     model = load_checkpoint(model_dir / "checkpoint.pt")
@@ -117,15 +124,30 @@ def evaluate_model(model_dir: Path, features_dir: Path, labels_dir: Path, truth_
         ablation = {name: ev.goal_ablation(model, study.first[rows], study.goal[rows], study.traj[rows],
                                            study.valid[rows], k, seed, own)
                     for name, (rows, own) in splits.items() if len(rows) >= 2} or None
+    robot_view = None
+    if views_dir is not None:  # the first link of deployment: the contact on the trials' own images
+        if not 1 <= params.contact_row <= study.traj.shape[1]:
+            raise ev.EvaluationError(f"evaluate.contact_row: {params.contact_row} is not a row of h "
+                                     f"(1..{study.traj.shape[1]})")
+        backbone = load_backbone(features_dir / "backbone.json")
+        views = load_views(views_dir, "table2" if goal else "table1", backbone, goal)
+        if views is not None:
+            robot_view = robot_view_metrics(model, study, trained_rows(model_dir, tr), tr, views,
+                                            params.contact_row - 1, k, seed)
     out.mkdir(parents=True, exist_ok=True)
     record = {"variant": variant, "num_samples": k, "seed": seed, "methods": table, "beats_baselines": verdict,
-              "hand_free_start": hand_free, "goal_ablation": ablation}
+              "hand_free_start": hand_free, "goal_ablation": ablation, "robot_view": robot_view}
     (out / "metrics.json").write_text(json.dumps(record, indent=2, sort_keys=True, default=float) + "\n")
-    (out / "metrics.md").write_text(metrics_markdown(table, k, variant, verdict, hand_free, ablation))
+    (out / "metrics.md").write_text(metrics_markdown(table, k, variant, verdict, hand_free, ablation)
+                                    + ("\n" + robot_view_markdown(robot_view) if robot_view else ""))
     if clips_dir is not None and params.figures > 0:
         draw_forecasts(clips_dir, study, va, samples, out / "trajectories", params.figures)
     o = table["model"]["overall"]
-    return {**{m: round(float(o[m]), 5) for m in ("ade_best", "ade_mean", "start_mean", "spread")},
+    extra = {}
+    if robot_view:
+        extra = {"robot_contact_error": round(robot_view["model"]["contact_error"], 5),
+                 "localisation_gate_ratio": round(robot_view["localisation"]["gate_ratio"], 3)}
+    return {**{m: round(float(o[m]), 5) for m in ("ade_best", "ade_mean", "start_mean", "spread")}, **extra,
             "beats_baselines": bool(all(verdict["model"].values())), "clips": int(n)}
 
 

@@ -1,0 +1,89 @@
+"""Robot views: the trials' initial (and goal) images with the oracle's contact, for evaluating forecasts.
+
+A trial scores a whole chain (forecast, depth, IK, physics). To see which link
+holds a result back, evaluate also needs the forecast's first link in the robot's
+own view: where does the model put the contact on the image a trial starts from?
+This module renders the first ``views_per_cell`` scenes of every Table 1 and
+Table 2 cell, seeded exactly as the trials seed them (`design.trial_seed`), and
+records the oracle's grasp (its row 1: the contact) as the reference.
+
+Output directory: ``views.csv`` (one row per view: view, table, cell, task, seed,
+``contact_x``/``contact_y`` in x/W, y/H, ``contact_r{x,y,z}`` the contact palm
+rotation as a camera-frame rotation vector, ``image``, ``goal_image``) and the
+PNGs under ``images/``. Nothing here reads a model; `palmcast.forecast.robot_view`
+scores forecasts on it.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from palmcast.config import check_keys
+from palmcast.trials.design import plan
+from palmcast.trials.errors import TrialsError
+from palmcast.trials.oracle import oracle_trajectory
+from palmcast.trials.runner import render_initial
+from palmcast.world.robot import RobotScene, SceneParams
+
+VIEW_COLUMNS = ("view", "table", "cell", "task", "seed", "contact_x", "contact_y",
+                "contact_rx", "contact_ry", "contact_rz", "image", "goal_image")
+
+
+@dataclass(frozen=True)
+class ViewsConfig:
+    """``robot_views.*``: how many scenes per cell, the trials' base seed, the scene (camera) size."""
+
+    views_per_cell: int = 10
+    seed: int = 0
+    scene: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.views_per_cell, int) or self.views_per_cell < 1:
+            raise TrialsError(f"robot_views.views_per_cell: {self.views_per_cell!r} must be an int >= 1")
+        if self.scene.get("randomize_camera", False):
+            raise TrialsError("robot_views.scene.randomize_camera: must be false (the trials' one calibrated camera)")
+
+    @classmethod
+    def from_params(cls, params: dict[str, Any]) -> ViewsConfig:
+        check_keys(cls, params, TrialsError, "robot_views params")
+        return cls(**params)
+
+
+def render_views(cfg: ViewsConfig, out: Path,
+                 progress: Callable[[Iterable[Any]], Iterable[Any]] = lambda it: it) -> dict[str, int]:
+    """Render every view into ``out`` (``views.csv`` + ``images/``); returns the stage's metrics."""
+    specs = plan("oracle", cfg.views_per_cell, 1, cfg.seed, ("table1", "table2"))
+    scene_params = SceneParams(**{"randomize_camera": False, **cfg.scene})
+    (out / "images").mkdir(parents=True, exist_ok=True)
+    rows = []
+    for i, spec in enumerate(progress(specs)):
+        scene = RobotScene.make(spec.task, spec.seed, scene_params, preset=spec.cell.scene)
+        rgb, _ = render_initial(scene)
+        name = f"{i:04d}_{spec.cell.table}_{spec.cell.name}_{spec.index}"
+        _write_png(out / "images" / f"{name}.png", rgb)
+        goal = ""
+        if spec.uses_goal:
+            goal_rgb, _ = scene.render_goal_rgbd()
+            goal = f"images/{name}_goal.png"
+            _write_png(out / goal, goal_rgb)
+        h = oracle_trajectory(scene)  # the true camera: the reference, not a calibrated estimate
+        x, y, rx, ry, rz = (float(v) for v in (h[0, 0], h[0, 1], h[0, 5], h[0, 6], h[0, 7]))
+        rows.append([i, spec.cell.table, spec.cell.name, spec.task, spec.seed,
+                     *(f"{v:.6f}" for v in (x, y, rx, ry, rz)), f"images/{name}.png", goal])
+    with (out / "views.csv").open("w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(VIEW_COLUMNS)
+        w.writerows(rows)
+    return {"views": len(rows), "goal_views": sum(1 for r in rows if r[-1])}
+
+
+def _write_png(path: Path, rgb: np.ndarray) -> None:
+    if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
+        raise TrialsError(f"{path}: cannot write the robot view")
