@@ -18,6 +18,7 @@ import yaml
 
 from palmcast.report import figures
 from palmcast.report.errors import ReportError
+from palmcast.report.results import write_results
 from palmcast.report.tables import (
     Row,
     Table,
@@ -29,6 +30,7 @@ from palmcast.report.tables import (
     failure_table,
     fmt_interval,
     paired_comparison,
+    robot_view_table,
     table1,
     table2,
     table3,
@@ -313,7 +315,8 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         door_text=door_text,
         failures=markdown_table(failure_table(rows, order, paper)),
         actions=markdown_table(action_table(rows, order)),
-        diagnosis=markdown_table(diag) if (diag := diagnosis_table(inp.metrics)) else "",
+        diagnosis="\n\n".join(markdown_table(tab) for tab in (diagnosis_table(inp.metrics),
+                                                                   robot_view_table(inp.metrics)) if tab is not None),
         comparisons=markdown_table(comparison_table(rows)),
         metrics=metrics_section(inp.metrics, inp.metrics_md),
         examples=examples_section(inp.examples, out_dir, inp.examples_per_method),
@@ -329,6 +332,7 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
     )
     path = out_dir / "report.md"
     path.write_text(text.rstrip() + "\n", encoding="utf-8")
+    write_results(out_dir / "results.json", rows, inp.metrics)
     return path
 
 
