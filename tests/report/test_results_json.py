@@ -50,7 +50,6 @@ def test_forecast_figures_read_evaluate_metrics():
 def test_the_report_writes_results_json(trials_dirs, tmp_path):
     from palmcast.report.inputs import collect
     from palmcast.report.render import build
-
     from tests.report.test_report_stage import _inputs
 
     inp = collect(_inputs(trials_dirs, tmp_path), {}, {}, "smoke", 1)
