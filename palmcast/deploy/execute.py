@@ -49,6 +49,7 @@ from palmcast.deploy.inverse_projection import (
     inverse_project,
     rays_on_plane,
 )
+from palmcast.deploy.refine import RefineParams, refine_contact
 from palmcast.world import success as crit
 from palmcast.world.objects import ObjectState
 from palmcast.world.robot import FINGER_OPEN, SPATULA_REACH, RobotScene
@@ -101,6 +102,7 @@ class ExecuteParams:
     veggies_clearance: float = 0.006
     control_every: int = 10  # physics steps per control update
     ik: IKParams = field(default_factory=IKParams)
+    refine: RefineParams = field(default_factory=RefineParams)  # grasp refinement from RGB-D (off: literal)
 
     def __post_init__(self) -> None:
         # messages start with the field's name: palmcast.config.build prefixes the path (trials.execute.)
@@ -332,8 +334,9 @@ def execute_trajectory(
     params = params or ExecuteParams()
     if criterion not in CRITERIA:
         raise DeployInputError(f"execute.py: criterion={criterion!r}; valid: {', '.join(CRITERIA)}")
-    if params.depth_rule != "table" and depth_image is None:
+    if (params.depth_rule != "table" or params.refine.enabled) and depth_image is None:
         depth_image = scene.render_rgbd()[1]
+    h, _ = refine_contact(h, depth_image, calib, params.refine)  # identity unless refine.enabled
     pos, rot = tcp_targets(scene, h, calib, params, depth_image)
     # the parallel gripper's half-turn twin of each target, whichever needs less wrist travel
     ref = scene.tcp_pose()[1]
