@@ -71,7 +71,10 @@ profiles:
         seed: 0
         scene: {width: 320, height: 240}   # must equal calibrate's width/height: one calibrated camera
         # execute (the deploy path) and scene_flow (the baseline) keep their defaults: one place,
-        # palmcast.deploy.execute.ExecuteParams / palmcast.trials.scene_flow.FlowParams (docs/robot.md)
+        # palmcast.deploy.execute.ExecuteParams / palmcast.trials.scene_flow.FlowParams (docs/robot.md),
+        # except the grasp refinement from the RGB-D image, a deviation from literal execution that the
+        # *-literal ablations below switch off on the same seeds
+        execute: {refine: {enabled: true}}
         examples: 1
         record: 0
         clips: 1              # GIFs of the first trial of each cell (the report shows a few)
@@ -85,6 +88,9 @@ profiles:
       trials[random].features: null
       trials[oracle].model: null
       trials[oracle].features: null
+      # The literal-execution ablations deploy the same trained models.
+      trials[uncond-literal].model: train[uncond].model
+      trials[goal-literal].model: train[goal].model
 
   # The default: a synthetic MuJoCo "human video" world in the real formats; minutes on 2 CPU cores.
   smoke:
@@ -204,7 +210,16 @@ stages:
   trials:
     params: trials
     shards: trials.shards
-    foreach: [uncond, goal, uncond-30, goal-30, scene_flow, random, oracle]
+    foreach:
+      uncond: {}
+      goal: {}
+      uncond-30: {}
+      goal-30: {}
+      uncond-literal: {execute: {refine: {enabled: false}}}   # ablation: the forecast as it is
+      goal-literal: {execute: {refine: {enabled: false}}}
+      scene_flow: {}
+      random: {}
+      oracle: {}
     inputs:
       calibration: calibrate.calibration
       model: "train[{variant}].model"

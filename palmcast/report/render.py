@@ -267,8 +267,8 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         raise ReportError(f"trials rows name unknown methods {unknown}; valid: {', '.join(METHODS)}")
     order = [m for m in METHODS if any(r["method"] == m for r in rows)]
 
-    t1_methods = [m for m in ("uncond", "uncond-30", "random", "oracle") if m in order]
-    t2_methods = [m for m in ("goal", "goal-30", "scene_flow", "random", "oracle") if m in order]
+    t1_methods = [m for m in ("uncond", "uncond-30", "uncond-literal", "random", "oracle") if m in order]
+    t2_methods = [m for m in ("goal", "goal-30", "goal-literal", "scene_flow", "random", "oracle") if m in order]
     figures.save_png(figures.success_figure(rows, TABLE1, t1_methods, paper["table1"]["rows"], "Table 1"), out_dir / "success_table1.png")
     figures.save_png(figures.success_figure(rows, TABLE2, t2_methods, paper["table2"]["rows"], "Table 2"), out_dir / "success_table2.png")
     figures.save_png(figures.failure_figure(rows, order), out_dir / "failure_modes.png")

@@ -32,6 +32,8 @@ METHOD_LABELS: dict[str, str] = {
     "uncond-30": "Our method (less data)",
     "goal": "Our method",
     "goal-30": "Our (less data)",
+    "uncond-literal": "Our method, literal execution (ablation: no grasp refinement)",
+    "goal-literal": "Our method, literal execution (ablation: no grasp refinement)",
     "scene_flow": "3D Scene Flow (DIS optical flow + depth; RAFT-3D substitute)",
     "random": "Random baseline (not in the paper)",
     "oracle": "Oracle (upper bound; not in the paper)",
@@ -138,7 +140,7 @@ def table1(rows: Sequence[Row], paper: Mapping[str, Any]) -> Table:
     return success_table(
         rows,
         TABLE1,
-        ("uncond", "uncond-30", "random", "oracle"),
+        ("uncond", "uncond-30", "uncond-literal", "random", "oracle"),
         paper["table1"]["rows"],
         "Table 1 — unconditioned model, success per object",
         ("Success: the object's state changed plausibly (drawer/door/toaster open↔closed, "
@@ -152,7 +154,7 @@ def table2(rows: Sequence[Row], paper: Mapping[str, Any]) -> Table:
     return success_table(
         rows,
         TABLE2,
-        ("goal", "goal-30", "scene_flow", "random", "oracle"),
+        ("goal", "goal-30", "goal-literal", "scene_flow", "random", "oracle"),
         paper["table2"]["rows"],
         "Table 2 — goal-conditioned model, success per goal category",
         ("Success: the goal state of the task was reached. Top and bottom drawers aggregated. "
@@ -348,21 +350,28 @@ def paired_comparison(rows: Sequence[Row], method: str, baseline: str, cells: Se
     )
 
 
+# (method, baseline, cells): every learned method against random, and the study's own claims —
+# full data beats less data, the goal model beats scene flow, refined deployment beats literal.
+COMPARISONS: tuple[tuple[str, str, tuple[Cell, ...]], ...] = (
+    ("uncond", "random", TABLE1), ("uncond-30", "random", TABLE1), ("goal", "random", TABLE2),
+    ("goal-30", "random", TABLE2), ("scene_flow", "random", TABLE2), ("oracle", "random", (*TABLE1, *TABLE2)),
+    ("uncond", "uncond-30", TABLE1), ("goal", "goal-30", TABLE2), ("goal", "scene_flow", TABLE2),
+    ("uncond", "uncond-literal", TABLE1), ("goal", "goal-literal", TABLE2),
+)
+
+
 def comparison_table(rows: Sequence[Row]) -> Table:
-    """Every method against the random baseline (and the oracle's level), paired on shared seeds."""
+    """Every method against the random baseline, and the study's claims, paired on shared seeds."""
     header = ("Method", "vs", "Paired trials", "Method k", "Baseline k", "McNemar p (one-sided)", "Cells with separated intervals")
     body = []
-    for m, cells in (
-        ("uncond", TABLE1), ("uncond-30", TABLE1), ("goal", TABLE2), ("goal-30", TABLE2),
-        ("scene_flow", TABLE2), ("oracle", (*TABLE1, *TABLE2)),
-    ):
-        c = paired_comparison(rows, m, "random", cells)
+    for m, base, cells in COMPARISONS:
+        c = paired_comparison(rows, m, base, cells)
         if c.n_pairs == 0:
             continue
-        body.append((m, "random", str(c.n_pairs), str(c.method_successes), str(c.baseline_successes),
+        body.append((m, base, str(c.n_pairs), str(c.method_successes), str(c.baseline_successes),
                      fmt_p(c.p_value), f"{c.cells_separated}/{c.cells}"))
     return Table(
-        "Paired comparisons against the random baseline",
+        "Paired comparisons: against the random baseline, and the study's claims",
         header,
         tuple(body),
         ("Trials are paired by seed: the same randomized initial state for both methods. "

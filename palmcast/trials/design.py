@@ -19,8 +19,11 @@ from palmcast.trials.errors import TrialsError
 
 # Model variants (train[v]) and the baselines.
 MODEL_METHODS: tuple[str, ...] = ("uncond", "goal", "uncond-30", "goal-30")
-METHODS: tuple[str, ...] = (*MODEL_METHODS, "scene_flow", "random", "oracle")
-GOAL_METHODS: frozenset[str] = frozenset({"goal", "goal-30", "scene_flow"})
+# Ablations: the same policy deployed another way (their params in pipeline.yaml say how), on the
+# same paired seeds as the method they ablate; rows carry the ablation's own name.
+ABLATIONS: dict[str, str] = {"uncond-literal": "uncond", "goal-literal": "goal"}
+METHODS: tuple[str, ...] = (*MODEL_METHODS, *ABLATIONS, "scene_flow", "random", "oracle")
+GOAL_METHODS: frozenset[str] = frozenset({"goal", "goal-30", "goal-literal", "scene_flow"})
 
 # Scene presets: "task" is the ordinary randomized initial state of a task;
 # "drawers_half" is Table 3's scene: top drawer closed, bottom drawer half open.
@@ -91,7 +94,9 @@ SUITES: dict[str, tuple[Cell, ...]] = {
 DEFAULT_METHOD_SUITES: dict[str, tuple[str, ...]] = {
     "uncond": ("table1", "table3_uncond"),
     "uncond-30": ("table1",),
+    "uncond-literal": ("table1",),
     "goal": ("table2", "table3_goal"),
+    "goal-literal": ("table2",),
     "goal-30": ("table2",),
     "scene_flow": ("table2",),
     "random": ("table1", "table2"),
@@ -121,6 +126,11 @@ def trial_seed(base_seed: int, cell: Cell, index: int) -> int:
     """
     digest = hashlib.sha256(f"palmcast-trial/{base_seed}/{cell.key}/{index}".encode()).digest()
     return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
+
+
+def policy_of(method: str) -> str:
+    """The method whose policy a trials method runs (an ablation runs its base method's)."""
+    return ABLATIONS.get(method, method)
 
 
 def check_method(method: str) -> str:

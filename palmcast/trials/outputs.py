@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from palmcast.deploy.inverse_projection import CameraCalibration
-from palmcast.trials.design import MODEL_METHODS
+from palmcast.trials.design import MODEL_METHODS, policy_of
 from palmcast.trials.errors import TrialsError
 from palmcast.trials.policies import (
     ModelPolicy,
@@ -43,15 +43,15 @@ def _file(path: Path, name: str) -> Path:
 
 def build_policy(inputs: Mapping[str, Path], method: str, cfg: TrialsConfig) -> Policy:
     """The method's policy from its inputs."""
-    if method in MODEL_METHODS:
+    if policy_of(method) in MODEL_METHODS:
         model = _file(required_input(inputs, "model", method), "checkpoint.pt")
         backbone = _file(required_input(inputs, "features", method), "backbone.json")
         policy: Policy = ModelPolicy.load(method, model, backbone)
-        want_goal = method.startswith("goal")
+        want_goal = policy_of(method).startswith("goal")
         if policy.needs_goal != want_goal:
             raise TrialsError(
                 f"trials[{method}].inputs.model: got a {'goal-conditioned' if policy.needs_goal else 'unconditional'} "
-                f"model from {model}; bind train[{method}].model"
+                f"model from {model}; bind train[{policy_of(method)}].model"
             )
         return policy
     if method == "scene_flow":
