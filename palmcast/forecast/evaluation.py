@@ -132,7 +132,7 @@ def evaluate_model(model_dir: Path, features_dir: Path, labels_dir: Path, truth_
         backbone = load_backbone(features_dir / "backbone.json")
         views = load_views(views_dir, "table2" if goal else "table1", backbone, goal)
         if views is not None:
-            robot_view = robot_view_metrics(model, study, trained_rows(model_dir, tr), tr, views,
+            robot_view = robot_view_metrics(model, study, trained_rows(model_dir, tr), views,
                                             params.contact_row - 1, k, seed)
     out.mkdir(parents=True, exist_ok=True)
     record = {"variant": variant, "num_samples": k, "seed": seed, "methods": table, "beats_baselines": verdict,
@@ -145,8 +145,7 @@ def evaluate_model(model_dir: Path, features_dir: Path, labels_dir: Path, truth_
     o = table["model"]["overall"]
     extra = {}
     if robot_view:
-        extra = {"robot_contact_error": round(robot_view["model"]["contact_error"], 5),
-                 "localisation_gate_ratio": round(robot_view["localisation"]["gate_ratio"], 3)}
+        extra = {"robot_contact_error": round(robot_view["model"]["contact_error"], 5)}
     return {**{m: round(float(o[m]), 5) for m in ("ade_best", "ade_mean", "start_mean", "spread")}, **extra,
             "beats_baselines": bool(all(verdict["model"].values())), "clips": int(n)}
 

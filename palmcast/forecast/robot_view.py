@@ -11,11 +11,10 @@ pose, two rows before contact) is compared with the oracle's grasp:
 - ``rotation_error_deg``: mean over K of the angle between the forecast's contact
   rotation and the oracle's;
 - the same for a ``constant`` (the training labels' mean contact: knows nothing of
-  the image) and ``nearest_neighbours`` (the K training clips nearest in feature space);
-- ``localisation``: a ridge regression from the frozen tokens of the training clips'
-  first frames to their labelled contact, scored on the robot views against the
-  constant: the gate says whether the human clips teach localisation in the robot's
-  view at all (``gate_ratio`` = constant error / ridge error; the gate asks >= 2).
+  the image) and ``nearest_neighbours`` (the K training clips nearest in feature space).
+
+Whether the frozen tokens can localise at all is the localisation gate's question
+(`palmcast.probes.localisation`); this module scores what the trained model does.
 """
 
 from __future__ import annotations
@@ -30,9 +29,6 @@ import numpy as np
 from palmcast.features import encode_images, read_rgb
 from palmcast.forecast import evaluate as ev
 from palmcast.geometry import angle_deg, exp_so3, log_so3, project_to_so3
-
-GATE_RATIO = 2.0  # the ridge probe must beat the constant by this factor
-RIDGE_ALPHAS = (1e-2, 1e-1, 1.0, 10.0, 100.0)
 
 
 @dataclass(frozen=True)
@@ -71,49 +67,10 @@ def contact_scores(samples: np.ndarray, views: RobotViews, row: int) -> dict[str
             "rotation_error_deg": float(rot.mean()), "views": int(len(d))}
 
 
-def ridge_fit(x: np.ndarray, y: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Dual-form ridge (n << d): returns (x_mean, y_mean, weights) for ``(x - xm) @ w + ym``."""
-    xm, ym = x.mean(0), y.mean(0)
-    xc = x - xm
-    gram = xc @ xc.T
-    a = np.linalg.solve(gram + alpha * np.trace(gram) / len(x) * np.eye(len(x)), y - ym)
-    return xm, ym, xc.T @ a
-
-
-def ridge_alpha(x: np.ndarray, y: np.ndarray, folds: int = 5) -> float:
-    """The alpha (relative to the mean Gram diagonal) with the least k-fold error on the training clips."""
-    idx = np.arange(len(x)) % folds
-    best, best_err = RIDGE_ALPHAS[0], np.inf
-    for alpha in RIDGE_ALPHAS:
-        errs = []
-        for f in range(folds):
-            tr, te = idx != f, idx == f
-            if tr.sum() < 2 or te.sum() < 1:
-                continue
-            xm, ym, w = ridge_fit(x[tr], y[tr], alpha)
-            errs.append(np.linalg.norm((x[te] - xm) @ w + ym - y[te], axis=1).mean())
-        if errs and np.mean(errs) < best_err:
-            best, best_err = alpha, float(np.mean(errs))
-    return best
-
-
-def localisation_gate(train_first: np.ndarray, train_xy: np.ndarray, views: RobotViews) -> dict[str, Any]:
-    """Ridge from the training clips' frozen first-frame tokens to their contact, scored on robot views."""
-    x = np.asarray(train_first, np.float64).reshape(len(train_first), -1)
-    q = np.asarray(views.first, np.float64).reshape(len(views.first), -1)
-    alpha = ridge_alpha(x, train_xy)
-    xm, ym, w = ridge_fit(x, train_xy, alpha)
-    ridge = float(np.linalg.norm((q - xm) @ w + ym - views.contact_xy, axis=1).mean())
-    const = float(np.linalg.norm(train_xy.mean(0) - views.contact_xy, axis=1).mean())
-    ratio = const / max(ridge, 1e-12)
-    return {"ridge_error": ridge, "constant_error": const, "gate_ratio": ratio, "alpha": alpha,
-            "passed": bool(ratio >= GATE_RATIO), "train_clips": int(len(x)), "views": int(len(q))}
-
-
-def robot_view_metrics(model, study, train_rows: np.ndarray, all_train: np.ndarray, views: RobotViews, row: int,
+def robot_view_metrics(model, study, train_rows: np.ndarray, views: RobotViews, row: int,
                        k: int, seed: int) -> dict[str, Any]:
     """Model, constant and nearest neighbours at the contact row (``train_rows``: the clips the model
-    was trained on), and the localisation gate (fitted on every training clip, ``all_train``)."""
+    was trained on)."""
     goal = views.goal if model.cfg.goal else None
     samples = model.sample_batch(views.first, goal, k, seed)  # (n, K, T, 8)
     traj, valid = study.traj[train_rows], study.valid[train_rows]
@@ -131,13 +88,7 @@ def robot_view_metrics(model, study, train_rows: np.ndarray, all_train: np.ndarr
         "model": contact_scores(samples, views, row),
         "constant": contact_scores(constant, views, row),
         "nearest_neighbours": contact_scores(nn, views, row),
-        "localisation": _gate(study, all_train, views, row),
     }
-
-
-def _gate(study, rows: np.ndarray, views: RobotViews, row: int) -> dict[str, Any]:
-    ok = study.valid[rows, row]
-    return localisation_gate(study.first[rows][ok], study.traj[rows][ok, row, :2], views)
 
 
 def robot_view_markdown(m: dict[str, Any]) -> str:
@@ -149,8 +100,4 @@ def robot_view_markdown(m: dict[str, Any]) -> str:
         s = m[name]
         lines.append(f"| {name} | {s['contact_error']:.4f} | {s['contact_error_best']:.4f} | "
                      f"{s['rotation_error_deg']:.1f} |")
-    g = m["localisation"]
-    lines += ["", f"Localisation gate (ridge on frozen human-clip tokens → robot-view contact): "
-              f"{g['ridge_error']:.4f} against a constant's {g['constant_error']:.4f}, "
-              f"{g['gate_ratio']:.2f}× ({'passed' if g['passed'] else 'failed'}; the gate asks ≥ {GATE_RATIO:g}×)."]
     return "\n".join(lines) + "\n"

@@ -387,31 +387,26 @@ def fmt_p(p: float) -> str:
 def robot_view_table(metrics: Mapping[str, Mapping[str, Any]]) -> Table | None:
     """Per variant, the forecast's first link in the robot's own view (evaluate's ``robot_view``):
     the contact on the trials' first images against a constant and nearest neighbours, the
-    rotation at contact, and the localisation gate. None when no variant has them."""
+    rotation at contact. None when no variant has them."""
     body = []
     for variant in sorted(metrics):
         rv = metrics[variant].get("robot_view")
         if not rv:
             continue
-        g = rv["localisation"]
         body.append((variant, str(rv["model"]["views"]),
                      *(f"{rv[m]['contact_error']:.3f}" for m in ("model", "constant", "nearest_neighbours")),
-                     f"{rv['model']['rotation_error_deg']:.0f}° (constant {rv['constant']['rotation_error_deg']:.0f}°)",
-                     f"{g['ridge_error']:.3f} vs {g['constant_error']:.3f}: {g['gate_ratio']:.2f}× "
-                     f"({'passed' if g['passed'] else 'failed'})"))
+                     f"{rv['model']['rotation_error_deg']:.0f}° (constant {rv['constant']['rotation_error_deg']:.0f}°)"))
     if not body:
         return None
     row = next(iter(m["robot_view"]["contact_row"] for m in metrics.values() if m.get("robot_view")))
     return Table(
         "Does the model find the contact in the robot's view?",
         ("Variant", "Trial images", f"Contact error h_{row}: model", "constant", "nearest neighbours",
-         "Rotation error at contact", "Localisation gate: ridge vs constant"),
+         "Rotation error at contact"),
         tuple(body),
         (f"The forecast's h_{row} (where a human clip reaches contact) on the first images of the trials "
          "(robot_views: the first trials of every Table 1 cell for unconditioned, Table 2 for goal variants), "
          "against the oracle's grasp, in x/W, y/H, mean over the K samples. The constant is the training "
-         "labels' mean contact; it knows nothing of the image. The localisation gate fits a ridge regression "
-         "from the frozen tokens of the human clips' first frames to their contact and scores it on the same "
-         "robot images: below 2× the constant, the human videos do not teach where things are in the "
-         f"robot's view, and no model trained on them can. Opening needs about {OPEN_TOLERANCE:g}.",),
+         "labels' mean contact; it knows nothing of the image. Opening needs about "
+         f"{OPEN_TOLERANCE:g} (the deploy probe).",),
     )

@@ -31,24 +31,6 @@ def test_contact_scores_measure_the_contact_row_only():
     assert got["views"] == 5
 
 
-def test_the_gate_passes_on_tokens_that_show_the_contact_and_fails_on_blind_ones():
-    rng = np.random.default_rng(1)
-    n_train, n_view, d = 120, 40, 16
-    proj = rng.normal(size=(2, d))
-
-    def informative(xy):  # tokens that encode the contact linearly, plus noise
-        return (xy @ proj + 0.01 * rng.normal(size=(len(xy), d))).reshape(len(xy), 4, 4)
-
-    train_xy = rng.uniform(0.2, 0.8, size=(n_train, 2))
-    views = _views(n_view, rng)
-    views = rv.RobotViews(informative(views.contact_xy), None, views.contact_xy, views.contact_rot)
-    good = rv.localisation_gate(informative(train_xy), train_xy, views)
-    assert good["passed"] and good["gate_ratio"] > 3 * rv.GATE_RATIO
-    blind = rv.localisation_gate(rng.normal(size=(n_train, 4, 4)), train_xy,
-                                 rv.RobotViews(rng.normal(size=(n_view, 4, 4)), None, views.contact_xy, views.contact_rot))
-    assert not blind["passed"] and blind["gate_ratio"] < 1.2
-
-
 def test_load_views_reads_one_table(tmp_path):
     import cv2
 
