@@ -56,9 +56,13 @@ profiles:
         train: {epochs: 80, batch_size: 64, lr: 0.002, weight_decay: 0.01, seed: 0, subset_seed: 0}
         device: auto          # as features.device; on CUDA bf16 autocast, TF32, DataLoader workers
         compile: false        # torch.compile the model (CUDA: faster steps after a minute of compiling)
-      evaluate: {num_samples: 20, seed: 0, figures: 4, device: auto}
+      evaluate: {num_samples: 20, seed: 0, figures: 4, device: auto, contact_row: 3}
       # the gate before a policy is trusted: frozen human-clip tokens -> robot-view contact (docs/model.md)
       localisation: {row: 3, scenes_per_cell: 4, seed: 1000, width: 320, height: 240, min_gain: 2.0}
+      robot_views:
+        views_per_cell: 10
+        seed: 0               # = trials.seed: the views are the first trials' own scenes
+        scene: {width: 320, height: 240}   # = trials.scene: the one calibrated camera
       calibrate:
         source: robot
         task: open_top_drawer
@@ -77,7 +81,9 @@ profiles:
         seed: 0
         scene: {width: 320, height: 240}   # must equal calibrate's width/height: one calibrated camera
         # execute (the deploy path) and scene_flow (the baseline) keep their defaults: one place,
-        # palmcast.deploy.execute.ExecuteParams / palmcast.trials.scene_flow.FlowParams (docs/robot.md)
+        # palmcast.deploy.execute.ExecuteParams / palmcast.trials.scene_flow.FlowParams (docs/robot.md),
+        # (the study executes forecasts literally; the *-refined ablations below add the grasp
+        # refinement from the RGB-D image on the same seeds)
         examples: 1
         clips: 1              # GIFs of the first trial of each cell (the report shows a few)
         shards: 2
@@ -97,6 +103,9 @@ profiles:
       trials[oracle].features: null
       recordings[oracle].model: null
       recordings[oracle].features: null
+      # The grasp-refinement ablations deploy the same trained models.
+      trials[uncond-refined].model: train[uncond].model
+      trials[goal-refined].model: train[goal].model
 
   # The default: a synthetic MuJoCo "human video" world in the real formats; minutes on 2 CPU cores.
   smoke:
@@ -145,6 +154,7 @@ profiles:
       localisation: {scenes_per_cell: 1}
       calibrate: {views: 10}
       trials: {trials_per_cell: 1, table3_trials: 1}
+      robot_views: {views_per_cell: 2}
       report: {profile: tiny}
 
   # The real study: EPIC-KITCHENS-100 videos + FrankMocap outputs under data/ (docs/data.md), on a GPU.
@@ -299,12 +309,14 @@ stages:
       labels: labels.labels
       clips: clip.clips        # frames for the sampled-vs-labelled trajectory figures
       truth: null
+      robot_views: robot_views.views   # the contact on the trials' own images
     outputs: [metrics]
     types:
       num_samples: int >= 1
       seed: int >= 0
       figures: int >= 0
       device: str
+      contact_row: int >= 1
 
   localisation:
     params: localisation
@@ -317,6 +329,14 @@ stages:
       width: int >= 32
       height: int >= 32
       min_gain: float > 0
+
+  robot_views:
+    params: robot_views
+    outputs: [views]
+    types:
+      views_per_cell: int >= 1
+      seed: int >= 0
+      scene.*: any
 
   calibrate:
     params: calibrate
@@ -339,7 +359,16 @@ stages:
   trials:
     params: trials
     shards: trials.shards
-    foreach: [uncond, goal, uncond-30, goal-30, scene_flow, random, oracle]
+    foreach:
+      uncond: {}
+      goal: {}
+      uncond-30: {}
+      goal-30: {}
+      uncond-refined: {execute: {refine: {enabled: true}}}   # ablation: grasp refinement (docs/robot.md)
+      goal-refined: {execute: {refine: {enabled: true}}}
+      scene_flow: {}
+      random: {}
+      oracle: {}
     inputs:
       calibration: calibrate.calibration
       model: "train[{variant}].model"

@@ -38,6 +38,8 @@ METHOD_COLORS: dict[str, str] = {
     "uncond-30": "#8ab8e6",
     "goal": "#1e8449",
     "goal-30": "#8fd19e",
+    "uncond-refined": "#134074",  # the grasp-refinement ablations: their variant's colour, darker
+    "goal-refined": "#0b5345",
     "scene_flow": "#d35400",
     "random": "#7f8c8d",
     "oracle": "#7d3c98",

@@ -18,6 +18,7 @@ import yaml
 
 from palmcast.report import figures
 from palmcast.report.errors import ReportError
+from palmcast.report.results import write_results
 from palmcast.report.sections import (
     calibration_section,
     fmt_number,
@@ -38,6 +39,7 @@ from palmcast.report.tables import (
     fmt_p,
     fmt_rate,
     paired_comparison,
+    robot_view_table,
     table1,
     table2,
     table3,
@@ -255,8 +257,8 @@ def provenance_section(inp: ReportInputs) -> str:
 def report_figures(inp: ReportInputs, order: Sequence[str]) -> dict[str, Any]:
     """Every figure of the report, by file name (matplotlib Figures; `build` saves them)."""
     rows, paper = inp.rows, inp.paper
-    t1_methods = [m for m in ("uncond", "uncond-30", "random", "oracle") if m in order]
-    t2_methods = [m for m in ("goal", "goal-30", "scene_flow", "random", "oracle") if m in order]
+    t1_methods = [m for m in ("uncond", "uncond-30", "uncond-refined", "random", "oracle") if m in order]
+    t2_methods = [m for m in ("goal", "goal-30", "goal-refined", "scene_flow", "random", "oracle") if m in order]
     out = {
         "success_table1.png": figures.success_figure(rows, TABLE1, t1_methods, paper["table1"]["rows"], "Table 1"),
         "success_table2.png": figures.success_figure(rows, TABLE2, t2_methods, paper["table2"]["rows"], "Table 2"),
@@ -311,7 +313,8 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         door_text=door_text,
         failures=markdown_table(failure_table(rows, order, paper)),
         actions=markdown_table(action_table(rows, order)),
-        diagnosis=markdown_table(diag) if (diag := diagnosis_table(inp.metrics)) else "",
+        diagnosis="\n\n".join(markdown_table(tab) for tab in (diagnosis_table(inp.metrics),
+                                                                   robot_view_table(inp.metrics)) if tab is not None),
         comparisons=markdown_table(comparison_table(rows)),
         metrics=metrics_section(inp.metrics, inp.metrics_md),
         examples=examples_section(inp.examples, out_dir, inp.examples_per_method),
@@ -327,6 +330,7 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
     )
     path = out_dir / "report.md"
     path.write_text(text.rstrip() + "\n", encoding="utf-8")
+    write_results(out_dir / "results.json", rows, inp.metrics)
     return path
 
 

@@ -32,6 +32,8 @@ METHOD_LABELS: dict[str, str] = {
     "uncond-30": "Our method (less data)",
     "goal": "Our method",
     "goal-30": "Our (less data)",
+    "uncond-refined": "Our method, grasp refined from RGB-D (ablation: not in the paper)",
+    "goal-refined": "Our method, grasp refined from RGB-D (ablation: not in the paper)",
     "scene_flow": "3D Scene Flow (DIS optical flow + depth; RAFT-3D substitute)",
     "random": "Random baseline (not in the paper)",
     "oracle": "Oracle (upper bound; not in the paper)",
@@ -152,7 +154,7 @@ def table1(rows: Sequence[Row], paper: Mapping[str, Any]) -> Table:
     return success_table(
         rows,
         TABLE1,
-        ("uncond", "uncond-30", "random", "oracle"),
+        ("uncond", "uncond-30", "uncond-refined", "random", "oracle"),
         paper["table1"]["rows"],
         "Table 1 — unconditioned model, success per object",
         ("Success: the object's state changed plausibly (drawer/door/toaster open↔closed, "
@@ -166,7 +168,7 @@ def table2(rows: Sequence[Row], paper: Mapping[str, Any]) -> Table:
     return success_table(
         rows,
         TABLE2,
-        ("goal", "goal-30", "scene_flow", "random", "oracle"),
+        ("goal", "goal-30", "goal-refined", "scene_flow", "random", "oracle"),
         paper["table2"]["rows"],
         "Table 2 — goal-conditioned model, success per goal category",
         ("Success: the goal state of the task was reached. Top and bottom drawers aggregated. "
@@ -362,25 +364,28 @@ def paired_comparison(rows: Sequence[Row], method: str, baseline: str, cells: Se
     )
 
 
-# Each method against the random baseline on the cells of the table it is scored in.
-RANDOM_COMPARISONS: tuple[tuple[str, tuple[Cell, ...]], ...] = (
-    ("uncond", TABLE1), ("uncond-30", TABLE1), ("goal", TABLE2), ("goal-30", TABLE2),
-    ("scene_flow", TABLE2), ("oracle", (*TABLE1, *TABLE2)),
+# (method, baseline, cells): every learned method against random, and the study's own claims —
+# full data beats less data, the goal model beats scene flow; and the grasp-refinement ablation.
+COMPARISONS: tuple[tuple[str, str, tuple[Cell, ...]], ...] = (
+    ("uncond", "random", TABLE1), ("uncond-30", "random", TABLE1), ("goal", "random", TABLE2),
+    ("goal-30", "random", TABLE2), ("scene_flow", "random", TABLE2), ("oracle", "random", (*TABLE1, *TABLE2)),
+    ("uncond", "uncond-30", TABLE1), ("goal", "goal-30", TABLE2), ("goal", "scene_flow", TABLE2),
+    ("uncond-refined", "uncond", TABLE1), ("goal-refined", "goal", TABLE2),
 )
 
 
 def comparison_table(rows: Sequence[Row]) -> Table:
-    """Every method against the random baseline (and the oracle's level), paired on shared seeds."""
+    """Every method against the random baseline, and the study's claims, paired on shared seeds."""
     header = ("Method", "vs", "Paired trials", "Method k", "Baseline k", "McNemar p (one-sided)", "Cells with separated intervals")
     body = []
-    for m, cells in RANDOM_COMPARISONS:
-        c = paired_comparison(rows, m, "random", cells)
+    for m, base, cells in COMPARISONS:
+        c = paired_comparison(rows, m, base, cells)
         if c.n_pairs == 0:
             continue
-        body.append((m, "random", str(c.n_pairs), str(c.method_successes), str(c.baseline_successes),
+        body.append((m, base, str(c.n_pairs), str(c.method_successes), str(c.baseline_successes),
                      fmt_p(c.p_value), f"{c.cells_separated}/{c.cells}"))
     return Table(
-        "Paired comparisons against the random baseline",
+        "Paired comparisons: against the random baseline, and the study's claims",
         header,
         tuple(body),
         ("Trials are paired by seed: the same randomized initial state for both methods. "
@@ -394,3 +399,31 @@ def fmt_p(p: float) -> str:
     The tests are exact, so even a tiny p is printed as computed rather than as ``< 1e-6``.
     """
     return f"{p:.2g}"
+
+
+def robot_view_table(metrics: Mapping[str, Mapping[str, Any]]) -> Table | None:
+    """Per variant, the forecast's first link in the robot's own view (evaluate's ``robot_view``):
+    the contact on the trials' first images against a constant and nearest neighbours, the
+    rotation at contact. None when no variant has them."""
+    body = []
+    for variant in sorted(metrics):
+        rv = metrics[variant].get("robot_view")
+        if not rv:
+            continue
+        body.append((variant, str(rv["model"]["views"]),
+                     *(f"{rv[m]['contact_error']:.3f}" for m in ("model", "constant", "nearest_neighbours")),
+                     f"{rv['model']['rotation_error_deg']:.0f}° (constant {rv['constant']['rotation_error_deg']:.0f}°)"))
+    if not body:
+        return None
+    row = next(iter(m["robot_view"]["contact_row"] for m in metrics.values() if m.get("robot_view")))
+    return Table(
+        "Does the model find the contact in the robot's view?",
+        ("Variant", "Trial images", f"Contact error h_{row}: model", "constant", "nearest neighbours",
+         "Rotation error at contact"),
+        tuple(body),
+        (f"The forecast's h_{row} (where a human clip reaches contact) on the first images of the trials "
+         "(robot_views: the first trials of every Table 1 cell for unconditioned, Table 2 for goal variants), "
+         "against the oracle's grasp, in x/W, y/H, mean over the K samples. The constant is the training "
+         "labels' mean contact; it knows nothing of the image. Opening needs about "
+         f"{OPEN_TOLERANCE:g} (the deploy probe).",),
+    )
