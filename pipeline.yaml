@@ -415,6 +415,7 @@ stages:
       labels: labels.labels
       recordings: "recordings[*].recordings"
       label_preview: label_preview.preview
+      localisation: localisation.gate
       paper: data/paper_results.yaml
     deps: [palmcast/report/template.md]
     outputs: [report]

@@ -67,6 +67,12 @@ def recordings(dirs: Mapping[str, Path]) -> dict[str, list[dict[str, Any]]]:
     return out
 
 
+def gate_markdown(inputs: Mapping[str, Path]) -> str | None:
+    """The localisation stage's gate.md, when bound (``localisation``)."""
+    path = Path(inputs["localisation"]) / "gate.md" if "localisation" in inputs else None
+    return path.read_text(encoding="utf-8") if path is not None and path.is_file() else None
+
+
 def criteria() -> list[str]:
     from palmcast.world.success import THRESHOLDS
 
@@ -127,6 +133,7 @@ def collect(inputs: Mapping[str, Path], keys: Mapping[str, str | None], params: 
         clips={m: sorted((d / "clips").glob("*.gif")) for m, d in trials.items() if (d / "clips").is_dir()},
         recordings=recordings(variants(inputs, "recordings")),
         label_sheets=sorted(Path(inputs["label_preview"]).glob("labels_*.png")) if "label_preview" in inputs else (),
+        localisation_md=gate_markdown(inputs),
         forecasts={v: sorted((d / "trajectories").glob("*.png")) for v, d in metrics_dirs.items()
                    if (d / "trajectories").is_dir()},
     )

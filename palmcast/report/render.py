@@ -80,6 +80,7 @@ class ReportInputs:
     clips: Mapping[str, Sequence[Path]] = field(default_factory=dict)  # trial GIFs per method
     recordings: Mapping[str, Sequence[Mapping[str, Any]]] = field(default_factory=dict)  # method -> index.json rows + "path"
     label_sheets: Sequence[Path] = ()  # label_preview's contact sheets
+    localisation_md: str | None = None  # the localisation gate's gate.md
     forecasts: Mapping[str, Sequence[Path]] = field(default_factory=dict)  # variant -> evaluate's figures
     losses: Mapping[str, tuple[Sequence[float], Sequence[float]]] = field(default_factory=dict)
     label_quality: Mapping[str, Any] | None = None
@@ -313,8 +314,9 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         door_text=door_text,
         failures=markdown_table(failure_table(rows, order, paper)),
         actions=markdown_table(action_table(rows, order)),
-        diagnosis="\n\n".join(markdown_table(tab) for tab in (diagnosis_table(inp.metrics),
-                                                                   robot_view_table(inp.metrics)) if tab is not None),
+        diagnosis="\n\n".join([*(markdown_table(tab) for tab in (diagnosis_table(inp.metrics),
+                                                                     robot_view_table(inp.metrics)) if tab is not None),
+                                 *([inp.localisation_md.strip()] if inp.localisation_md else [])]),
         comparisons=markdown_table(comparison_table(rows)),
         metrics=metrics_section(inp.metrics, inp.metrics_md),
         examples=examples_section(inp.examples, out_dir, inp.examples_per_method),
