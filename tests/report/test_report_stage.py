@@ -91,3 +91,14 @@ def test_deploy_difference_follows_the_params():
     assert "depth rule `depth`" in line and "closes only at the first waypoint" in line
     (line,) = deploy_difference({"depth_rule": "table"})
     assert "the paper's rule" in line
+
+
+def test_the_localisation_gate_is_in_the_report(trials_dirs, tmp_path):
+    inputs = _inputs(trials_dirs, tmp_path)
+    gate = tmp_path / "gate"
+    gate.mkdir()
+    (gate / "gate.md").write_text("Localisation gate: FAILS (probe 0.182 against the best constant's 0.118)\n")
+    _run({**inputs, "localisation": gate}, tmp_path / "with")
+    _run(inputs, tmp_path / "without")
+    assert "Localisation gate: FAILS (probe 0.182" in (tmp_path / "with" / "report.md").read_text()
+    assert "Localisation gate" not in (tmp_path / "without" / "report.md").read_text()
