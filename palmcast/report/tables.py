@@ -372,6 +372,9 @@ COMPARISONS: tuple[tuple[str, str, tuple[Cell, ...]], ...] = (
     ("uncond", "uncond-30", TABLE1), ("goal", "goal-30", TABLE2), ("goal", "scene_flow", TABLE2),
     ("uncond-refined", "uncond", TABLE1), ("goal-refined", "goal", TABLE2),
 )
+# Each method against the random baseline on the cells of the table it is scored in (the headline).
+RANDOM_COMPARISONS: tuple[tuple[str, tuple[Cell, ...]], ...] = tuple(
+    (m, cells) for m, base, cells in COMPARISONS if base == "random")
 
 
 def comparison_table(rows: Sequence[Row]) -> Table:

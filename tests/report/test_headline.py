@@ -17,6 +17,7 @@ def test_headline_metrics_are_the_paired_comparisons_and_ade(trials_dirs):
     rand = [r for r in rows if r["method"] == "random" and (r["table"], r["cell"]) in both]
     assert (h["random.successes"], h["random.trials"]) == (sum(r["success"] == "1" for r in rand), len(rand))
     assert (h["uncond.ade_best"], h["uncond.ade_mean"]) == (0.07, 0.1)
-    table = {row[0]: row for row in comparison_table(rows).rows}
-    assert str(h["goal.successes"]) == table["goal"][3] and str(h["goal.random_successes"]) == table["goal"][4]
-    assert f"{h['goal.cells_separated']}/{h['goal.cells']}" == table["goal"][6]
+    table = {(row[0], row[1]): row for row in comparison_table(rows).rows}  # (method, baseline)
+    vs_random = table[("goal", "random")]
+    assert str(h["goal.successes"]) == vs_random[3] and str(h["goal.random_successes"]) == vs_random[4]
+    assert f"{h['goal.cells_separated']}/{h['goal.cells']}" == vs_random[6]
