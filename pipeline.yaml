@@ -388,9 +388,8 @@ stages:
       scene_flow: any
       table_xy: list[list[float] len 2] len 2
       examples: int >= 0
-      record: int >= 0
       clips: int >= 0
-      clip_fps: float > 0
+      clip_fps: float > 0 | null
       threads: int >= 1
       shards: int >= 1
 

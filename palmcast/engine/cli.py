@@ -77,14 +77,14 @@ def build_parser() -> argparse.ArgumentParser:
     rs.add_argument("--profile", "-p", default=None, help="only runs of this profile")
     rs.add_argument("--name", default=None, metavar="GLOB", help="only runs whose name matches")
     rs.add_argument("-n", "--limit", type=int, default=20, help="at most N runs (0: all)")
-    rs.add_argument("--json", action="store_true")
+    rs.add_argument("--json", action="store_true", help="the run records as JSON")
 
     df = sub.add_parser("diff", help="parameters, metrics and success rates that differ between two runs")
     df.add_argument("a", help="run id (or prefix), run name, profile, or KEY=VALUE[,KEY=VALUE] against the profile")
-    df.add_argument("b")
+    df.add_argument("b", help="the other side, in the same forms")
     df.add_argument("--profile", "-p", default=None, help="the profile KEY=VALUE sides are set against")
     df.add_argument("--all", action="store_true", help="also what is equal")
-    df.add_argument("--json", action="store_true")
+    df.add_argument("--json", action="store_true", help="the comparison as JSON")
 
     s = sub.add_parser("status", help="which stages are up to date or stale, and why")
     s.add_argument("stages", nargs="*", help="stages to report (globs such as 'train[*]'); default: all")

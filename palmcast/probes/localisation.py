@@ -118,7 +118,7 @@ def robot_contact_views(scenes_per_cell: int, width: int, height: int, seed: int
     for s in cfg.specs("oracle"):
         if s.cell.table == "table3":
             continue
-        scene = RobotScene.make(s.task, s.seed, cfg.scene_params(), preset=s.cell.scene)
+        scene = RobotScene.make(s.task, s.seed, cfg.scene, preset=s.cell.scene)
         images.append(render_initial(scene)[0])
         contacts.append(oracle_trajectory(scene)[0, :2])
     return images, np.asarray(contacts, np.float64)

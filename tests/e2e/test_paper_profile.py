@@ -24,7 +24,8 @@ IGNORE = shutil.ignore_patterns(".venv", ".git", "artifacts", "runs", "reports",
 SETS = ["clip.image_size=[160, 96]", "features.input_size=[64, 64]", "train.model.d_model=32",
         "train.model.n_heads=2", "train.model.n_enc_layers=1", "train.model.n_dec_layers=1",
         "train.model.latent_dim=8", "train.model.cvae_hidden=32", "train.train.epochs=2",
-        "train.train.batch_size=4", "evaluate.num_samples=2", "evaluate.figures=1"]
+        "train.train.batch_size=4", "evaluate.num_samples=2", "evaluate.figures=1",
+        "robot_views.views_per_cell=1"]
 
 pytestmark = pytest.mark.slow
 
@@ -79,7 +80,7 @@ def test_paper_profile_on_a_real_format_download(tmp_path: Path) -> None:
     record = json.loads(proc.stdout)
     actions = {n: s["action"] for n, s in record["stages"].items()}
     assert actions == {"clip": "reused", "labels": "built", "features": "built", "train[goal]": "built",
-                       "evaluate[goal]": "built"}
+                       "robot_views": "built", "evaluate[goal]": "built"}  # the robot world is simulated in every profile
     quality = json.loads((output(root, "labels") / "labels" / "quality.json").read_text())
     assert quality["clips_in"] == 9 and quality["clips_kept"] >= 8
     assert quality["naming"] == {"epic": 2, "video": 1} and quality["missing_pickles"] == 0

@@ -124,7 +124,10 @@ def test_a_checked_plan_is_remembered_so_status_imports_no_pydantic(tmp_path, ty
 
 
 def test_the_study_refuses_the_issue_examples():
-    code, _, err = cli(REPO, "status", "--profile", "tiny", "--set", "trials.record=yes")
-    assert (code, err.strip()) == (2, "palmcast: --set trials.record: expected int >= 0, got true (bool)")
+    # trials.record went with the recordings stage (a replay); an int that YAML reads as true is refused
+    code, _, err = cli(REPO, "status", "--profile", "tiny", "--set", "trials.clips=yes")
+    assert (code, err.strip()) == (2, "palmcast: --set trials.clips: expected int >= 0, got true (bool)")
+    code, _, err = cli(REPO, "status", "--profile", "tiny", "--set", "trials.record=1")
+    assert code == 2 and err.strip().startswith("palmcast: --set trials.record: profile 'tiny' has no parameter")
     code, _, err = cli(REPO, "status", "--profile", "tiny", "--set", "train.train.epochs=abc")
     assert (code, err.strip()) == (2, "palmcast: --set train.train.epochs: expected int >= 1, got 'abc' (str)")

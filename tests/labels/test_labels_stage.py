@@ -187,7 +187,7 @@ def test_failed_homography_says_why_and_the_param_decides(tmp_path: Path, failur
     clips, hands = build(tmp_path)
     write_png(clips / "frames" / "P01_01_0" / "3.png", np.zeros((H, W, 3), np.uint8))  # a blank frame: no features
     out = tmp_path / "out" / "labels"
-    ctx = StageContext("labels", {"hand": "auto", "egomotion": True, "egomotion_failure": failure},
+    ctx = StageContext("labels", {"hand": "auto", "mirror_left": True, "egomotion": True, "egomotion_failure": failure},
                        {"clips": clips, "hands": hands}, {"labels": out}, tmp_path, show_progress=False)
     labels_stage.run(ctx)
     q = json.loads((out / "quality.json").read_text())

@@ -194,8 +194,10 @@ def test_bf16_autocast_keeps_the_tokens_close_to_float32(images):
     """What BF16_ARCHS claims, measured with the CPU's bf16 autocast on the ImageNet weights."""
     bb = load_backbone(BackboneConfig(input_size=(128, 128), batch_size=4))
     assert bb.bf16 is False  # load_backbone turns bf16 on for CUDA only
-    fp32 = encode_images(bb, images[:4]).astype(np.float32)
-    bf16 = encode_images(dataclasses.replace(bb, bf16=True), images[:4]).astype(np.float32)
+    # square crops: the claim is the backbone's, so no padding band (features.fit) enters the measure
+    square = [im[:, :im.shape[0]] for im in images[:4]]
+    fp32 = encode_images(bb, square).astype(np.float32)
+    bf16 = encode_images(dataclasses.replace(bb, bf16=True), square).astype(np.float32)
     assert not np.array_equal(fp32, bf16)  # it did compute in bf16
     rel = np.linalg.norm(bf16 - fp32) / np.linalg.norm(fp32)
     cos = (bf16 * fp32).sum(-1) / (np.linalg.norm(bf16, axis=-1) * np.linalg.norm(fp32, axis=-1) + 1e-9)
