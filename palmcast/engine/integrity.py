@@ -45,6 +45,7 @@ class InputSnapshot:
         ``sources[name]`` says where an input's recorded digests are: ``{"key", "output"}``
         for an upstream artifact, ``{"digest"}`` for an external file.
         """
+        manifests: dict[str, Any] = {}  # one read per upstream key, not per file (a merge links thousands)
         for name, path in self.inputs.items():
             before, after = self.before[name], _files(path)
             for rel in sorted(set(before) | set(after)):
@@ -54,16 +55,18 @@ class InputSnapshot:
                     return f"input '{name}' ({full}): {'added' if a is None else 'removed'} by the stage"
                 if a[:3] != b[:3]:
                     return f"input '{name}' ({full}): written by the stage (size or mtime changed)"
-                if a[3] != b[3] and not self._same_bytes(full, rel, sources.get(name) or {}, store):
+                if a[3] != b[3] and not self._same_bytes(full, rel, sources.get(name) or {}, store, manifests):
                     return f"input '{name}' ({full}): its bytes changed under the stage"
         return None
 
     @staticmethod
-    def _same_bytes(full: str, rel: str, src: dict[str, Any], store: Any) -> bool:
+    def _same_bytes(full: str, rel: str, src: dict[str, Any], store: Any, manifests: dict[str, Any]) -> bool:
         want: str | None = None
         if "key" in src:
             try:
-                o = store.manifest(src["key"])["outputs"][src["output"]]
+                if src["key"] not in manifests:
+                    manifests[src["key"]] = store.manifest(src["key"])
+                o = manifests[src["key"]]["outputs"][src["output"]]
                 want = o["digest"] if o["type"] == "file" else o["files"].get(rel, [0, None])[1]
             except Exception:  # noqa: BLE001 - no record to compare with: count it as changed
                 want = None

@@ -231,3 +231,28 @@ def test_a_merge_that_hard_links_its_shards_is_no_modification(tmp_path):
     assert rec["_code"] == 0, rec["_err"]
     assert sorted(p.name for p in (Store(tmp_path).path(_key(tmp_path, "gen")) / "out").iterdir()) == \
         ["part0.txt", "part1.txt"]
+
+
+def test_the_input_check_reads_each_upstream_manifest_once(tmp_path):
+    # a merge that links thousands of shard files compares each against one manifest: read it once
+    from palmcast.engine.hashing import hash_file
+    from palmcast.engine.integrity import InputSnapshot
+
+    d = tmp_path / "out"
+    d.mkdir()
+    files = {f"f{i}.txt": d / f"f{i}.txt" for i in range(50)}
+    for p in files.values():
+        p.write_text(p.name)
+    snap = InputSnapshot({"shard 0 out": str(d)})
+    for p in files.values():
+        os.chmod(p, 0o600)  # ctime only, the bytes unchanged
+    reads = []
+
+    class FakeStore:
+        def manifest(self, key):
+            reads.append(key)
+            return {"outputs": {"out": {"type": "dir", "files": {n: [p.stat().st_size, hash_file(str(p))]
+                                                                 for n, p in files.items()}}}}
+
+    assert snap.modified({"shard 0 out": {"key": "k", "output": "out"}}, FakeStore()) is None
+    assert reads == ["k"]
