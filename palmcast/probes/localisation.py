@@ -24,10 +24,12 @@ from typing import Any
 
 import numpy as np
 
+from palmcast.errors import PalmcastError
+
 ALPHAS: tuple[float, ...] = (1e-1, 1.0, 10.0, 1e2, 1e3, 1e4, 1e5)
 
 
-class GateError(ValueError):
+class GateError(PalmcastError, ValueError):
     """A parameter or input the localisation gate cannot use; the message names it."""
 
 

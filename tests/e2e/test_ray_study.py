@@ -17,9 +17,11 @@ from palmcast.engine.store import Store
 
 pytestmark = pytest.mark.slow
 # Their numbers depend on torch's thread count, which the stage leaves to the process: all
-# cores in a local worker, the unit's reserved CPUs (OMP_NUM_THREADS) in a Ray task. train
-# and trials pin theirs and are byte-identical.
-THREAD_DEPENDENT = ("evaluate",)
+# cores in a local worker, the unit's reserved CPUs (OMP_NUM_THREADS) in a Ray task (evaluate, and
+# localisation, which encodes robot views); train and trials pin theirs and are byte-identical.
+# Recordings carry rerun's wall-clock stamps (never byte-stable), and the report's JSON beside
+# report.md holds evaluate's and the gate's figures to 6 digits; report.md itself is compared below.
+THREAD_DEPENDENT = ("evaluate", "localisation", "recordings", "report")
 
 
 @pytest.fixture(scope="module")

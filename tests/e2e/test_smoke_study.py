@@ -87,7 +87,8 @@ def test_one_training_parameter_reruns_exactly_its_dependants(study: tuple[Path,
         assert changed["name"] == "tiny+epochs=2" and (root / "reports" / "tiny+epochs=2" / "report.md").is_file()
     expected = ({f"train[{v}]" for v in MODEL_VARIANTS} | {f"evaluate[{v}]" for v in MODEL_VARIANTS}
                 | {f"trials[{v}]" for v in MODEL_VARIANTS} | {"report"}
-                | {"recordings[uncond]", "recordings[goal]"})  # the replays read the models too
+                | {"recordings[uncond]", "recordings[goal]"}  # the replays read the models too
+                | {"trials[uncond-refined]", "trials[goal-refined]"})  # the ablations deploy the same models
     assert built(changed) == expected
     assert {n for n, st in json.loads(dry.stdout)["stages"].items() if st["action"] != "reused"} == expected
 
