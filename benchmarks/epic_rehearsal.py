@@ -9,8 +9,10 @@ Run: ``.venv/bin/python benchmarks/epic_rehearsal.py [--out /tmp/palmcast-rehear
 - the frames FrankMocap must run on for the paper profile's filters;
 - labels over the pickles of every selected clip (egomotion off: no frames are decoded),
   pickles/s, against plain ``pickle.load`` of a sample of the same files (baseline);
-- ``palmcast status --profile paper``: cold (hashing the download) and warm (median), against
-  ``palmcast dag --profile paper`` (same start-up, no hashing; baseline).
+- ``palmcast status --profile paper``: cold (hashing the download) and warm (median, wall and
+  CPU seconds), against ``palmcast status --profile paper clip`` (same start-up and plan, without
+  the 145k files of ``data/frankmocap``) and ``python -c pass``, interleaved (baselines). ``--status-only`` skips the planning and labels
+  figures (it still plans once, to know which pickles to write).
 
 Targets (issue 16): warm status <= 0.5 s; planning <= 10 s.
 """
@@ -100,15 +102,20 @@ def project_copy(out: Path) -> Path:
     return proj
 
 
-def cli_time(proj: Path, *args: str) -> float:
+def cli_time(proj: Path, *args: str, python: list[str] | None = None) -> tuple[float, float]:
+    """(wall s, CPU s = user + sys) of one ``palmcast ARGS`` (or ``python PYTHON``) in ``proj``."""
+    import resource
+
     env = dict(os.environ, PYTHONPATH=str(proj))
+    cmd = [sys.executable, *(python or ["-m", "palmcast.engine", "-C", str(proj), *args])]
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "palmcast.engine", "-C", str(proj), *args], capture_output=True,
-                          text=True, env=env)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=proj)
     dt = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise SystemExit(f"palmcast {' '.join(args)} failed: {proc.stderr.strip()}")
-    return dt
+    return dt, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
 def main() -> None:
@@ -117,6 +124,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--video-bytes-per-s", type=float, default=2.0e6, help="sparse MP4 bytes per second of video")
     ap.add_argument("--label-clips", type=int, default=0, help="label only the first N clips (0: all)")
+    ap.add_argument("--status-only", action="store_true",
+                    help="plan once, write what is missing and time only `palmcast status` (no planning or labels figures)")
     args = ap.parse_args()
     out, ann = args.out, args.out / "annotations"
     print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
@@ -127,6 +136,11 @@ def main() -> None:
         print(f"generated {len(videos)} videos ({claimed / 1e9:.0f} GB claimed, sparse) and "
               f"{sum(count_rows(ann / f) for f in SPLIT_FILES.values())} segments in {time.perf_counter() - t0:.1f} s")
     cfg = paper_clip_config()
+    if args.status_only:
+        _, lists, _ = plan(ann, cfg)
+        write_pickles(out / "frankmocap", lists)
+        status_figures(out, args.repeats)
+        return
 
     c0 = time.process_time()
     t_plan, (plans, lists, counts) = median_time(lambda: plan(ann, cfg), args.repeats)
@@ -155,12 +169,26 @@ def main() -> None:
           f"{len(sample) / t_plain:.0f} pickles/s (labels / plain time per pickle "
           f"{(t_lab / labels.frames) / (t_plain / len(sample)):.1f}x)")
 
+    status_figures(out, args.repeats)
+
+
+def status_figures(out: Path, repeats: int) -> None:
+    """Cold and warm ``status --profile paper``, with ``status --profile paper clip`` (the same
+    start-up and plan, without hashing ``data/frankmocap``) and ``python -c pass`` as baselines."""
     proj = project_copy(out)
-    t_cold = cli_time(proj, "status", "--profile", "paper")
-    t_warm = statistics.median(cli_time(proj, "status", "--profile", "paper") for _ in range(args.repeats))
-    t_dag = statistics.median(cli_time(proj, "dag", "--profile", "paper") for _ in range(args.repeats))
-    print(f"palmcast status --profile paper: cold {t_cold:.2f} s, warm {t_warm:.2f} s median (target <= 0.5 s); "
-          f"palmcast dag {t_dag:.2f} s (status - dag {t_warm - t_dag:.2f} s)")
+    t_cold, c_cold = cli_time(proj, "status", "--profile", "paper")
+    warm, clip, bare = [], [], []
+    for _ in range(repeats):  # interleaved, so a change of load hits all three alike
+        bare.append(cli_time(proj, python=["-c", "pass"]))
+        clip.append(cli_time(proj, "status", "--profile", "paper", "clip"))
+        warm.append(cli_time(proj, "status", "--profile", "paper"))
+    (t_warm, c_warm), (t_clip, c_clip), (t_bare, c_bare) = (
+        (statistics.median(w for w, _ in xs), statistics.median(c for _, c in xs)) for xs in (warm, clip, bare))
+    print(f"palmcast status --profile paper: cold {t_cold:.2f} s ({c_cold:.2f} CPU-s), warm {t_warm:.3f} s median, "
+          f"{c_warm:.3f} CPU-s (target <= 0.5 s: {'met' if t_warm <= 0.5 else 'MISSED'}); "
+          f"status of clip alone (no data/frankmocap) {t_clip:.3f} s / {c_clip:.3f} CPU-s "
+          f"(the 145k-file input costs {t_warm - t_clip:.3f} s, {c_warm - c_clip:.3f} CPU-s); "
+          f"python -c pass {t_bare:.3f} s / {c_bare:.3f} CPU-s (status / bare {t_warm / t_bare:.1f}x)")
     print(f"load average at end: {os.getloadavg()[0]:.1f}")
 
 

@@ -153,7 +153,9 @@ def prune_stat_cache(project: Project) -> int:
     import os
 
     from palmcast.engine.hashing import StatCache
+    from palmcast.engine.treecache import prune
 
+    prune(project.cache_dir / "trees")  # the directory caches of inputs that are gone
     cache = StatCache(project.cache_dir / "statcache.json")
     gone = [p for p in cache.entries if not os.path.exists(p)]
     for p in gone:

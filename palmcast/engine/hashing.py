@@ -6,7 +6,9 @@
   ``[[relpath, size, digest], ...]`` sorted by POSIX relative path, so it
   depends on names and contents only (not on mtimes, owners or walk order).
 - The stat cache maps ``path -> (size, mtime_ns, inode, ctime_ns, digest)``; a
-  file whose stat matches is not read again. The ctime is what catches an edit
+  file whose stat matches is not read again. Files inside a directory input are
+  kept per directory instead (``treecache``), so a warm tree of 145,000 files is
+  one ``stat`` per file and no JSON. The ctime is what catches an edit
   whose size and mtime were restored (``cp -p``, ``touch -r``): no user call can
   set it back. A touched but unchanged file is re-hashed
   once, gets the same digest, and so never causes a rerun. Entries whose mtime
@@ -96,7 +98,31 @@ class StatCache:
         self.path = path
         self._entries: dict[str, list[Any]] | None = None
         self.dirty = False
-        self.hashed_bytes = 0
+        self._hashed_files = 0
+        self._trees: Any = None  # treecache.TreeDigests, made on the first directory
+
+    @property
+    def hashed_bytes(self) -> int:
+        """Bytes read to hash files (single files and files inside trees) by this cache."""
+        return self._hashed_files + (self._trees.hashed_bytes if self._trees is not None else 0)
+
+    @property
+    def trees(self) -> Any:
+        """The per-directory cache of tree digests (``palmcast/engine/treecache.py``), beside this file."""
+        if self._trees is None:
+            from palmcast.engine.treecache import TreeDigests
+
+            self._trees = TreeDigests(self.path.parent / "trees" if self.path is not None else None, hash_file, RACY_NS,
+                                      self._take)
+        return self._trees
+
+    def _take(self, path: str) -> tuple[tuple[int, ...], str] | None:
+        """Remove ``path``'s entry and return ``(sig, digest)`` (a file now kept by the tree cache)."""
+        e = self.entries.pop(path, None)
+        if e is None:
+            return None
+        self.dirty = True
+        return (tuple(e[:4]), e[4]) if _valid_entry(e) else None
 
     @property
     def entries(self) -> dict[str, list[Any]]:
@@ -116,7 +142,7 @@ class StatCache:
         if e is not None:
             return e
         d = hash_file(path, st.st_size)
-        self.hashed_bytes += st.st_size
+        self._hashed_files += st.st_size
         if settled(st):
             self.entries[path] = [*stat_sig(st), d]
             self.dirty = True
@@ -163,13 +189,16 @@ class StatCache:
         return out
 
     def path_digest(self, p: Path) -> str:
-        """Digest of a file, or of a directory tree (see module docstring)."""
+        """Digest of a file, or of a directory tree (see module docstring): ``digest_json(self.tree(p))``,
+        computed from per-directory records that skip re-encoding unchanged directories."""
         if p.is_dir():
-            return digest_json(self.tree(p))
+            return self.trees.digest(p)
         return self.digest(os.fspath(p))
 
     def save(self) -> None:
-        """Write the cache back (atomically) if anything was added; a failed write is a warning."""
+        """Write the caches back (atomically) if anything was added; a failed write is a warning."""
+        if self._trees is not None:
+            self._trees.save()
         if not self.dirty or self.path is None:
             return
         write_cache(self.path, {"v": STAT_CACHE_VERSION, "entries": self.entries})

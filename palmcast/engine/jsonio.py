@@ -54,13 +54,13 @@ def read_cache(path: Path | None, valid: Callable[[Any], bool]) -> Any | None:
     return data
 
 
-def write_atomic(path: Path, text: str) -> None:
+def write_atomic(path: Path, text: str | bytes) -> None:
     """Write ``text`` to ``path`` through a temporary file and one rename; on failure
     remove the temporary file and re-raise (the old file, if any, is untouched)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     try:
-        with open(tmp, "w") as f:
+        with open(tmp, "wb" if isinstance(text, bytes) else "w") as f:
             f.write(text)
         os.replace(tmp, path)
     except BaseException:
@@ -73,10 +73,15 @@ def write_atomic(path: Path, text: str) -> None:
 
 def write_cache(path: Path | None, obj: Any) -> bool:
     """Best-effort cache write: a failure is one warning line, never an error."""
+    return write_cache_bytes(path, json.dumps(obj, separators=(",", ":")))
+
+
+def write_cache_bytes(path: Path | None, data: str | bytes) -> bool:
+    """``write_cache`` of data already serialised."""
     if path is None:
         return False
     try:
-        write_atomic(path, json.dumps(obj, separators=(",", ":")))
+        write_atomic(path, data)
         return True
     except OSError as e:
         warn(path, f"cache not saved ({e.strerror}); the next command recomputes it")
