@@ -10,7 +10,6 @@ import argparse
 import json
 import sys
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -162,6 +161,8 @@ def _sweep(args: argparse.Namespace, project: Project) -> int:
 
 def _run_plan(args: argparse.Namespace, project: Project, plan: Plan, print_json: bool = True) -> tuple[dict[str, Any] | None, int]:
     """Build one plan; returns (its run record, or None after --dry-run; the exit code)."""
+    from datetime import UTC, datetime
+
     from palmcast.engine.reporter import PlainReporter
     from palmcast.engine.resolve import select
     from palmcast.engine.runner import Runner, RunOptions, write_record

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import os
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -106,13 +105,13 @@ def analyse_source(source: bytes, filename: str, module: str, is_package: bool) 
     return digest, sorted(set(imports)), dynamic
 
 
-@dataclass
 class CodeClosure:
-    """What one stage's code depends on."""
+    """What one stage's code depends on (a plain class: see ``spec.Instance``)."""
 
-    files: dict[str, str] = field(default_factory=dict)  # project relpath -> AST digest
-    third_party: set[str] = field(default_factory=set)  # top-level import names
-    dynamic: list[str] = field(default_factory=list)  # "file:line: call()" sites
+    def __init__(self) -> None:
+        self.files: dict[str, str] = {}  # project relpath -> AST digest
+        self.third_party: set[str] = set()  # top-level import names
+        self.dynamic: list[str] = []  # "file:line: call()" sites
 
 
 class CodeAnalyser:

@@ -12,10 +12,8 @@ are never part of it. A shard's key is ``BLAKE3(json([stage key, i, n]))[:32]``.
 
 from __future__ import annotations
 
-import glob
 import os
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,14 +35,14 @@ def _is_magic(p: str) -> bool:
     return any(c in p for c in "*?[")
 
 
-@dataclass
 class Keyed:
     """An instance with its key, key components and resolved input paths."""
 
-    instance: Instance
-    key: str
-    components: dict[str, Any]
-    input_paths: dict[str, Path]  # external inputs only (stage inputs come from the store)
+    def __init__(self, instance: Instance, key: str, components: dict[str, Any], input_paths: dict[str, Path]) -> None:
+        self.instance = instance
+        self.key = key
+        self.components = components
+        self.input_paths = input_paths  # external inputs only (stage inputs come from the store)
 
 
 class KeyMaker:
@@ -65,6 +63,8 @@ class KeyMaker:
         """(path given to the stage, content digest) of an external input."""
         base = Path(pattern) if os.path.isabs(pattern) else self.root / pattern
         if _is_magic(pattern):
+            import glob
+
             hits = sorted(glob.glob(os.fspath(base), recursive=True))
             if not hits:
                 raise SpecError(f"{inst.at('inputs', name)}: stage {inst.name}: input '{name}': the glob {pattern!r} matches no file")
@@ -102,7 +102,12 @@ class KeyMaker:
         root = os.fspath(self.root)
         for n, d in enumerate(inst.deps):
             full = os.fspath(self.root / d)  # an absolute d stays itself
-            hits = sorted(glob.glob(full, recursive=True)) if _is_magic(d) else ([full] if os.path.exists(full) else [])
+            if _is_magic(d):
+                import glob
+
+                hits = sorted(glob.glob(full, recursive=True))
+            else:
+                hits = [full] if os.path.exists(full) else []
             if not hits:
                 raise SpecError(f"{inst.at('deps', str(n))}: stage {inst.name}: deps {d!r} matches no file under {self.root}")
             for h in hits:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -27,13 +26,15 @@ def find_root(start: Path) -> Path:
     raise UsageError(f"{start / SPEC_FILE}: no {SPEC_FILE} here or in any directory above; run inside a palmcast project or pass -C DIR")
 
 
-@dataclass
 class Project:
-    root: Path
-    spec: Spec
-    store: Store
-    cache_dir: Path
-    _keymaker: KeyMaker | None = None
+    """A project's root, validated spec, store and caches."""
+
+    def __init__(self, root: Path, spec: Spec, store: Store, cache_dir: Path) -> None:
+        self.root = root
+        self.spec = spec
+        self.store = store
+        self.cache_dir = cache_dir
+        self._keymaker: KeyMaker | None = None
 
     @classmethod
     def open(cls, root: Path) -> Project:

@@ -9,7 +9,6 @@ picks instances by name or glob plus everything upstream. Every problem is a
 
 from __future__ import annotations
 
-import copy
 import posixpath
 import re
 from typing import Any
@@ -21,7 +20,6 @@ from palmcast.engine.paths import (
     publish_problem,
     publish_root_problem,
 )
-from palmcast.engine.resources import Resources
 from palmcast.engine.spec import (
     BIND_RE,
     MAX_INSTANCES,
@@ -37,14 +35,23 @@ from palmcast.engine.spec import (
 _TEMPLATE = re.compile(r"\{([^{}]*)\}")
 
 
+def _copy(v: Any) -> Any:
+    """A deep copy of a tree of plain values (what YAML and JSON give; cheaper than importing ``copy``)."""
+    if isinstance(v, dict):
+        return {k: _copy(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_copy(x) for x in v]
+    return v
+
+
 def deep_merge(base: Any, over: Any) -> Any:
     """``over`` merged into a copy of ``base`` (dicts recursively, anything else replaced)."""
     if isinstance(base, dict) and isinstance(over, dict):
         out = dict(base)
         for k, v in over.items():
-            out[k] = deep_merge(base[k], v) if k in base else copy.deepcopy(v)
+            out[k] = deep_merge(base[k], v) if k in base else _copy(v)
         return out
-    return copy.deepcopy(over)
+    return _copy(over)
 
 
 def _leaf_paths(d: Any, prefix: str = "") -> list[str]:
@@ -225,14 +232,14 @@ def _instance(spec, plan, t, s, variant, vparams, bindings, used, templates, var
         found, params = get_path(plan.params, ps)
         if not found:
             raise spec.error((*where, "params"), f"profile '{plan.profile}' has no parameters '{ps}'" + suggest(ps, set(_leaf_paths(plan.params))))
-        params = copy.deepcopy(params)
+        params = _copy(params)
     else:
         params = {}
         for p in ps:
             found, v = get_path(plan.params, p)
             if not found:
                 raise spec.error((*where, "params"), f"profile '{plan.profile}' has no parameters '{p}'" + suggest(p, set(_leaf_paths(plan.params))))
-            params[p.rpartition(".")[2]] = copy.deepcopy(v)
+            params[p.rpartition(".")[2]] = _copy(v)
     if vparams:
         if not isinstance(params, dict):
             raise spec.error((*where, "foreach"), "variant parameters need the stage's params to be a mapping")
@@ -343,7 +350,7 @@ def _instance(spec, plan, t, s, variant, vparams, bindings, used, templates, var
         key_lines={**{f"inputs.{i}": spec.line(*where, "inputs", i) for i in s["inputs"]},
                    **{f"deps.{n}": spec.line(*where, "deps", str(n)) for n in range(len(s.get("deps") or []))},
                    "entry": spec.line(*where, "entry")},
-        resources=Resources.from_spec(s.get("resources")),
+        resources=s.get("resources"),  # made a Resources on first use (Instance.resources)
     )
 
 

@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import json
 import re
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from palmcast.engine.errors import SpecError
 from palmcast.engine.hashing import digest_bytes
 from palmcast.engine.jsonio import is_str_map, read_cache, write_cache
-from palmcast.engine.resources import Resources
+
+if TYPE_CHECKING:
+    from palmcast.engine.resources import Resources
 
 SPEC_CACHE_VERSION = 1
 # Bounds on what one spec may ask for: names become file names (a path component is at
@@ -61,55 +62,94 @@ def suggest(word: str, options: list[str] | set[str]) -> str:
     return f" (valid: {', '.join(opts) if opts else 'none'})"
 
 
-@dataclass(frozen=True)
 class InputRef:
-    """A stage input: another instance's output, or an external path/glob."""
+    """A stage input: another instance's output, or an external path/glob (immutable)."""
 
-    stage: str | None = None  # producing instance, e.g. "train[goal]"
-    output: str | None = None
-    path: str | None = None  # external path or glob (relative to the root, or absolute)
+    __slots__ = ("stage", "output", "path")
+    stage: str | None  # producing instance, e.g. "train[goal]"
+    output: str | None
+    path: str | None  # external path or glob (relative to the root, or absolute)
+
+    def __init__(self, stage: str | None = None, output: str | None = None, path: str | None = None) -> None:
+        object.__setattr__(self, "stage", stage)
+        object.__setattr__(self, "output", output)
+        object.__setattr__(self, "path", path)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"InputRef is immutable (cannot set {name!r})")
+
+    def __eq__(self, other: object) -> bool:
+        return type(other) is InputRef and (self.stage, self.output, self.path) == (other.stage, other.output, other.path)
+
+    def __hash__(self) -> int:
+        return hash((self.stage, self.output, self.path))
+
+    def __repr__(self) -> str:
+        return f"InputRef(stage={self.stage!r}, output={self.output!r}, path={self.path!r})"
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (InputRef, (self.stage, self.output, self.path))
 
 
-@dataclass
+# Plain classes, not dataclasses: `dataclasses` imports `inspect` (with ast, dis, tokenize),
+# about 30 ms of every command's start-up on the status path (docs/engine.md, "Speed").
 class Instance:
     """One runnable stage instance (a foreach variant, or a plain stage)."""
 
-    name: str
-    template: str
-    variant: str | None
-    entry_file: str
-    function: str
-    merge_function: str
-    params: Any
-    inputs: dict[str, InputRef]
-    outputs: list[str]
-    deps: list[str]
-    imports: list[str]
-    shards: int | None
-    publish: dict[str, str]
-    line: int
-    spec_name: str = "pipeline.yaml"
-    key_lines: dict[str, int] = field(default_factory=dict)  # "inputs.x", "deps.0" -> line in the spec
+    def __init__(self, name: str, template: str, variant: str | None, entry_file: str, function: str,
+                 merge_function: str, params: Any, inputs: dict[str, InputRef], outputs: list[str], deps: list[str],
+                 imports: list[str], shards: int | None, publish: dict[str, str], line: int,
+                 spec_name: str = "pipeline.yaml", key_lines: dict[str, int] | None = None,
+                 resources: Resources | dict[str, Any] | None = None) -> None:
+        self.name = name
+        self.template = template
+        self.variant = variant
+        self.entry_file = entry_file
+        self.function = function
+        self.merge_function = merge_function
+        self.params = params
+        self.inputs = inputs
+        self.outputs = outputs
+        self.deps = deps
+        self.imports = imports
+        self.shards = shards
+        self.publish = publish
+        self.line = line
+        self.spec_name = spec_name
+        self.key_lines = key_lines if key_lines is not None else {}  # "inputs.x", "deps.0" -> line in the spec
+        self._resources = resources  # the validated `resources:` mapping until first asked for
+
+    @property
+    def resources(self) -> Resources:
+        """What each unit reserves (Ray executor); built on first use, so planning need not import it."""
+        r = self._resources
+        if r is None or isinstance(r, dict):
+            from palmcast.engine.resources import Resources
+
+            r = self._resources = Resources.from_spec(r)
+        return r
 
     def at(self, *keys: str) -> str:
         """``pipeline.yaml:LINE: stages.T.KEY`` for messages about one of this stage's keys."""
         k = ".".join(keys)
         return f"{self.spec_name}:{self.key_lines.get(k, self.line)}: stages.{self.template}.{k}"
-    resources: Resources = field(default_factory=Resources)  # what each unit reserves (Ray executor)
 
     @property
     def upstream(self) -> list[str]:
         return sorted({r.stage for r in self.inputs.values() if r.stage is not None})
 
+    def __repr__(self) -> str:
+        return f"Instance({self.name!r})"
 
-@dataclass
+
 class Spec:
     """The validated file (shape only), with a line for each key path."""
 
-    path: Path
-    data: dict[str, Any]
-    lines: dict[tuple[str, ...], int]
-    digest: str
+    def __init__(self, path: Path, data: dict[str, Any], lines: dict[tuple[str, ...], int], digest: str) -> None:
+        self.path = path
+        self.data = data
+        self.lines = lines
+        self.digest = digest
 
     def line(self, *keys: str) -> int:
         """The line of the longest prefix of ``keys`` present in the file."""
@@ -132,16 +172,17 @@ class Spec:
         return self.data["stages"]
 
 
-@dataclass
 class Plan:
     """A resolved pipeline: instances in topological order for one profile."""
 
-    spec: Spec
-    profile: str
-    params: dict[str, Any]
-    overrides: dict[str, Any]
-    instances: dict[str, Instance] = field(default_factory=dict)
-    name: str | None = None  # a named run (``--name``, or derived from ``--set``): publishes under it
+    def __init__(self, spec: Spec, profile: str, params: dict[str, Any], overrides: dict[str, Any],
+                 instances: dict[str, Instance] | None = None, name: str | None = None) -> None:
+        self.spec = spec
+        self.profile = profile
+        self.params = params
+        self.overrides = overrides
+        self.instances = instances if instances is not None else {}
+        self.name = name  # a named run (``--name``, or derived from ``--set``): publishes under it
 
     @property
     def label(self) -> str:
