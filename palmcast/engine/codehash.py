@@ -126,6 +126,9 @@ class CodeAnalyser:
         self._root_s = os.fspath(root)
         self._files_seen: dict[str, bool] = {}
         self._dirs_seen: dict[str, bool] = {}
+        # per file, once per process: a study's stages share most of their imports (like the
+        # closures KeyMaker keeps, this assumes the sources do not change while one command plans)
+        self._infos: dict[tuple[str, str], tuple[str, list[str], list[str]]] = {}
 
     @property
     def cache(self) -> dict[str, list]:
@@ -142,6 +145,12 @@ class CodeAnalyser:
         self.dirty = False
 
     def _file_info(self, rel: str, module: str, is_package: bool) -> tuple[str, list[str], list[str]]:
+        info = self._infos.get((rel, module))
+        if info is None:
+            info = self._infos[(rel, module)] = self._read_info(rel, module, is_package)
+        return info
+
+    def _read_info(self, rel: str, module: str, is_package: bool) -> tuple[str, list[str], list[str]]:
         full = os.path.join(self.root, rel)
         st = os.stat(full)
         e = self.cache.get(rel)

@@ -41,10 +41,20 @@ def manifest_problem(m: Any, key: str) -> str | None:
             return f"output {name!r} is not a file or dir record"
         if o["type"] == "file" and not isinstance(o.get("size"), int):
             return f"output {name!r} has no size"
-        if o["type"] == "dir" and not is_str_map(o.get("files"), lambda v: isinstance(v, list) and len(v) == 2
-                                                 and isinstance(v[0], int) and isinstance(v[1], str)):
+        if o["type"] == "dir" and not _file_list(o.get("files")):
             return f"output {name!r} has no file list"
     return None
+
+
+def _file_list(files: Any) -> bool:
+    """Whether a dir output's ``files`` is ``{relpath: [size, digest]}`` (a plain loop: 10,000 entries a call)."""
+    if files.__class__ is not dict:
+        return False
+    for k, v in files.items():
+        if k.__class__ is not str or v.__class__ is not list or len(v) != 2 or not isinstance(v[0], int) \
+                or v[1].__class__ is not str:
+            return False
+    return True
 
 
 def _valid_latest(d: Any) -> bool:
@@ -138,11 +148,12 @@ class Store:
         except StoreError as e:
             return str(e).split("; ")[0]
         mtimes = m.get("mtimes") if isinstance(m.get("mtimes"), dict) else {}
+        base_s = os.fspath(base)
         for name, o in m["outputs"].items():
             files = {name: (o["size"], o["digest"])} if o["type"] == "file" else {
                 f"{name}/{rel}": (v[0], v[1]) for rel, v in o["files"].items()}
             for rel, (size, want) in files.items():
-                p = os.path.join(base, rel)
+                p = f"{base_s}/{rel}"  # rel is a relative POSIX path (the manifest's shape was checked)
                 try:
                     st = os.stat(p)
                 except OSError:
