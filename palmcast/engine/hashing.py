@@ -12,7 +12,7 @@
   whose size and mtime were restored (``cp -p``, ``touch -r``): no user call can
   set it back. A touched but unchanged file is re-hashed
   once, gets the same digest, and so never causes a rerun. Entries whose mtime
-  is too close to "now" are not cached (a later write within the same
+  or ctime is too close to "now" are not cached (a later write within the same
   timestamp tick could otherwise go unseen; git calls this "racy").
 """
 
@@ -39,8 +39,12 @@ def stat_sig(st: os.stat_result) -> tuple[int, int, int, int]:
 
 
 def settled(st: os.stat_result) -> bool:
-    """Whether a file's stat is old enough to be cached (not "racy")."""
-    return time.time_ns() - st.st_mtime_ns > RACY_NS
+    """Whether a file's stat is old enough to be cached (not "racy"): its mtime *and* its ctime.
+
+    ``touch -r`` sets the mtime back but leaves the ctime at "now": a second same-size edit
+    within the same timestamp tick, its mtime restored too, would leave every field as the
+    cache recorded it, so a file changed that recently is not cached yet."""
+    return time.time_ns() - max(st.st_mtime_ns, st.st_ctime_ns) > RACY_NS
 
 
 def _valid_entry(e: Any) -> bool:

@@ -23,6 +23,7 @@ from palmcast.engine.hashing import (
 def old(p):
     t = time.time_ns() - 5_000_000_000
     os.utime(p, ns=(t, t))
+    time.sleep(0.15)  # the ctime cannot be set back: wait until it is past the racy window too
 
 
 def test_file_digest_is_blake3_small_and_mmap(tmp_path):
@@ -51,6 +52,18 @@ def test_stat_cache_skips_unchanged_and_rehashes_touched(tmp_path):
     os.utime(f)  # touched: re-hashed once, same digest
     c3 = StatCache(tmp_path / "cache.json")
     assert c3.digest(str(f)) == d1 and c3.hashed_bytes == 5000
+
+
+def test_a_fresh_ctime_is_racy_even_with_an_old_mtime(tmp_path):
+    # `touch -r` right after an edit: the mtime is old, the ctime is now; a second edit in the
+    # same tick would leave size, mtime, inode and ctime as cached, so nothing is cached yet
+    f = tmp_path / "x"
+    f.write_bytes(b"one")
+    t = time.time_ns() - 5_000_000_000
+    os.utime(f, ns=(t, t))
+    cache = StatCache(None)
+    cache.digest(str(f))
+    assert str(f) not in cache.entries
 
 
 def test_racy_entries_are_not_cached(tmp_path):
