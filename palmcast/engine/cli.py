@@ -47,10 +47,24 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{sub + ': ' if sub else ''}{message} (see {self.prog} --help)")
 
 
-def build_parser() -> argparse.ArgumentParser:
+class _Skipped:
+    """Stands in for the subparser of a command not being run (see ``build_parser``)."""
+
+    def add_argument(self, *a: Any, **kw: Any) -> None:
+        pass
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The command line; with ``only``, just that command's subparser (the same options and
+    messages: each subparser costs argparse and gettext about a millisecond to build)."""
     p = _Parser(prog="palmcast", description="Cached, reproducible pipeline runner (see docs/engine.md).")
     p.add_argument("-C", dest="root", default=".", help="start here instead of the current directory (pipeline.yaml is looked for here and in the directories above)")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    subparsers = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    class sub:  # noqa: N801 - stands in for `subparsers`
+        @staticmethod
+        def add_parser(name: str, **kw: Any) -> Any:
+            return subparsers.add_parser(name, **kw) if only is None or name == only else _Skipped()
 
     def common(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--profile", "-p", default=None, help="parameter profile (default: the file's default_profile)")
@@ -389,10 +403,24 @@ COMMANDS = {"run": cmd_run, "status": cmd_status, "dag": cmd_dag, "show": cmd_sh
             "runs": cmd_runs, "diff": cmd_diff}
 
 
+def _command(argv: list[str]) -> str | None:
+    """The command word of ``argv`` if it is one (so only its subparser is built), else None."""
+    i = 0
+    while i < len(argv):
+        t = argv[i]
+        if t == "-C":
+            i += 2
+        elif t.startswith("-C"):
+            i += 1
+        else:
+            return t if t in COMMANDS else None  # an option first (--help), a typo: the whole parser
+    return None
+
+
 def entry(argv: list[str] | None = None) -> int:
     """Run one command and return its exit code (``main`` without ``sys.exit``)."""
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser(_command(sys.argv[1:] if argv is None else argv)).parse_args(argv)
         return COMMANDS[args.command](args)
     except EngineError as e:
         for line in str(e).splitlines() or [type(e).__name__]:

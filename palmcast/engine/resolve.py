@@ -130,11 +130,13 @@ def resolve(spec: Spec, profile: str | None, overrides: list[str] | dict[str, An
         for p in parts[:-1]:
             cur = cur[p]
         cur[parts[-1]] = value
-    from palmcast.engine.runs import check_name, derived_name
+    if run_name is not None or ov:  # a named run (runs.py is not imported by a plain status)
+        from palmcast.engine.runs import check_name, derived_name
 
-    if run_name is not None:
-        check_name(spec, run_name)
-    plan = Plan(spec, name, params, ov, name=run_name or (derived_name(name, ov) if ov else None))
+        if run_name is not None:
+            check_name(spec, run_name)
+        run_name = run_name or derived_name(name, ov)
+    plan = Plan(spec, name, params, ov, name=run_name)
 
     templates = {t: s for t, s in spec.stages.items() if s.get("profiles") is None or name in s["profiles"]}
     for t, s in spec.stages.items():
