@@ -11,7 +11,10 @@ status over a 10,000-file input; engine overhead per stage; and, interleaved wit
 no-op and status commands, a bare interpreter (``python -c pass``, and ``python -I -S -c
 pass`` without site or .pth files) as the baseline those are judged against (issue 19:
 no-op and status within 30 ms of ``python -c pass``). ``--study DIR`` also times a warm
-``palmcast status`` in DIR (the study itself; target 0.1 s). When ``dvc`` and
+``palmcast status`` in DIR (the study itself; target 0.1 s). The summary prints every issue-19
+figure (no-op, status, 10,000-file status, study status, re-hash rate, overhead per stage) with
+its median wall and CPU seconds (user + sys), its difference from and ratio to ``python -c pass``
+run alternately with it, and its target, met or MISSED; the load average at start and end. When ``dvc`` and
 ``snakemake`` are found (``PALMCAST_BENCH_DVC`` / ``PALMCAST_BENCH_SNAKEMAKE``,
 else ``PATH``) the same scenarios run with them in the same process and the
 ratios are printed; otherwise it says they were skipped. Not part of the tests.
@@ -180,7 +183,15 @@ def bench_palmcast(d: Path, big: Path, repeat: int) -> dict[str, float]:
         time.sleep(0.15)  # past the stat cache's racy window, as in real use
         return timed(palmcast_cmd(d, "status"), d, env)
 
-    r["status after touch (200 MiB)"] = median(touch, repeat)
+    touch_cpu: list[float] = []
+
+    def touch_timed(i: int) -> float:
+        dt = touch(i)
+        touch_cpu.append(LAST_CPU[0])
+        return dt
+
+    r["status after touch (200 MiB)"] = median(touch_timed, repeat)
+    r["_cpu status after touch"] = statistics.median(touch_cpu)
 
     # Engine overhead per stage: a run that rebuilds all 7 stages with warm caches (spec,
     # code, packages, stat cache kept; artifacts removed), minus the stage functions' own
@@ -219,25 +230,25 @@ def bench_hashing(d: Path, big: Path, repeat: int) -> dict[str, float]:
     return out
 
 
-def bench_study_status(study: Path, repeat: int) -> tuple[float, float]:
+def bench_study_status(study: Path, repeat: int) -> dict[str, float]:
     """Warm `palmcast status` in an existing project (the study), and a bare interpreter, interleaved."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
     timed(palmcast_cmd(study, "status"), study, env)  # warm the caches
-    bare: list[float] = []
-    cpu: list[float] = []
-
-    def one(i: int) -> float:
-        bare.append(timed([sys.executable, "-c", "pass"], study, env))
-        dt = timed(palmcast_cmd(study, "status"), study, env)
-        cpu.append(LAST_CPU[0])
-        return dt
-
-    wall = median(one, repeat)
-    print(f"study status CPU s (user+sys), median: {statistics.median(cpu):.3f}", flush=True)
-    return wall, statistics.median(bare)
+    return interleaved(palmcast_cmd(study, "status"), study, env, repeat)
 
 
-def bench_many_status(d: Path, repeat: int) -> float:
+def interleaved(cmd: list[str], cwd: Path, env: dict[str, str], repeat: int) -> dict[str, float]:
+    """Median wall and CPU seconds of ``cmd`` and of ``python -c pass``, run alternately."""
+    t: dict[str, list[float]] = {"wall": [], "cpu": [], "bare": [], "bare cpu": []}
+    for _ in range(repeat):
+        t["bare"].append(timed([sys.executable, "-c", "pass"], cwd, env))
+        t["bare cpu"].append(LAST_CPU[0])
+        t["wall"].append(timed(cmd, cwd, env))
+        t["cpu"].append(LAST_CPU[0])
+    return {k: statistics.median(v) for k, v in t.items()}
+
+
+def bench_many_status(d: Path, repeat: int) -> dict[str, float]:
     """Warm `palmcast status` of a stage whose input is a directory of 10,000 files."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
     p = d / "many-project"
@@ -250,7 +261,7 @@ def bench_many_status(d: Path, repeat: int) -> float:
     timed(palmcast_cmd(p, "run", "-q"), p, env)
     time.sleep(0.2)
     timed(palmcast_cmd(p, "status"), p, env)
-    return median(lambda i: timed(palmcast_cmd(p, "status"), p, env), repeat)
+    return interleaved(palmcast_cmd(p, "status"), p, env, repeat)
 
 
 def _t(fn: Callable[[], object]) -> float:
@@ -373,6 +384,42 @@ def bench_snakemake(smk: str, d: Path, big: Path, repeat: int) -> dict[str, floa
     return r
 
 
+def summary(pc: dict[str, float], hashing: dict[str, float], many: dict[str, float], study: dict[str, float] | None,
+            big_mib: int) -> None:
+    """Each issue-19 figure against its target and against ``python -c pass`` of the same run."""
+    bare, bare_cpu = pc["_bare"], pc["_cpu bare"]
+    extra = pc["status after touch (200 MiB)"] - pc["status"]
+    extra_cpu = pc["_cpu status after touch"] - pc["_cpu status"]
+    rehash = big_mib * (1 << 20) / extra / 1e9 if extra > 0 else 0.0
+    rows = [  # (figure, wall s, CPU s, bare wall, bare CPU, target text, met)
+        ("no-op rerun", pc["no-op rerun"], pc["_cpu no-op rerun"], bare, bare_cpu,
+         "<= python -c pass + 30 ms", pc["no-op rerun"] - bare <= 0.030),
+        ("status", pc["status"], pc["_cpu status"], bare, bare_cpu,
+         "<= python -c pass + 30 ms", pc["status"] - bare <= 0.030),
+        ("warm status, 10,000-file input", many["wall"], many["cpu"], many["bare"], many["bare cpu"],
+         "<= 0.1 s", many["wall"] <= 0.1),
+    ]
+    if study:
+        rows.append(("warm status of the study (--study)", study["wall"], study["cpu"], study["bare"],
+                     study["bare cpu"], "<= 0.1 s", study["wall"] <= 0.1))
+    print()
+    print(f"{'figure (median)':<36}{'wall s':>9}{'CPU s':>9}{'- bare ms':>11}{'/ bare':>8}{'CPU - bare ms':>15}  target")
+    for name, wall, cpu, b, bc, target, ok in rows:
+        print(f"{name:<36}{wall:>9.3f}{cpu:>9.3f}{(wall - b) * 1000:>11.1f}{wall / b:>7.1f}x{(cpu - bc) * 1000:>15.1f}  "
+              f"{target}: {'met' if ok else 'MISSED'}")
+    print(f"{'bare python -c pass':<36}{bare:>9.3f}{bare_cpu:>9.3f}{'':>11}{'1.0x':>8}{'':>15}  (the baseline)")
+    print(f"{'python -I -S -c pass':<36}{pc['_nosite']:>9.3f}{pc['_cpu nosite']:>9.3f}{(pc['_nosite'] - bare) * 1000:>11.1f}"
+          f"{pc['_nosite'] / bare:>7.1f}x{(pc['_cpu nosite'] - bare_cpu) * 1000:>15.1f}  (no site, no .pth files)")
+    rate = hashing["hash 200 MiB file (GB/s)"]
+    print(f"{'re-hash 200 MiB, in process':<36}{rate:>8.2f} GB/s{'':>28}  >= 5 GB/s: {'met' if rate >= 5 else 'MISSED'}")
+    print(f"{'re-hash 200 MiB, status after touch':<36}"
+          + (f"{rehash:>8.2f} GB/s (status + {extra * 1000:.0f} ms wall, + {extra_cpu * 1000:.0f} ms CPU)"
+             if extra > 0 else "     n/a (no slower than status: noise)")
+          + f"  >= 5 GB/s: {'met' if rehash >= 5 else 'MISSED'}")
+    ov = pc["_overhead_per_stage"]
+    print(f"{'engine overhead per stage':<36}{ov * 1000:>8.1f} ms{'':>29}  <= 20 ms: {'met' if ov <= 0.020 else 'MISSED'}")
+
+
 def find_tool(env_var: str, name: str) -> str | None:
     p = os.environ.get(env_var)
     if p:
@@ -419,37 +466,12 @@ def main() -> None:
     print()
     for k, v in hashing.items():
         print(f"{k:<40} {v:,.1f}")
-    print(f"{'warm status, 10,000-file input (s)':<40} {many_status:.3f}")
     print(f"{'engine overhead per stage (ms)':<40} {results['palmcast']['_overhead_per_stage'] * 1000:.1f}")
-    pc = results["palmcast"]
-    extra = pc["status after touch (200 MiB)"] - pc["status"]
-    rate = f"{args.big_mib * (1 << 20) / extra / 1e9:.2f}" if extra > 0 else "n/a (no slower than status: noise)"
-    print(f"{'re-hash after touch, in status (GB/s)':<40} {rate}")
-    print(f"{'bare python -c pass (s)':<40} {pc['_bare']:.3f}")
-    print(f"{'python -I -S -c pass (s, no site/.pth)':<40} {pc['_nosite']:.3f}")
-    print(f"{'no-op rerun minus bare (ms)':<40} {(pc['no-op rerun'] - pc['_bare']) * 1000:.1f}")
-    print(f"{'status minus bare (ms)':<40} {(pc['status'] - pc['_bare']) * 1000:.1f}")
-    print(f"{'CPU s (user+sys), median:':<40} bare {pc['_cpu bare']:.3f}, -I -S {pc['_cpu nosite']:.3f}, "
-          f"no-op {pc['_cpu no-op rerun']:.3f}, status {pc['_cpu status']:.3f}")
-    print(f"{'CPU: no-op / status minus bare (ms)':<40} {(pc['_cpu no-op rerun'] - pc['_cpu bare']) * 1000:.1f} / "
-          f"{(pc['_cpu status'] - pc['_cpu bare']) * 1000:.1f}")
-    if study:
-        print(f"{'warm status of --study (s)':<40} {study[0]:.3f}  (bare python {study[1]:.3f})")
-    targets = [
-        ("hash 200 MiB >= 5 GB/s", hashing["hash 200 MiB file (GB/s)"] >= 5.0),
-        ("warm status 10,000 files <= 0.1 s", many_status <= 0.1),
-        ("overhead per stage <= 20 ms", pc["_overhead_per_stage"] <= 0.020),
-        ("no-op rerun within 30 ms of python -c pass", pc["no-op rerun"] - pc["_bare"] <= 0.030),
-        ("status within 30 ms of python -c pass", pc["status"] - pc["_bare"] <= 0.030),
-    ]
-    if study:
-        targets.append(("warm status of the study <= 0.1 s", study[0] <= 0.1))
+    summary(results["palmcast"], hashing, many_status, study, args.big_mib)
     if "dvc" in results:
         for s in ("no-op rerun", "status"):
-            targets.append((f"{s} >= 8x faster than DVC", results["dvc"][s] / results["palmcast"][s] >= 8))
-    print()
-    for name, ok in targets:
-        print(f"target {'met' if ok else 'MISSED'}: {name}")
+            ratio = results["dvc"][s] / results["palmcast"][s]
+            print(f"target {'met' if ratio >= 8 else 'MISSED'}: {s} >= 8x faster than DVC ({ratio:.1f}x)")
     print(f"load average at end {os.getloadavg()[0]:.1f}")
     if args.json:
         args.json.write_text(json.dumps({"results": results, "hashing": hashing, "many_status_s": many_status,
