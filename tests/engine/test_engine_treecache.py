@@ -175,3 +175,31 @@ def test_gc_prunes_tree_caches_of_roots_that_are_gone(tmp_path, tree):
     assert prune(trees) == 0 and len(list(trees.iterdir())) == 1
     shutil.rmtree(tree)
     assert prune(trees) == 1 and list(trees.iterdir()) == []
+
+
+def test_a_directory_input_edited_in_place_makes_its_stage_stale_on_the_command_line(tmp_path):
+    import json
+
+    from engine_helpers import built, cli, run, write, write_spec
+
+    root = tmp_path / "proj"
+    write(root, "stages/read.py", "def run(ctx):\n    ctx.outputs['out'].write_text(str(sorted(p.name for p in ctx.inputs['d'].rglob('*'))))\n")
+    make_tree(root / "data" / "tree")
+    write_spec(root, {"profiles": {"smoke": {"params": {}}},
+                      "stages": {"read": {"inputs": {"d": "data/tree"}, "outputs": ["out"]}}})
+    settle()
+    assert built(run(root)) == {"read"}
+    settle()
+
+    def state():
+        code, out, err = cli(root, "status", "--json")
+        assert code == 0, err
+        return json.loads(out)["stages"]["read"]["state"]
+
+    assert state() == "up-to-date" and state() == "up-to-date"  # the tree cache is written, then read
+    f = root / "data" / "tree" / "a" / "c" / "d"
+    st = f.stat()
+    f.write_text(f.read_text().replace("content", "CONTENT"))
+    os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert state() == "stale"
+    assert built(run(root)) == {"read"}
