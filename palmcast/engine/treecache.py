@@ -74,7 +74,7 @@ def _sig_bytes(full: str, names: tuple[str, ...]) -> bytes:
 def _valid_record(r: Any) -> bool:
     return (r.__class__ is tuple and len(r) == 4 and (r[0] is None or r[0].__class__ is tuple)
             and r[1].__class__ is tuple and r[2].__class__ is bytes and r[3].__class__ is tuple
-            and len(r[2]) == 32 * len(r[1]))
+            and len(r[2]) == 32 * len(r[1]) and all(x.__class__ is bytes or x.__class__ is str for x in r[3]))
 
 
 class TreeDigests:
@@ -132,6 +132,13 @@ class TreeDigests:
         except _Changed:  # a recorded subdirectory became something else: list every directory again
             new, chunks = {}, []
             self._walk(full, "", table, new, chunks, False)
+        except (ValueError, TypeError, AttributeError, KeyError, IndexError):
+            # a record of the right outer shape holding wrong values: caches are disposable
+            from palmcast.engine.jsonio import warn
+
+            warn(self.file_for(full) or full, "damaged cache discarded; rebuilding it")
+            new, chunks = {}, []
+            self._walk(full, "", {}, new, chunks, False)
         if new != table:
             self._dirty[full] = new
         h = blake3.blake3()

@@ -145,13 +145,23 @@ def test_a_damaged_tree_cache_is_discarded_with_one_warning(tmp_path, tree, garb
     assert err.count("\n") == 1 and "damaged cache discarded" in err
 
 
-def test_wrong_shaped_records_are_ignored(tmp_path, tree):
+@pytest.mark.parametrize("bad", ["short", "names", "parts", "json"])
+def test_wrong_shaped_records_are_ignored(tmp_path, tree, bad, capsys):
     import marshal
 
+    from palmcast.engine import jsonio
+
+    jsonio._warned.clear()
     (f,) = (tmp_path / "cache" / "trees").iterdir()
     magic, version, root, table = marshal.loads(f.read_bytes())
-    f.write_bytes(marshal.dumps((magic, version, root, {k: (1, 2) for k in table})))
+    for k, (dsig, names, sigs, parts) in list(table.items()):
+        table[k] = {"short": (1, 2), "names": (dsig, tuple(range(len(names))), sigs, parts),
+                    "parts": (dsig, names, sigs, tuple(7 for _ in parts)),
+                    "json": (None, names, b"\x00" * len(sigs), tuple(b"{not json" if isinstance(x, bytes) else x
+                                                                    for x in parts))}[bad]
+    f.write_bytes(marshal.dumps((magic, version, root, table)))
     assert digest(tmp_path, tree)[0] == plain(tree)
+    assert "Traceback" not in capsys.readouterr().err
 
 
 def test_the_per_file_cache_of_an_older_version_is_reused_then_emptied(tmp_path):
