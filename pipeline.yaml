@@ -260,7 +260,7 @@ stages:
       align_goal: bool
       shards: int >= 1
       fit: one of pad, crop
-      device: str
+      device: device
       bf16: bool
 
   train:
@@ -297,7 +297,7 @@ stages:
       train.threads: int >= 1
       train.min_lr_frac: float in [0, 1]
       train.grad_clip: float > 0
-      device: str
+      device: device
       compile: bool
 
   evaluate:
@@ -315,7 +315,7 @@ stages:
       num_samples: int >= 1
       seed: int >= 0
       figures: int >= 0
-      device: str
+      device: device
       contact_row: int >= 1
 
   localisation:

@@ -130,6 +130,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.retries is not None and args.retries < 0:
         raise UsageError(f"run: --retries must be >= 0, got {args.retries}")
     project = _project(args)
+    project.executor = args.executor  # plans for building: a requested GPU the builder lacks stops them (issue 17)
     if args.sweep:
         return _sweep(args, project)
     return _run_plan(args, project, project.plan(args.profile, args.sets, args.name))[1]

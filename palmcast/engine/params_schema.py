@@ -7,6 +7,7 @@ type expression::
     int >= 1      float > 0      float in [0, 1]      float in (0, 1]      int in [1, 64]
     list[int]     list[float] len 2     list[str]     one of av, cv2   (one of these YAML scalars)
     int >= 1 | null                                   (alternatives)
+    device            (auto, cpu, cuda or cuda:N: a torch device, palmcast/engine/devices.py)
 
 A path component ``*`` matches any key (``thresholds.*: float > 0``). Every
 leaf of the stage's resolved params must match a declared path (so a typo in a
@@ -15,6 +16,12 @@ has a default). The values are checked with pydantic in strict mode (``yes`` is 
 bool, not an int; ``"3"`` is not an int). A successful check is remembered in
 ``.palmcast/params/`` by the digest of the types and values, so ``status`` and a
 no-op ``run`` import no pydantic.
+
+A ``device`` value is also checked against the machine when the plan is for
+``palmcast run`` (``executor`` given): a ``cuda`` or ``cuda:N`` that the local
+machine, or the Ray task's reserved GPUs, cannot give stops the plan with one
+line (``check_devices``). That check is never remembered: the same values may
+meet another machine.
 """
 
 from __future__ import annotations
@@ -69,7 +76,7 @@ def build_type(expr: str) -> Any:
     from typing import Annotated, Literal, Optional, Union
 
     from annotated_types import Ge, Gt, Le, Lt
-    from pydantic import Field, StrictBool, StrictFloat, StrictInt, StrictStr
+    from pydantic import Field, StrictBool, StrictFloat, StrictInt, StrictStr, StringConstraints
 
     alts = _split_alternatives(expr.strip())
     types: list[Any] = []
@@ -83,6 +90,10 @@ def build_type(expr: str) -> Any:
             types.append(StrictStr)
         elif a == "any":
             types.append(Any)
+        elif a == "device":
+            from palmcast.engine.devices import DEVICE_RE
+
+            types.append(Annotated[StrictStr, StringConstraints(pattern=DEVICE_RE)])
         elif m := _RANGE.match(a):
             base = StrictInt if m[1] == "int" else Union[StrictInt, StrictFloat]  # noqa: UP007 - a runtime type
             bounds: list[Any] = []
@@ -101,7 +112,7 @@ def build_type(expr: str) -> Any:
             types.append(Literal[choices])
         else:
             raise ValueError(f"unknown type {a!r} in {expr!r} (valid: int, float, bool, str, null, any, "
-                             "int >= 1, float in [0, 1], list[int] len 2, one of a, b; alternatives with |)")
+                             "int >= 1, float in [0, 1], list[int] len 2, one of a, b, device; alternatives with |)")
     if not types:
         return type(None)
     t = types[0] if len(types) == 1 else Union[tuple(types)]  # noqa: UP007
@@ -163,11 +174,54 @@ def _show(v: Any) -> str:
     return json.dumps(v) if not isinstance(v, str) else repr(v)
 
 
-def check_plan(plan: Plan, cache_dir: Path | None) -> None:
-    """Raise a one-line ``SpecError`` for the first parameter that breaks its stage's ``types:``."""
+def _expected(expr: str) -> str:
+    """The type as a message shows it (a ``device`` spelled out)."""
+    if "device" in _split_alternatives(expr):
+        from palmcast.engine.devices import DEVICE_CHOICES
+
+        return f"{expr} ({DEVICE_CHOICES})"
+    return expr
+
+
+def check_plan(plan: Plan, cache_dir: Path | None, executor: str | None = None) -> None:
+    """Raise a one-line ``SpecError`` for the first parameter that breaks its stage's ``types:``.
+
+    ``executor`` (``local`` or ``ray``: the plan is to be built) also checks every ``device``
+    parameter against what the machine, or a Ray task, can give (``check_devices``).
+    """
     typed = {n: i for n, i in plan.instances.items() if plan.spec.stages[i.template].get("types")}
     if not typed:
         return
+    _check_types(plan, typed, cache_dir)
+    if executor is not None:
+        check_devices(plan, typed, executor)
+
+
+def check_devices(plan: Plan, typed: dict[str, Any], executor: str) -> None:
+    """Raise one line for the first ``device`` parameter asking for a GPU the builder lacks.
+
+    Only a value other than auto/cpu looks at the machine (torch in a subprocess, once).
+    """
+    from palmcast.engine.resolve import get_path
+
+    paths: dict[str, list[str]] = {}
+    for inst in typed.values():
+        if inst.template not in paths:
+            types = plan.spec.stages[inst.template]["types"]
+            paths[inst.template] = [p for p, e in types.items() if "device" in _split_alternatives(e) and "*" not in p]
+        for path in paths[inst.template]:
+            found, value = get_path(inst.params, path)
+            if not found or not isinstance(value, str) or value.strip().lower() in ("auto", "cpu"):
+                continue
+            from palmcast.engine import devices
+
+            problem = (devices.ray_problem(value, inst.resources.gpus, inst.template) if executor == "ray"
+                       else devices.local_problem(value))
+            if problem:
+                raise SpecError(f"{_origin(plan, inst.template, inst.variant, path)}: {problem}")
+
+
+def _check_types(plan: Plan, typed: dict[str, Any], cache_dir: Path | None) -> None:
     blob = json.dumps([PARAMS_CHECK_VERSION, {n: [plan.spec.stages[i.template]["types"], i.params] for n, i in typed.items()}],
                       sort_keys=True, default=str).encode()
     marker = cache_dir / "params" / digest_bytes(blob) if cache_dir is not None else None
@@ -199,7 +253,7 @@ def check_plan(plan: Plan, cache_dir: Path | None) -> None:
                 adapters[(inst.template, pat)].validate_python(value)
             except ValidationError:
                 where = _origin(plan, inst.template, inst.variant, path)
-                raise SpecError(f"{where}: expected {expr}, got {_show(value)} ({type(value).__name__})") from None
+                raise SpecError(f"{where}: expected {_expected(expr)}, got {_show(value)} ({type(value).__name__})") from None
     if marker is not None:
         marker.parent.mkdir(parents=True, exist_ok=True)
         marker.touch()

@@ -34,6 +34,10 @@ class Project:
     store: Store
     cache_dir: Path
     _keymaker: KeyMaker | None = None
+    # What will build the plans (``local`` or ``ray``), set by ``palmcast run``: a plan is then also
+    # refused if a ``device`` parameter asks for a GPU that the builder lacks (params_schema.check_devices).
+    # None (status, dag, show, ...): device names are checked, the machine is not.
+    executor: str | None = None
 
     @classmethod
     def open(cls, root: Path) -> Project:
@@ -48,7 +52,7 @@ class Project:
         if profile is not None:
             self.check_profile(profile)
         plan = resolve(self.spec, profile, overrides, name)
-        check_plan(plan, self.cache_dir)  # every parameter against its stage's types:, before any work
+        check_plan(plan, self.cache_dir, self.executor)  # every parameter against its stage's types:, before any work
         return plan
 
     def check_profile(self, name: str) -> None:
