@@ -317,6 +317,7 @@ stages:
       figures: int >= 0
       device: device
       contact_row: int >= 1
+      threads: int >= 1
 
   localisation:
     params: localisation
@@ -329,6 +330,7 @@ stages:
       width: int >= 32
       height: int >= 32
       min_gain: float > 0
+      threads: int >= 1
 
   robot_views:
     params: robot_views

@@ -7,7 +7,8 @@ validation clips' first frames too. Optional input ``clips``: ``metrics/trajecto
 the K samples drawn over the first frame beside the labelled path, for ``figures`` validation clips.
 Optional input ``robot_views`` (robot_views.views): the contact in the robot's view on the trials'
 images against a constant and nearest neighbours.
-Params: `palmcast.forecast.evaluation.EvaluateParams` (num_samples K, seed, figures, device, contact_row).
+Params: `palmcast.forecast.evaluation.EvaluateParams` (num_samples K, seed, figures, device, contact_row,
+threads: pinned, so the metrics do not depend on the worker's thread count).
 The procedure and its methods: `palmcast.forecast.evaluation`.
 """
 

@@ -4,7 +4,8 @@ Inputs: ``features`` (first.npy, backbone.json), ``labels`` (trajectories.npy, v
 regression on the human clips' frozen first-frame tokens is fitted to the labelled contact
 h_row and scored on robot initial images (rendered here, own seeds) against the oracle's
 contact pixel. Output ``gate``: ``gate.json`` (errors, constants, ``passed``), ``gate.md``.
-Params: ``palmcast.probes.localisation.GateParams``. A failed gate is recorded, not raised:
+Params: ``palmcast.probes.localisation.GateParams`` (``threads``: torch, OpenCV and OpenBLAS
+threads, pinned so the gate's bytes do not depend on the worker). A failed gate is recorded, not raised:
 the study still runs, and the report says the policies' localisation is not to be trusted.
 """
 
@@ -18,10 +19,12 @@ import numpy as np
 from palmcast.engine import StageContext
 from palmcast.features import encode_images, load_backbone
 from palmcast.probes.localisation import GateError, GateParams, gate, markdown, robot_contact_views
+from palmcast.runtime.threads import pin_threads
 
 
 def run(ctx: StageContext) -> None:
     p = GateParams.from_params(dict(ctx.params))
+    pin_threads(p.threads)  # the same bytes locally (all cores) and in a Ray task (its reserved CPUs)
     features, labels = Path(ctx.inputs["features"]), Path(ctx.inputs["labels"])
     first = np.load(features / "first.npy")
     traj, valid = np.load(labels / "trajectories.npy"), np.load(labels / "valid.npy")

@@ -27,30 +27,36 @@ from palmcast.forecast.model import load_checkpoint
 from palmcast.forecast.robot_view import load_views, robot_view_markdown, robot_view_metrics
 from palmcast.forecast.train import VAL_SPLITS, load_study, subset_rows
 from palmcast.runtime.device import check_device_name, configure, fits_in_memory, resolve_device
+from palmcast.runtime.threads import pin_threads
 
 BASELINES = ("zero_motion", "random_train", "nearest_neighbours")
 
 
 @dataclass(frozen=True)
 class EvaluateParams:
-    """``evaluate.*``: K samples per clip (20 in the paper), the sampling seed, figures to draw, the device."""
+    """``evaluate.*``: K samples per clip (20 in the paper), the sampling seed, figures to draw, the device,
+    the contact row and the CPU threads (pinned, so the metrics do not depend on the worker)."""
 
     num_samples: int = 20
     seed: int = 0
     figures: int = 4
     device: str = "auto"  # where the K samples of every clip are drawn (palmcast.runtime.device)
     contact_row: int = 3  # 1-based: the forecast row that grasps (smoke clips start two rows before contact)
+    threads: int = 1  # torch, OpenCV and OpenBLAS threads (palmcast.runtime.threads), as train.train.threads
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> EvaluateParams:
         p = dict(params)
         out = cls(int(p.pop("num_samples", 20)), int(p.pop("seed", 0)), int(p.pop("figures", 4)),
-                  check_device_name(p.pop("device", "auto"), "evaluate.device"), int(p.pop("contact_row", 3)))
+                  check_device_name(p.pop("device", "auto"), "evaluate.device"), int(p.pop("contact_row", 3)),
+                  p.pop("threads", 1))
         if p:
             raise ev.EvaluationError(f"evaluate.{sorted(p)[0]}: unknown parameter; "
-                                     "valid: num_samples, seed, figures, device, contact_row")
+                                     "valid: num_samples, seed, figures, device, contact_row, threads")
         if out.contact_row < 1:
             raise ev.EvaluationError(f"evaluate.contact_row: {out.contact_row} must be >= 1 (1-based row of h)")
+        if not isinstance(out.threads, int) or isinstance(out.threads, bool) or out.threads < 1:
+            raise ev.EvaluationError(f"evaluate.threads: {out.threads!r} must be an int >= 1")
         return out
 
 
@@ -98,6 +104,7 @@ def evaluate_model(model_dir: Path, features_dir: Path, labels_dir: Path, truth_
     """Write ``metrics.json``, ``metrics.md`` (and ``trajectories/``) into ``out``; returns headline metrics."""
     dev = resolve_device(params.device, "evaluate.device")
     configure(dev)
+    pin_threads(params.threads)  # the same bytes locally (all cores) and in a Ray task (its reserved CPUs)
     model = load_checkpoint(model_dir / "checkpoint.pt").to(dev)  # K samples per clip batched on the device
     with fits_in_memory(dev, "evaluate.num_samples", params.num_samples):
         return _evaluate(model, model_dir, features_dir, labels_dir, truth_dir, clips_dir, params, variant, out,

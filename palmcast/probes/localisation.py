@@ -36,7 +36,8 @@ class GateError(PalmcastError, ValueError):
 @dataclass(frozen=True)
 class GateParams:
     """``localisation.*``: which pose is the contact, robot scenes per Table 1-2 cell, their seed,
-    image size (the trials' scene size), and the gain over the best constant needed to pass."""
+    image size (the trials' scene size), the gain over the best constant needed to pass, and the
+    compute threads (pinned: the ridge and the encoding give the same bytes in any worker)."""
 
     row: int = 3
     scenes_per_cell: int = 4
@@ -44,6 +45,7 @@ class GateParams:
     width: int = 320
     height: int = 240
     min_gain: float = 2.0
+    threads: int = 1
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> GateParams:
@@ -56,6 +58,8 @@ class GateParams:
             raise GateError(f"localisation: row {p.row}, scenes_per_cell {p.scenes_per_cell}, size "
                             f"{p.width}x{p.height}, min_gain {p.min_gain}: need row >= 1, scenes >= 1, "
                             "size >= 32 and min_gain > 0")
+        if not isinstance(p.threads, int) or isinstance(p.threads, bool) or p.threads < 1:
+            raise GateError(f"localisation.threads: {p.threads!r} must be an int >= 1")
         return p
 
 
