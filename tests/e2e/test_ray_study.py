@@ -16,12 +16,11 @@ from test_smoke_study import IGNORE, REPO, built, palmcast, study  # noqa: F401 
 from palmcast.engine.store import Store
 
 pytestmark = pytest.mark.slow
-# Their numbers depend on torch's thread count, which the stage leaves to the process: all
-# cores in a local worker, the unit's reserved CPUs (OMP_NUM_THREADS) in a Ray task (evaluate, and
-# localisation, which encodes robot views); train and trials pin theirs and are byte-identical.
-# Recordings carry rerun's wall-clock stamps (never byte-stable), and the report's JSON beside
-# report.md holds evaluate's and the gate's figures to 6 digits; report.md itself is compared below.
-THREAD_DEPENDENT = ("evaluate", "localisation", "recordings", "report")
+# Recordings carry rerun's wall-clock stamps (never byte-stable) and the report copies them into
+# recordings/; the report's other files are compared file by file below. Every other stage is
+# byte-identical: train, trials, evaluate and localisation pin their compute threads (a local
+# worker starts with all cores, a Ray task with its reserved CPUs).
+NOT_BYTE_STABLE = ("recordings",)
 
 
 @pytest.fixture(scope="module")
@@ -37,9 +36,16 @@ def ray_study(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
 
 
 def differing(ray_study: tuple[Path, dict], study: tuple[Path, dict]) -> list[str]:  # noqa: F811
+    """Stages whose output files differ from the local study's (the report's recordings/ copies left out)."""
     (root, rec), (local_root, _) = ray_study, study
     ours, theirs = Store(root), Store(local_root)
-    return [n for n, st in rec["stages"].items() if ours.manifest(st["key"])["outputs"] != theirs.manifest(st["key"])["outputs"]]
+
+    def files(store: Store, key: str) -> dict:
+        return {out: {f: v for f, v in o.get("files", {}).items() if not f.startswith("recordings/")} or o.get("digest")
+                for out, o in store.manifest(key)["outputs"].items()}
+
+    return [n for n, st in rec["stages"].items()
+            if n.split("[")[0] not in NOT_BYTE_STABLE and files(ours, st["key"]) != files(theirs, st["key"])]
 
 
 def test_tiny_study_under_ray_matches_the_local_study(ray_study: tuple[Path, dict], study: tuple[Path, dict]) -> None:  # noqa: F811
@@ -48,12 +54,8 @@ def test_tiny_study_under_ray_matches_the_local_study(ray_study: tuple[Path, dic
     assert built(rec) == set(rec["stages"])  # an empty store: everything is built
     assert {n: s["key"] for n, s in rec["stages"].items()} == {n: s["key"] for n, s in local["stages"].items()}
     assert Store(root).keys() == Store(local_root).keys()  # shards included
-    assert [n for n in differing(ray_study, study) if n.split("[")[0] not in THREAD_DEPENDENT] == []
+    assert differing(ray_study, study) == []  # evaluate[*], localisation and the report's figures included
+    assert any(n.startswith("evaluate[") for n in rec["stages"]) and "localisation" in rec["stages"]
     assert (root / "reports" / "tiny" / "report.md").read_bytes() == (local_root / "reports" / "tiny" / "report.md").read_bytes()
     check = palmcast(root, "verify")
     assert check.returncode == 0, check.stdout + check.stderr
-
-
-@pytest.mark.xfail(strict=True, reason="evaluate does not pin torch's thread count; its metrics differ in the 8th digit")
-def test_thread_dependent_stages_match_too(ray_study: tuple[Path, dict], study: tuple[Path, dict]) -> None:  # noqa: F811
-    assert differing(ray_study, study) == []

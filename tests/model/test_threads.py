@@ -4,6 +4,7 @@ reserves (OMP_NUM_THREADS); the stages pin their own (``threads``, default 1).""
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import json
 import os
@@ -11,8 +12,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
-from test_stages import FEAT_PARAMS, _ctx, tiny_study  # noqa: F401 - tiny_study is a fixture
+from test_stages import FEAT_PARAMS, _ctx
 
 from palmcast.runtime.threads import pin_threads, set_blas_threads
 from stages import features as features_stage
@@ -52,13 +55,49 @@ def run_with_threads(threads: int, stage: str, params: dict, inputs: dict, outpu
     return digests(out / output)
 
 
+def make_study(root: Path, n: int, n_val: int) -> tuple[Path, Path]:
+    """As test_stages.tiny_study, with ``n`` clips: from about 100 rows on, OpenBLAS splits the gate's
+    products over threads, so an unpinned stage gives other bytes at 2 threads than at 1 (checked)."""
+    clips, labels = root / "clips", root / "labels"
+    labels.mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    rows, trajs = [], []
+    for i in range(n):
+        cid = f"P01_01_{i:03d}"
+        x, y = rng.uniform(0.2, 0.8, 2)
+        d = clips / "frames" / cid
+        d.mkdir(parents=True)
+        for k in range(7):
+            img = np.full((64, 64, 3), 200, np.uint8)
+            cv2.rectangle(img, (int(x * 64) - 5, int(y * 64) - 5), (int(x * 64) + 5, int(y * 64) + 5), (0, 0, 255), -1)
+            cv2.imwrite(str(d / f"{k}.png"), img)
+        t = np.zeros((7, 8), np.float32)
+        t[:, 0] = x + np.linspace(0, 0.1 if y < 0.5 else -0.1, 7)
+        t[:, 1], t[:, 2] = y, 0.3
+        trajs.append(t)
+        rows.append({"clip_id": cid, "narration_id": f"P01_01_{i}", "video_id": "P01_01",
+                     "split": "train" if i < n - n_val else "validation", "narration": "open cupboard door",
+                     "verb": "open", "noun": "cupboard", "frames": ";".join(f"frames/{cid}/{k}.png" for k in range(7))})
+    for path, fields in ((clips / "index.csv", ["clip_id", "split", "frames"]),
+                         (labels / "clips.csv", ["clip_id", "narration_id", "video_id", "split", "narration", "verb", "noun"])):
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(rows)
+    np.save(labels / "trajectories.npy", np.stack(trajs))
+    np.save(labels / "valid.npy", np.ones((n, 7), bool))
+    return clips, labels
+
+
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory, tiny_study):  # noqa: F811
-    clips, labels = tiny_study
+def trained(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("threads")
-    features_stage.run(_ctx(tmp, "features", FEAT_PARAMS, {"clips": clips, "labels": labels}, "features"))
+    clips, labels = make_study(tmp / "study", 160, 60)
+    # 4 x 7 tokens (the smoke profile's grid): enough rows for torch's products to split over threads
+    feat = {**FEAT_PARAMS, "input_size": [128, 224]}
+    features_stage.run(_ctx(tmp, "features", feat, {"clips": clips, "labels": labels}, "features"))
     params = {"goal": False, "fraction": 1.0,
-              "model": {"d_model": 64, "n_heads": 4, "n_enc_layers": 1, "n_dec_layers": 1, "latent_dim": 8,
+              "model": {"d_model": 64, "n_heads": 4, "n_enc_layers": 2, "n_dec_layers": 2, "latent_dim": 8,
                         "cvae_hidden": 64},
               "train": {"epochs": 1, "batch_size": 16}}
     ins = {"features": tmp / "features", "labels": labels}
@@ -68,8 +107,7 @@ def trained(tmp_path_factory, tiny_study):  # noqa: F811
 
 def test_evaluate_is_byte_identical_at_1_and_2_threads(tmp_path, trained):
     tmp, clips, labels = trained
-    inputs = {"model": tmp / "model", "features": tmp / "features", "labels": labels, "clips": clips,
-              "truth": clips.parent / "truth"}
+    inputs = {"model": tmp / "model", "features": tmp / "features", "labels": labels, "clips": clips}
     params = {"num_samples": 20, "seed": 0, "figures": 1}
     one = run_with_threads(1, "evaluate", params, inputs, "metrics", tmp_path / "t1")
     two = run_with_threads(2, "evaluate", params, inputs, "metrics", tmp_path / "t2")
