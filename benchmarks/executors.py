@@ -1,6 +1,7 @@
 """Benchmark: the local executor against Ray (1 and 2 workers), and what it implies for N nodes.
 
-Run: ``MUJOCO_GL=egl .venv/bin/python benchmarks/executors.py [--repeat 3] [--profile tiny]``.
+Run: ``MUJOCO_GL=egl .venv/bin/python benchmarks/executors.py [--repeat 3] [--profile tiny]``;
+``--only overhead`` runs part 2 alone (no study is built: seconds, not minutes).
 
 In a temporary copy of the repository (own store), with the profile's upstream stages
 built once by the local executor:
@@ -16,7 +17,8 @@ built once by the local executor:
    and the Ray run record, plus the measured Ray overhead per unit.
 
 Prints medians over ``--repeat`` runs, ratios against the local ``-j 1`` baseline of the
-same run, and the load average before and after.
+same run and against each target (overhead / target: <= 1 meets it), and the load average
+before and after.
 """
 
 from __future__ import annotations
@@ -122,6 +124,16 @@ def unit_costs(rec: dict) -> dict[str, float]:
     return {k: statistics.median(v) for k, v in got.items()}
 
 
+def print_overhead(ov: dict[str, float], repeat: int) -> None:
+    print(f"\nengine overhead per unit ({OVERHEAD_SHARDS} trivial shards + merge, net of a no-op run; "
+          f"median of {repeat}):")
+    print("| executor | ms per unit | target ms | / target | x local -j 1 |")
+    print("|---|---|---|---|---|")
+    for label, v in ov.items():
+        target = 0.020 if label.startswith("ray") else 0.005
+        print(f"| {label} | {v * 1000:.1f} | {target * 1000:.0f} | {v / target:.2f} | {v / ov['local -j 1']:.2f} |")
+
+
 def overhead(tmp: Path, repeat: int) -> dict[str, float]:
     """Engine seconds per unit: (rebuild of 40 trivial shards + merge - no-op run) / 41."""
     root = tmp / "overhead"
@@ -212,10 +224,17 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--profile", default="tiny")
     ap.add_argument("--trials", default="*", help="trials variants to rebuild, comma-separated (default: all)")
+    ap.add_argument("--only", choices=("all", "overhead"), default="all",
+                    help="overhead: only the engine overhead per unit (no study built)")
     ap.add_argument("--root", type=Path, default=None,
                     help="a copy of the repository with the profile already built (copied again, so it is not touched)")
     args = ap.parse_args()
     load0 = os.getloadavg()
+    if args.only == "overhead":
+        with tempfile.TemporaryDirectory() as td:
+            print_overhead(overhead(Path(td), args.repeat), args.repeat)
+        print(f"\nload average before {load0[0]:.1f}, after {os.getloadavg()[0]:.1f} ({os.cpu_count()} CPUs)")
+        return
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
         root = tmp / "study"
@@ -248,15 +267,12 @@ def main() -> None:
             print(f"| {stage} | " + " | ".join(f"{x:.2f}" for x in w) + f" | {w[3] / w[1]:.2f} |")
         print("Ray start (outside the timings): " + ", ".join(f"{k} {v:.1f} s" for k, v in starts.items()))
         ov = overhead(tmp, args.repeat)
-        print(f"\nengine overhead per unit ({OVERHEAD_SHARDS} trivial shards + merge, net of a no-op run):")
-        for label, v in ov.items():
-            target = 0.020 if label.startswith("ray") else 0.005
-            print(f"  {label:14s} {v * 1000:6.1f} ms  (target <= {target * 1000:.0f} ms; x{v / ov['local -j 1']:.2f} of local -j 1)")
+        print_overhead(ov, args.repeat)
         from palmcast.engine.project import Project
 
         shards = {i.template: i.shards for i in Project.open(REPO).plan("paper").instances.values() if i.shards}
         project(per_unit, ov["ray 1 worker"], shards)
-    print(f"\nload average before {load0[0]:.1f}, after {os.getloadavg()[0]:.1f} (2-core machine)")
+    print(f"\nload average before {load0[0]:.1f}, after {os.getloadavg()[0]:.1f} ({os.cpu_count()} CPUs)")
 
 
 if __name__ == "__main__":

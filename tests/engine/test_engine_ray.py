@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 from conftest import write_base
 from engine_helpers import cli, counts, env, run, write, write_spec
 from ray.cluster_utils import Cluster
@@ -198,6 +199,21 @@ def test_gpu_stage_on_a_cluster_without_gpus_is_refused_at_planning(tmp_path, cl
                         "or add a node that has them")
     assert counts(root) == {}  # refused before anything ran
     assert cli(root, "run", "-q")[0] == 0  # the local executor runs it (resources are for clusters)
+
+
+def test_a_cuda_device_on_a_cluster_without_gpus_is_refused_at_planning(tmp_path, cluster):
+    """train.device=cuda: the stage reserves a GPU (checked while planning), and no node has one."""
+    root = slow_project(tmp_path, 0)
+    spec = yaml.safe_load((root / "pipeline.yaml").read_text())
+    spec["profiles"]["smoke"]["params"]["p"]["device"] = "auto"
+    spec["stages"]["d"].update(resources={"gpus": 1}, types={"sleep": "float >= 0", "device": "device"})
+    write_spec(root, spec)
+    code, _, err = cli(root, "run", "--executor", "ray", "--address", cluster.address, "--set", "p.device=cuda")
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert lines[0].startswith("palmcast: stage d needs 1 CPU, 1 GPU per unit") and "it has no GPU" in lines[0], lines[0]
+    assert counts(root) == {}  # refused before anything ran
+    assert not (root / "runs").exists() or not list((root / "runs").glob("*.json"))
 
 
 @pytest.mark.slow
