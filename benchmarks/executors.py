@@ -75,7 +75,7 @@ class RayInstance:
 
         self.ray = ray
         t0 = time.perf_counter()
-        ray.init(num_cpus=cpus, object_store_memory=128 * 1024**2, include_dashboard=False,
+        ray.init(address="local", num_cpus=cpus, object_store_memory=128 * 1024**2, include_dashboard=False,
                  log_to_driver=False, logging_level="WARNING")
         self.start_s = time.perf_counter() - t0
 
@@ -124,37 +124,48 @@ def unit_costs(rec: dict) -> dict[str, float]:
     return {k: statistics.median(v) for k, v in got.items()}
 
 
-def print_overhead(ov: dict[str, float], repeat: int) -> None:
+def print_overhead(ov: dict[str, tuple[float, float]], repeat: int) -> None:
     print(f"\nengine overhead per unit ({OVERHEAD_SHARDS} trivial shards + merge, net of a no-op run; "
-          f"median of {repeat}):")
-    print("| executor | ms per unit | target ms | / target | x local -j 1 |")
-    print("|---|---|---|---|---|")
-    for label, v in ov.items():
+          f"median of {repeat}). CPU: this process and its waited-for children (the local workers); "
+          "a Ray worker's CPU is not counted, so for Ray it is the driver's share only:")
+    print("| executor | wall ms per unit | target ms | wall / target | x local -j 1 | CPU ms per unit | CPU / target |")
+    print("|---|---|---|---|---|---|---|")
+    base = ov["local -j 1"][0]
+    for label, (wall, cpu) in ov.items():
         target = 0.020 if label.startswith("ray") else 0.005
-        print(f"| {label} | {v * 1000:.1f} | {target * 1000:.0f} | {v / target:.2f} | {v / ov['local -j 1']:.2f} |")
+        print(f"| {label} | {wall * 1000:.1f} | {target * 1000:.0f} | {wall / target:.2f} | {wall / base:.2f} "
+              f"| {cpu * 1000:.1f} | {cpu / target:.2f} |")
 
 
-def overhead(tmp: Path, repeat: int) -> dict[str, float]:
-    """Engine seconds per unit: (rebuild of 40 trivial shards + merge - no-op run) / 41."""
+def _cpu() -> float:
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def overhead(tmp: Path, repeat: int) -> dict[str, tuple[float, float]]:
+    """Engine (wall, CPU) seconds per unit: (rebuild of 40 trivial shards + merge - no-op run) / 41."""
     root = tmp / "overhead"
     (root / "stages").mkdir(parents=True)
     (root / "stages" / "t.py").write_text(TINY_STAGE)
     (root / "pipeline.yaml").write_text(
         f"profiles: {{smoke: {{}}}}\nstages:\n  t: {{entry: stages/t.py, outputs: [out], shards: {OVERHEAD_SHARDS}}}\n")
     units = OVERHEAD_SHARDS + 1
-    out: dict[str, float] = {}
+    out: dict[str, tuple[float, float]] = {}
     for label, extra, cpus in executors(repeat):
         inst = RayInstance(cpus) if cpus else None
         try:
             palmcast(root, *extra)  # warm: caches, and Ray's workers started
+            c0 = _cpu()
             noop, _ = timed(root, list(extra), repeat)
-            walls = []
+            noop_cpu = (_cpu() - c0) / repeat
+            walls, cpus_used = [], []
             for _ in range(repeat):
                 shutil.rmtree(root / "artifacts")
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), _cpu()
                 palmcast(root, *extra)
                 walls.append(time.perf_counter() - t0)
-            out[label] = (statistics.median(walls) - noop) / units
+                cpus_used.append(_cpu() - c0)
+            out[label] = ((statistics.median(walls) - noop) / units, (statistics.median(cpus_used) - noop_cpu) / units)
         finally:
             if inst:
                 inst.close()
@@ -271,7 +282,7 @@ def main() -> None:
         from palmcast.engine.project import Project
 
         shards = {i.template: i.shards for i in Project.open(REPO).plan("paper").instances.values() if i.shards}
-        project(per_unit, ov["ray 1 worker"], shards)
+        project(per_unit, ov["ray 1 worker"][0], shards)
     print(f"\nload average before {load0[0]:.1f}, after {os.getloadavg()[0]:.1f} ({os.cpu_count()} CPUs)")
 
 
