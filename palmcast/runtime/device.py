@@ -2,7 +2,8 @@
 
 A ``device`` parameter (features, train, evaluate) is one of ``auto`` (CUDA when this
 torch sees a GPU, else the CPU), ``cpu``, ``cuda`` or ``cuda:N``. A requested GPU that
-is absent stops the stage with one line before it reads its inputs. Results on the
+is absent stops ``palmcast run`` while it plans (``device`` type, palmcast/engine/devices.py);
+a stage started some other way stops with one line before it reads its inputs. Results on the
 CPU do not depend on this module: ``auto`` on a machine without CUDA is ``cpu``, and
 nothing here changes a CPU computation (TF32, bf16 and the cuBLAS workspace are CUDA
 settings only).
