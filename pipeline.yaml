@@ -260,7 +260,7 @@ stages:
       align_goal: bool
       shards: int >= 1
       fit: one of pad, crop
-      device: str
+      device: device
       bf16: bool
 
   train:
@@ -297,7 +297,7 @@ stages:
       train.threads: int >= 1
       train.min_lr_frac: float in [0, 1]
       train.grad_clip: float > 0
-      device: str
+      device: device
       compile: bool
 
   evaluate:
@@ -315,8 +315,9 @@ stages:
       num_samples: int >= 1
       seed: int >= 0
       figures: int >= 0
-      device: str
+      device: device
       contact_row: int >= 1
+      threads: int >= 1
 
   localisation:
     params: localisation
@@ -329,6 +330,7 @@ stages:
       width: int >= 32
       height: int >= 32
       min_gain: float > 0
+      threads: int >= 1
 
   robot_views:
     params: robot_views

@@ -1,6 +1,7 @@
 """Benchmark: the local executor against Ray (1 and 2 workers), and what it implies for N nodes.
 
-Run: ``MUJOCO_GL=egl .venv/bin/python benchmarks/executors.py [--repeat 3] [--profile tiny]``.
+Run: ``MUJOCO_GL=egl .venv/bin/python benchmarks/executors.py [--repeat 3] [--profile tiny]``;
+``--only overhead`` runs part 2 alone (no study is built: seconds, not minutes).
 
 In a temporary copy of the repository (own store), with the profile's upstream stages
 built once by the local executor:
@@ -16,7 +17,8 @@ built once by the local executor:
    and the Ray run record, plus the measured Ray overhead per unit.
 
 Prints medians over ``--repeat`` runs, ratios against the local ``-j 1`` baseline of the
-same run, and the load average before and after.
+same run and against each target (overhead / target: <= 1 meets it), and the load average
+before and after.
 """
 
 from __future__ import annotations
@@ -73,7 +75,7 @@ class RayInstance:
 
         self.ray = ray
         t0 = time.perf_counter()
-        ray.init(num_cpus=cpus, object_store_memory=128 * 1024**2, include_dashboard=False,
+        ray.init(address="local", num_cpus=cpus, object_store_memory=128 * 1024**2, include_dashboard=False,
                  log_to_driver=False, logging_level="WARNING")
         self.start_s = time.perf_counter() - t0
 
@@ -122,27 +124,48 @@ def unit_costs(rec: dict) -> dict[str, float]:
     return {k: statistics.median(v) for k, v in got.items()}
 
 
-def overhead(tmp: Path, repeat: int) -> dict[str, float]:
-    """Engine seconds per unit: (rebuild of 40 trivial shards + merge - no-op run) / 41."""
+def print_overhead(ov: dict[str, tuple[float, float]], repeat: int) -> None:
+    print(f"\nengine overhead per unit ({OVERHEAD_SHARDS} trivial shards + merge, net of a no-op run; "
+          f"median of {repeat}). CPU: this process and its waited-for children (the local workers); "
+          "a Ray worker's CPU is not counted, so for Ray it is the driver's share only:")
+    print("| executor | wall ms per unit | target ms | wall / target | x local -j 1 | CPU ms per unit | CPU / target |")
+    print("|---|---|---|---|---|---|---|")
+    base = ov["local -j 1"][0]
+    for label, (wall, cpu) in ov.items():
+        target = 0.020 if label.startswith("ray") else 0.005
+        print(f"| {label} | {wall * 1000:.1f} | {target * 1000:.0f} | {wall / target:.2f} | {wall / base:.2f} "
+              f"| {cpu * 1000:.1f} | {cpu / target:.2f} |")
+
+
+def _cpu() -> float:
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def overhead(tmp: Path, repeat: int) -> dict[str, tuple[float, float]]:
+    """Engine (wall, CPU) seconds per unit: (rebuild of 40 trivial shards + merge - no-op run) / 41."""
     root = tmp / "overhead"
     (root / "stages").mkdir(parents=True)
     (root / "stages" / "t.py").write_text(TINY_STAGE)
     (root / "pipeline.yaml").write_text(
         f"profiles: {{smoke: {{}}}}\nstages:\n  t: {{entry: stages/t.py, outputs: [out], shards: {OVERHEAD_SHARDS}}}\n")
     units = OVERHEAD_SHARDS + 1
-    out: dict[str, float] = {}
+    out: dict[str, tuple[float, float]] = {}
     for label, extra, cpus in executors(repeat):
         inst = RayInstance(cpus) if cpus else None
         try:
             palmcast(root, *extra)  # warm: caches, and Ray's workers started
+            c0 = _cpu()
             noop, _ = timed(root, list(extra), repeat)
-            walls = []
+            noop_cpu = (_cpu() - c0) / repeat
+            walls, cpus_used = [], []
             for _ in range(repeat):
                 shutil.rmtree(root / "artifacts")
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), _cpu()
                 palmcast(root, *extra)
                 walls.append(time.perf_counter() - t0)
-            out[label] = (statistics.median(walls) - noop) / units
+                cpus_used.append(_cpu() - c0)
+            out[label] = ((statistics.median(walls) - noop) / units, (statistics.median(cpus_used) - noop_cpu) / units)
         finally:
             if inst:
                 inst.close()
@@ -212,10 +235,17 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--profile", default="tiny")
     ap.add_argument("--trials", default="*", help="trials variants to rebuild, comma-separated (default: all)")
+    ap.add_argument("--only", choices=("all", "overhead"), default="all",
+                    help="overhead: only the engine overhead per unit (no study built)")
     ap.add_argument("--root", type=Path, default=None,
                     help="a copy of the repository with the profile already built (copied again, so it is not touched)")
     args = ap.parse_args()
     load0 = os.getloadavg()
+    if args.only == "overhead":
+        with tempfile.TemporaryDirectory() as td:
+            print_overhead(overhead(Path(td), args.repeat), args.repeat)
+        print(f"\nload average before {load0[0]:.1f}, after {os.getloadavg()[0]:.1f} ({os.cpu_count()} CPUs)")
+        return
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
         root = tmp / "study"
@@ -248,15 +278,12 @@ def main() -> None:
             print(f"| {stage} | " + " | ".join(f"{x:.2f}" for x in w) + f" | {w[3] / w[1]:.2f} |")
         print("Ray start (outside the timings): " + ", ".join(f"{k} {v:.1f} s" for k, v in starts.items()))
         ov = overhead(tmp, args.repeat)
-        print(f"\nengine overhead per unit ({OVERHEAD_SHARDS} trivial shards + merge, net of a no-op run):")
-        for label, v in ov.items():
-            target = 0.020 if label.startswith("ray") else 0.005
-            print(f"  {label:14s} {v * 1000:6.1f} ms  (target <= {target * 1000:.0f} ms; x{v / ov['local -j 1']:.2f} of local -j 1)")
+        print_overhead(ov, args.repeat)
         from palmcast.engine.project import Project
 
         shards = {i.template: i.shards for i in Project.open(REPO).plan("paper").instances.values() if i.shards}
-        project(per_unit, ov["ray 1 worker"], shards)
-    print(f"\nload average before {load0[0]:.1f}, after {os.getloadavg()[0]:.1f} (2-core machine)")
+        project(per_unit, ov["ray 1 worker"][0], shards)
+    print(f"\nload average before {load0[0]:.1f}, after {os.getloadavg()[0]:.1f} ({os.cpu_count()} CPUs)")
 
 
 if __name__ == "__main__":
