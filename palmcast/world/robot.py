@@ -41,6 +41,7 @@ import numpy as np
 
 from palmcast.tasks import TASK_OBJECT, TASKS
 from palmcast.world import objects as obj
+from palmcast.world import rendering
 from palmcast.world import robot_camera as rc
 
 __all__ = [
@@ -687,7 +688,7 @@ class RobotScene:
         """The offscreen renderer of this scene's model (made once; headless: MUJOCO_GL=egl)."""
         c = self._compiled
         if c.renderer is None:
-            c.renderer = mujoco.Renderer(self.model, self.params.height, self.params.width)
+            c.renderer = rendering.make_renderer(self.model, self.params.height, self.params.width)
         return c.renderer
 
     def step(self, n: int = 1) -> None:
@@ -698,21 +699,12 @@ class RobotScene:
     def render_rgb(self) -> np.ndarray:
         """RGB (H, W, 3) uint8 from ``robot_camera`` (one render pass: what a trial clip needs)."""
         self._check_live()
-        r = self.renderer()
-        r.update_scene(self.data, camera="robot_camera")
-        r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-        r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
-        return r.render().copy()
+        return rendering.render_rgb(self.renderer(), self.data, "robot_camera")
 
     def render_rgbd(self) -> tuple[np.ndarray, np.ndarray]:
-        """RGB (H, W, 3) uint8 and metric z-depth (H, W) float32 from ``robot_camera``."""
-        rgb = self.render_rgb()
-        r = self.renderer()
-        r.enable_depth_rendering()
-        r.update_scene(self.data, camera="robot_camera")
-        depth = r.render().astype(np.float32)
-        r.disable_depth_rendering()
-        return rgb, depth
+        """RGB (H, W, 3) uint8 and metric z-depth (H, W) float32 from ``robot_camera`` (one pass)."""
+        self._check_live()
+        return rendering.render_rgbd(self.renderer(), self.data, "robot_camera")
 
     def render_goal_rgbd(self) -> tuple[np.ndarray, np.ndarray]:
         """RGB-D of the same scene with the object in its goal state and the robot stowed; restores the state."""
