@@ -24,10 +24,14 @@ longer, and it reports ``reached=False`` (unreachable) instead of raising.
 
 from __future__ import annotations
 
+from ctypes import c_int
 from dataclasses import dataclass
 
+import daqp
 import mink
 import numpy as np
+from mink.exceptions import NoSolutionFound
+from mink.solve_ik import _compute_qp_inequalities, _compute_qp_objective
 
 from palmcast.deploy.errors import IKError
 from palmcast.world.robot import HOME_Q, panda_kinematics_model
@@ -82,14 +86,23 @@ class IKResult:
 def rotation_angle(r_a: np.ndarray, r_b: np.ndarray) -> float:
     """Geodesic angle ``∠(R_aᵀ R_b) = arccos((tr(R_aᵀ R_b) − 1)/2)`` in radians."""
     c = (np.trace(np.asarray(r_a).T @ np.asarray(r_b)) - 1.0) / 2.0
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+    # min/max rather than np.clip: the same number (NaN stays NaN), without a ufunc call on a
+    # scalar (IK evaluates this about 500 times per trial)
+    return float(np.arccos(min(max(c, -1.0), 1.0)))
 
 
 class PandaIK:
-    """Reusable IK solver for the Panda TCP (site ``panda/tcp``)."""
+    """Reusable IK solver for the Panda TCP (site ``panda/tcp``).
 
-    def __init__(self, params: IKParams | None = None) -> None:
+    ``reference=True`` steps with ``mink.solve_ik`` itself; the default steps with
+    :meth:`_velocity`, the same computation without its wrappers (the same numbers, bit for
+    bit: `tests/deploy/test_ik.py`; a learned forecast's unreachable waypoints take up to
+    ``max_iters`` steps each, about 500 per trial, so the wrappers cost a third of a trial).
+    """
+
+    def __init__(self, params: IKParams | None = None, reference: bool = False) -> None:
         self.params = params or IKParams()
+        self.reference = reference
         self.model = panda_kinematics_model()
         self.configuration = mink.Configuration(self.model)
         self.frame_task = mink.FrameTask(
@@ -105,6 +118,27 @@ class PandaIK:
         q_home[7:] = 0.04
         self.posture_task.set_target(q_home)
         self.limits = [mink.ConfigurationLimit(self.model)]
+
+    def _velocity(self) -> np.ndarray:
+        """One IK step's joint velocity: ``mink.solve_ik(configuration, tasks, dt, "daqp", damping, limits)``.
+
+        mink 1.3's own steps, calling the same functions in the same order, minus what never
+        changes a number here: its limit check only logs, and qpsolvers' ``Problem`` /
+        ``solve_problem`` / ``daqp_solve_problem`` only validate and repackage the arrays
+        before ``daqp.solve`` — here with the arguments qpsolvers 4.13 passes for a problem
+        with inequalities only (``bupper = h``, ``blower = -1e30``, ``sense = 0``).
+        """
+        p, conf = self.params, self.configuration
+        H, c = _compute_qp_objective(conf, [self.frame_task, self.posture_task], p.damping)
+        G, h = _compute_qp_inequalities(conf, self.limits, p.dt)
+        if G is None or H.ndim != 2 or c.ndim != 1 or h.ndim != 1:  # not the shape above: mink decides
+            return mink.solve_ik(conf, [self.frame_task, self.posture_task], p.dt, "daqp",
+                                 damping=p.damping, limits=self.limits)
+        x, _, exitflag, _ = daqp.solve(H, c, G, h, np.full(h.shape[0], -1e30), np.zeros(h.shape[0], dtype=c_int),
+                                       primal_start=None)
+        if exitflag <= 0:
+            raise NoSolutionFound("daqp")
+        return x / p.dt
 
     def tcp_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Forward kinematics: TCP position (3,) and rotation (3, 3) at arm joints ``q`` (7,)."""
@@ -154,14 +188,17 @@ class PandaIK:
         iterations = 0
         for _ in range(p.max_iters if max_iters is None else max(1, max_iters)):
             iterations += 1
-            vel = mink.solve_ik(
-                self.configuration,
-                [self.frame_task, self.posture_task],
-                p.dt,
-                "daqp",
-                damping=p.damping,
-                limits=self.limits,
-            )
+            if self.reference:
+                vel = mink.solve_ik(
+                    self.configuration,
+                    [self.frame_task, self.posture_task],
+                    p.dt,
+                    "daqp",
+                    damping=p.damping,
+                    limits=self.limits,
+                )
+            else:
+                vel = self._velocity()
             self.configuration.integrate_inplace(vel, p.dt)
             tcp = self.configuration.get_transform_frame_to_world("panda/tcp", "site")
             e_pos = float(np.linalg.norm(tcp.translation() - position))

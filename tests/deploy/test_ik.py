@@ -57,3 +57,28 @@ def test_bad_params_and_targets() -> None:
     ik = PandaIK()
     with pytest.raises(IKError, match="target must be"):
         ik.solve(np.array(HOME_Q), np.zeros(2), np.eye(3), np.zeros(3), np.eye(3))
+
+
+def test_lean_step_gives_mink_solve_ik_numbers_bit_for_bit() -> None:
+    """The default IK step (mink's computation without its wrappers) equals ``mink.solve_ik``'s.
+
+    Reachable, unreachable (80 iterations of creeping) and limit-bound targets, chained as a
+    trajectory is (each solve starts from the previous solution), and sub-target iteration caps.
+    """
+    lean, ref = PandaIK(), PandaIK(reference=True)
+    assert not lean.reference and ref.reference
+    rng = np.random.default_rng(1)
+    home = np.array(HOME_Q)
+    p_prev, r_prev = lean.tcp_pose(home)
+    q_lean = q_ref = home
+    for k in range(40):
+        far = k % 4 == 3  # a quarter out of reach (a learned forecast's typical waypoint)
+        p = np.array([0.5, 0.0, 0.25]) + rng.uniform(-0.3, 0.3, 3) + (np.array([0.9, 0.0, 0.0]) if far else 0.0)
+        r = Rotation.from_rotvec(rng.normal(0.0, 1.0, 3)).as_matrix() @ r_prev
+        iters = None if k % 3 else 15
+        a = lean.solve(q_lean, p, r, p_prev, r_prev, iters)
+        b = ref.solve(q_ref, p, r, p_prev, r_prev, iters)
+        assert a.q.tobytes() == b.q.tobytes()
+        assert (a.reached, a.position_error, a.orientation_error, a.iterations) == (
+            b.reached, b.position_error, b.orientation_error, b.iterations)
+        q_lean, q_ref, p_prev, r_prev = a.q, b.q, p, r
