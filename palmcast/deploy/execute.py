@@ -292,13 +292,15 @@ def _plan_segment(
     n = int(np.ceil(max(dist / params.max_step, turn / params.max_turn, 1.0)))
     n = min(n, params.max_substeps)  # far-off (unreachable) targets must not cost more
     key = Rotation.from_matrix(np.stack([r0, r1]))
-    slerp = Slerp([0.0, 1.0], key)
+    alphas = [k / n for k in range(1, n + 1)]
+    # all sub-target rotations in one call: scipy's rotations are per-element C loops, so each
+    # equals slerp([a]) bit for bit, at the cost of one call rather than n
+    rots = Slerp([0.0, 1.0], key)(alphas).as_matrix()
     qs: list[np.ndarray] = []
     res: IKResult | None = None
-    for k in range(1, n + 1):
-        a = k / n
+    for k, (a, r_a) in enumerate(zip(alphas, rots, strict=True), start=1):
         iters = None if k == n else params.substep_iters
-        res = ik.solve(q, (1 - a) * p0 + a * p1, slerp([a]).as_matrix()[0], p0, r0, iters)
+        res = ik.solve(q, (1 - a) * p0 + a * p1, r_a, p0, r0, iters)
         q = res.q
         qs.append(q)
     assert res is not None
