@@ -52,3 +52,18 @@ def test_scenes_of_two_kinds_interleaved() -> None:
     np.testing.assert_array_equal(a_depth, a2_depth)
     ref = rendering.render_rgbd_two_pass(b.renderer(), b.data, "robot_camera")
     np.testing.assert_array_equal(b_rgb, ref[0])
+
+
+def test_small_font_atlas_changes_no_pixel() -> None:
+    """make_renderer's 50% font (overlay text only) against MuJoCo's default 150% one."""
+    import mujoco
+
+    scene = RobotScene.make("open_top_drawer", 2, SceneParams(randomize_camera=False))
+    default = mujoco.Renderer(scene.model, scene.params.height, scene.params.width)
+    try:
+        ref = rendering.render_rgbd_two_pass(default, scene.data, "robot_camera")
+    finally:
+        default.close()
+    rgb, depth = scene.render_rgbd()
+    np.testing.assert_array_equal(rgb, ref[0])
+    np.testing.assert_array_equal(depth, ref[1])
