@@ -64,19 +64,25 @@ def build_policy(inputs: Mapping[str, Path], method: str, cfg: TrialsConfig) -> 
     return OraclePolicy()
 
 
-def limit_threads(n: int) -> None:
-    """Trials parallelise over shards (processes): more threads per process only spin (measured 2x CPU)."""
-    import cv2
-    import torch
+def limit_threads(n: int, method: str) -> None:
+    """Trials parallelise over shards (processes): more threads per process only spin (measured 2x CPU).
 
-    torch.set_num_threads(n)
+    torch is imported only for the methods that run a model: importing it costs 2.3 CPU-s
+    per process, and the oracle, random and scene-flow trials never use it.
+    """
+    import cv2
+
     cv2.setNumThreads(n)
+    if policy_of(method) in MODEL_METHODS:
+        import torch
+
+        torch.set_num_threads(n)
 
 
 def run_shard(method: str, inputs: Mapping[str, Path], cfg: TrialsConfig, specs: list, out: Path,
               progress: Callable[[Iterable[Any]], Iterable[Any]]) -> dict[str, Any]:
     """Run ``specs`` of ``method``; write trials.csv and the side outputs into ``out``; returns metrics."""
-    limit_threads(cfg.threads)
+    limit_threads(cfg.threads, method)
     calib = CameraCalibration.from_json(_file(required_input(inputs, "calibration", method), "calibration.json"))
     policy = build_policy(inputs, method, cfg)
     (out / "examples").mkdir(parents=True, exist_ok=True)

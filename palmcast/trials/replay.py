@@ -10,6 +10,7 @@ naming the difference.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
@@ -49,7 +50,11 @@ def record_trials(method: str, inputs: Mapping[str, Path], trials_params: Mappin
         raise TrialsError("recordings.cells: empty; name cells such as [table1/drawer]")
     index, camera_every = int(opts.get("index", 0)), int(opts.get("camera_every", 2))
     cfg = TrialsConfig.from_params({k: v for k, v in trials_params.items() if k != "method"})
-    limit_threads(cfg.threads)
+    # The trials' GIF clips are the trials stage's; a replay would render a clip frame at every
+    # control step only to drop it (half of a recording's renders). Frames only read the
+    # simulation, so the replayed result is the same without them.
+    cfg = dataclasses.replace(cfg, clips=0)
+    limit_threads(cfg.threads, method)
     calib_path = required_input(inputs, "calibration", method)
     calib = CameraCalibration.from_json(calib_path / "calibration.json" if calib_path.is_dir() else calib_path)
     policy = build_policy(inputs, method, cfg)
