@@ -17,7 +17,7 @@ from palmcast.engine import StageContext
 from palmcast.trials.design import check_method
 from palmcast.trials.outputs import merge_shards, run_shard
 from palmcast.trials.results import cell_metrics, read_csv
-from palmcast.trials.runner import TrialsConfig
+from palmcast.trials.runner import TrialsConfig, shard_order
 
 
 def run(ctx: StageContext) -> None:
@@ -26,7 +26,7 @@ def run(ctx: StageContext) -> None:
     cfg = TrialsConfig.from_params({k: v for k, v in ctx.params.items() if k != "method"})
     specs = cfg.specs(method)
     if ctx.shard is not None:
-        specs = ctx.shard.take(specs)
+        specs = ctx.shard.take(shard_order(specs, cfg.clips))  # recorded trials spread over the shards
     progress = lambda it: ctx.progress(it, total=len(specs), desc="trials")  # noqa: E731
     ctx.log_metrics(**run_shard(method, ctx.inputs, cfg, specs, Path(ctx.outputs["trials"]), progress))
 

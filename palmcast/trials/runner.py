@@ -15,7 +15,8 @@ For every `TrialSpec` of the plan (`palmcast.trials.design`):
    configuration reached (outcome tasks), initial and final object states.
 
 Wall times never enter the rows (they go to the stage's metrics). Sharding:
-`shard_specs` gives a shard its round-robin slice of the plan.
+`shard_specs` gives a shard its round-robin slice of the plan, after `shard_order`
+has put the costly recorded trials first so that every shard gets its share.
 """
 
 from __future__ import annotations
@@ -123,6 +124,17 @@ def shard_specs(specs: Sequence[TrialSpec], index: int, count: int) -> list[Tria
     if not 0 <= index < count:
         raise TrialsError(f"shard {index} of {count}: need 0 <= index < count")
     return list(specs[index::count])
+
+
+def shard_order(specs: Sequence[TrialSpec], clips: int) -> list[TrialSpec]:
+    """``specs`` with the recorded trials (``index < clips``) first, for a round-robin shard split.
+
+    A recorded trial renders a GIF frame at every control step, 10-15x the CPU of another
+    trial. In plan order the recorded ones (index 0 of each cell, cells of 20 trials) all
+    fall to shard 0 of 2, which then ran twice as long as shard 1; dealt first, they split
+    evenly. Results do not depend on the order (each trial resets its scene; the CSV is sorted).
+    """
+    return [s for s in specs if s.index < clips] + [s for s in specs if s.index >= clips]
 
 
 def _spatula_qadr(scene: RobotScene) -> int | None:
