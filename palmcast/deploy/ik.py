@@ -24,19 +24,24 @@ longer, and it reports ``reached=False`` (unreachable) instead of raising.
 
 from __future__ import annotations
 
+import importlib.metadata
 from ctypes import c_int
 from dataclasses import dataclass
 
 import daqp
 import mink
+import mujoco
 import numpy as np
 from mink.exceptions import NoSolutionFound
-from mink.solve_ik import _compute_qp_inequalities, _compute_qp_objective
 
 from palmcast.deploy.errors import IKError
 from palmcast.world.robot import HOME_Q, panda_kinematics_model
 
 __all__ = ["IKParams", "IKResult", "PandaIK", "rotation_angle"]
+
+# qpsolvers' DAQP ``sense`` dtype (ctypes c_int), resolved once: numpy's ctypes lookup costs
+# more than the array
+_C_INT = np.dtype(c_int)
 
 
 @dataclass(frozen=True)
@@ -95,9 +100,10 @@ class PandaIK:
     """Reusable IK solver for the Panda TCP (site ``panda/tcp``).
 
     ``reference=True`` steps with ``mink.solve_ik`` itself; the default steps with
-    :meth:`_velocity`, the same computation without its wrappers (the same numbers, bit for
-    bit: `tests/deploy/test_ik.py`; a learned forecast's unreachable waypoints take up to
-    ``max_iters`` steps each, about 500 per trial, so the wrappers cost a third of a trial).
+    :meth:`_velocity`, the same arithmetic without its wrappers and per-step constants (the
+    same numbers, bit for bit: `tests/deploy/test_ik.py`). A learned forecast's unreachable
+    waypoints take up to ``max_iters`` steps each, about 500 per trial, and mink's
+    generality cost most of each step.
     """
 
     def __init__(self, params: IKParams | None = None, reference: bool = False) -> None:
@@ -118,27 +124,70 @@ class PandaIK:
         q_home[7:] = 0.04
         self.posture_task.set_target(q_home)
         self.limits = [mink.ConfigurationLimit(self.model)]
+        self.lean = not reference and self._prepare_lean()
 
     def _velocity(self) -> np.ndarray:
-        """One IK step's joint velocity: ``mink.solve_ik(configuration, tasks, dt, "daqp", damping, limits)``.
+        """One IK step's joint velocity, as ``mink.solve_ik(configuration, tasks, dt, "daqp", damping, limits)``.
 
-        mink 1.3's own steps, calling the same functions in the same order, minus what never
-        changes a number here: its limit check only logs, and qpsolvers' ``Problem`` /
-        ``solve_problem`` / ``daqp_solve_problem`` only validate and repackage the arrays
-        before ``daqp.solve`` — here with the arguments qpsolvers 4.13 passes for a problem
-        with inequalities only (``bupper = h``, ``blower = -1e30``, ``sense = 0``).
+        mink 1.3.0's own arithmetic, operation by operation and in its order, minus what never
+        changes a number: its limit check only logs; the posture task's Jacobian (the identity,
+        times its cost), the limits' constraint matrix ``[P; −P]`` and the task costs are the
+        same at every step, so they are made once; qpsolvers' ``Problem`` / ``solve_problem``
+        / ``daqp_solve_problem`` only validate and repackage the arrays before ``daqp.solve``,
+        here called with the arguments qpsolvers 4.13 passes for inequalities only
+        (``bupper = h``, ``blower = −1e30``, ``sense = 0``). The frame task's error and
+        Jacobian are mink's own call. Another mink version steps with ``mink.solve_ik``.
         """
-        p, conf = self.params, self.configuration
-        H, c = _compute_qp_objective(conf, [self.frame_task, self.posture_task], p.damping)
-        G, h = _compute_qp_inequalities(conf, self.limits, p.dt)
-        if G is None or H.ndim != 2 or c.ndim != 1 or h.ndim != 1:  # not the shape above: mink decides
-            return mink.solve_ik(conf, [self.frame_task, self.posture_task], p.dt, "daqp",
-                                 damping=p.damping, limits=self.limits)
-        x, _, exitflag, _ = daqp.solve(H, c, G, h, np.full(h.shape[0], -1e30), np.zeros(h.shape[0], dtype=c_int),
-                                       primal_start=None)
+        p, conf, ft, pt, lim = self.params, self.configuration, self.frame_task, self.posture_task, self.limits[0]
+        m, nv = self.model, self.model.nv
+        q = conf.data.qpos.copy()  # Configuration.q
+        # FrameTask.compute_qp_residual -> Task._weighted_residual
+        err_f, jac_f = ft._error_and_jacobian(conf)  # noqa: SLF001
+        we_f = ft.cost * (-ft.gain * err_f)
+        wj_f = ft.cost[:, None] * jac_f
+        mu_f = ft.lm_damping * float(we_f @ we_f)
+        # PostureTask.compute_error (q ⊖ q_home) -> Task._weighted_residual (Jacobian: constant)
+        err_p = np.empty(nv)
+        mujoco.mj_differentiatePos(m, err_p, 1.0, pt.target_q, q)
+        if pt._v_ids is not None:  # noqa: SLF001
+            err_p[pt._v_ids] = 0.0  # noqa: SLF001
+        we_p = pt.cost * (-pt.gain * err_p)
+        mu_p = pt.lm_damping * float(we_p @ we_p)
+        # solve_ik._compute_qp_objective
+        W = np.vstack([wj_f, self._posture_wj])
+        H = W.T @ W
+        c = -(np.concatenate([we_f, we_p]) @ W)
+        mu_total = 0.0
+        mu_total += mu_f
+        mu_total += mu_p
+        H.flat[:: nv + 1] += p.damping + mu_total
+        # ConfigurationLimit.compute_qp_inequalities (no ball joints)
+        dq_max = np.empty(nv)
+        mujoco.mj_differentiatePos(m, dq_max, 1.0, q, lim.upper)
+        dq_min = np.empty(nv)
+        mujoco.mj_differentiatePos(m, dq_min, 1.0, lim.lower, q)
+        p_min = lim.gain * dq_min[lim.indices]
+        p_max = lim.gain * dq_max[lim.indices]
+        h = np.hstack([p_max, p_min])
+        # daqp takes writable buffers: a fresh copy of G each step, as mink's vstack makes one
+        x, _, exitflag, _ = daqp.solve(H, c, self._limit_G.copy(), h, np.full(h.shape[0], -1e30),
+                                       np.zeros(h.shape[0], dtype=_C_INT), primal_start=None)
         if exitflag <= 0:
             raise NoSolutionFound("daqp")
         return x / p.dt
+
+    def _prepare_lean(self) -> bool:
+        """The constants of :meth:`_velocity`; False where its replica of mink does not apply."""
+        lim = self.limits[0]
+        if (importlib.metadata.version("mink") != "1.3.0" or lim.projection_matrix is None
+                or len(lim._ball_qposadr) or self.posture_task.target_q is None):  # noqa: SLF001
+            return False
+        pt = self.posture_task
+        self._posture_wj = pt.cost[:, None] * pt.compute_jacobian(self.configuration)
+        self._posture_wj.setflags(write=False)
+        self._limit_G = np.vstack([lim.projection_matrix, -lim.projection_matrix])
+        self._limit_G.setflags(write=False)
+        return True
 
     def tcp_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Forward kinematics: TCP position (3,) and rotation (3, 3) at arm joints ``q`` (7,)."""
@@ -188,7 +237,7 @@ class PandaIK:
         iterations = 0
         for _ in range(p.max_iters if max_iters is None else max(1, max_iters)):
             iterations += 1
-            if self.reference:
+            if not self.lean:
                 vel = mink.solve_ik(
                     self.configuration,
                     [self.frame_task, self.posture_task],
