@@ -237,7 +237,20 @@ class PandaIK:
         iterations = 0
         for _ in range(p.max_iters if max_iters is None else max(1, max_iters)):
             iterations += 1
-            if not self.lean:
+            if self.lean:
+                vel = self._velocity()
+                self.configuration.integrate_inplace(vel, p.dt)
+                # the TCP pose as mink's SE3 holds it, without the SE3/SO3 objects: translation
+                # wxyz_xyz[4:], rotation mju_quat2Mat(wxyz); a vector's np.linalg.norm is
+                # np.sqrt(x.dot(x)) (numpy's own definition for ord=None)
+                tcp = self.configuration._get_transform_frame_to_world_wxyz_xyz("panda/tcp", "site")  # noqa: SLF001
+                d = tcp[4:] - position
+                e_pos = float(np.sqrt(d.dot(d)))
+                mat = np.empty(9)
+                mujoco.mju_quat2Mat(mat, tcp[:4])
+                e_rot = rotation_angle(mat.reshape(3, 3), rotation)
+                step = np.sqrt(vel.dot(vel)) * p.dt
+            else:
                 vel = mink.solve_ik(
                     self.configuration,
                     [self.frame_task, self.posture_task],
@@ -246,18 +259,17 @@ class PandaIK:
                     damping=p.damping,
                     limits=self.limits,
                 )
-            else:
-                vel = self._velocity()
-            self.configuration.integrate_inplace(vel, p.dt)
-            tcp = self.configuration.get_transform_frame_to_world("panda/tcp", "site")
-            e_pos = float(np.linalg.norm(tcp.translation() - position))
-            e_rot = rotation_angle(tcp.rotation().as_matrix(), rotation)
+                self.configuration.integrate_inplace(vel, p.dt)
+                tcp = self.configuration.get_transform_frame_to_world("panda/tcp", "site")
+                e_pos = float(np.linalg.norm(tcp.translation() - position))
+                e_rot = rotation_angle(tcp.rotation().as_matrix(), rotation)
+                step = np.linalg.norm(vel) * p.dt
             cost = e_pos / pos_tol + e_rot / rot_tol
             if cost < best_cost:
                 best_cost, best_q, best = cost, self.configuration.q[:7].copy(), (e_pos, e_rot)
             if e_pos < p.stop_position and e_rot < p.stop_orientation:
                 break
-            if np.linalg.norm(vel) * p.dt < 1e-6:  # stalled (limits or singularity)
+            if step < 1e-6:  # stalled (limits or singularity)
                 break
         e_pos, e_rot = best
         return IKResult(
