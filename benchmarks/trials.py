@@ -9,10 +9,10 @@ Prints each method's median wall and CPU seconds per trial, mean CPU seconds per
 and trials per CPU second (= trials/s/core on an idle core; CPU time is robust to other
 load), then the cost of recording a trial as a GIF clip (``trials.clips``): the oracle's
 trials again with every one recorded, as a ratio of CPU time to the unrecorded run.
-``--compare`` also runs every method's trials on the former code path
-(`palmcast.trials.reference`: two-pass RGB-D, ``mink.solve_ik``, per-sub-target Slerp),
-alternating with the current one in the same process, checks that both give the same rows,
-and prints the ratio of their CPU seconds per trial (before / after).
+``--compare`` also runs every trial on the former code path (`palmcast.trials.reference`:
+two-pass RGB-D, ``mink.solve_ik``, per-sub-target Slerp), alternating with the current one
+trial by trial in the same process, checks that both give the same rows, and prints the
+ratio of their mean CPU seconds per trial (before / after).
 """
 
 from __future__ import annotations
@@ -107,10 +107,13 @@ def main() -> None:
         else:
             pol = model_policy(m)
         specs = cfg.specs(m)
-        got: dict[str, tuple[list, list[tuple[float, float]]]] = {}
-        for name, mode in modes:
-            with mode():
-                got[name] = run_trials(m, specs, pol, calib, cfg)
+        got: dict[str, tuple[list, list[tuple[float, float]]]] = {name: ([], []) for name, _ in modes}
+        for spec in specs:  # the two paths alternate trial by trial: the same load for both
+            for name, mode in modes:
+                with mode():
+                    r, t = run_trials(m, [spec], pol, calib, cfg)
+                got[name][0].extend(r)
+                got[name][1].extend(t)
         results, t = got["current"]
         wall, cpu = [w for w, _ in t], [c for _, c in t]
         cpu_of[m] = statistics.median(cpu)

@@ -11,12 +11,15 @@ in `shard_order`), and compares ``trials.csv`` with the store's byte for byte (a
 ``--per-cell`` run: its rows against the store's rows of the same trials), then every
 example PNG and clip GIF it wrote. ``--reference`` runs the former code path
 (`palmcast.trials.reference`). Prints CPU seconds per trial. Exit status 1 on a difference.
+``--compare N`` instead runs N unrecorded trials of each method both ways, alternating
+trial by trial with the store's own trained policies, and prints the CPU before/after.
 One process, one core (as a shard runs).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import filecmp
 import json
 import os
@@ -82,6 +85,37 @@ def check(store: Path, method: str, per_cell: int | None, out: Path) -> tuple[bo
     return ok, len(specs), cpu
 
 
+def compare(store: Path, method: str, n: int) -> tuple[float, float]:
+    """Mean CPU-s per trial on the former and the current path: ``n`` unrecorded trials spread
+    over the method's cells, with the store's own policy, alternating trial by trial."""
+    from palmcast.deploy.inverse_projection import CameraCalibration
+    from palmcast.trials.outputs import build_policy, limit_threads
+    from palmcast.trials.reference import reference_path
+    from palmcast.trials.runner import run_trials
+
+    params = dict(json.loads((store / f"trials[{method}]" / "manifest.json").read_text())["components"]["params"])
+    params.pop("method", None)
+    cfg = TrialsConfig.from_params(params)
+    inputs = stage_inputs(store, method)
+    limit_threads(cfg.threads, method)
+    calib = CameraCalibration.from_json(inputs["calibration"] / "calibration.json")
+    policy = build_policy(inputs, method, cfg)
+    specs = [s for s in cfg.specs(method) if s.index >= cfg.clips]
+    specs = specs[:: max(1, len(specs) // n)][:n]
+    run_trials(method, specs[:1], policy, calib, cfg)  # one-off: this kind's compile and renderer
+    cpu: dict[bool, list[float]] = {False: [], True: []}
+    for spec in specs:
+        rows = []
+        for ref in (True, False):
+            with reference_path() if ref else contextlib.nullcontext():
+                r, t = run_trials(method, [spec], policy, calib, cfg)
+            rows.append(r[0].row())
+            cpu[ref].append(t[0][1])
+        if rows[0] != rows[1]:
+            raise SystemExit(f"{method}: {spec.cell.key}#{spec.index} differs between the two paths")
+    return sum(cpu[True]) / len(specs), sum(cpu[False]) / len(specs)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--store", type=Path, default=Path("artifacts/latest/smoke"))
@@ -89,13 +123,19 @@ def main() -> None:
     ap.add_argument("--per-cell", type=int, default=None, help="only the first N trials of each cell")
     ap.add_argument("--reference", action="store_true", help="run the former code path")
     ap.add_argument("--out", type=Path, default=None, help="keep the outputs here (default: a temporary folder)")
+    ap.add_argument("--compare", type=int, default=0, metavar="N",
+                    help="instead: N unrecorded trials per method on both paths, rows compared, CPU before/after")
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    import contextlib
-
     from palmcast.trials.reference import reference_path
 
+    if args.compare:
+        for m in args.methods.split(","):
+            before, after = compare(args.store, m, args.compare)
+            print(f"  {m}: {args.compare} trials, rows identical; mean CPU per trial {before:.3f} s before, "
+                  f"{after:.3f} s after, {before / after:.2f}x; load {os.getloadavg()[0]:.1f}")
+        return
     root = args.out or Path(tempfile.mkdtemp(prefix="trials-identity-"))
     print(f"store {args.store.resolve()}; code path: {'reference' if args.reference else 'current'}; outputs {root}")
     bad = []
