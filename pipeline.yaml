@@ -121,6 +121,7 @@ profiles:
         frame_sizes: [[456, 256], [320, 240]]   # 16:9 and 4:3 videos (the robot camera is 4:3)
         viewpoints: robot_range   # or ego_locked: the former world, gaze on the contact (ablation)
         free_motion: all_directions
+        appearance: kitchen       # or varied: any colours, open-plan kitchens, any lights (docs/smoke-world.md)
         participants: 4
         validation_fraction: 0.2
         third_person_fraction: 0.15
@@ -201,6 +202,7 @@ stages:
       frame_sizes: list[list[int >= 8] len 2]
       viewpoints: one of robot_range, ego_locked
       free_motion: one of all_directions, sideways
+      appearance: one of kitchen, varied
 
   clip:
     params: clip

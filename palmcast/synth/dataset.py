@@ -44,6 +44,7 @@ __all__ = ["SynthParams", "VideoPlan", "merge_shards", "plan_dataset", "record_s
 
 VIEWPOINTS = ("robot_range", "ego_locked")
 FREE_MOTIONS = ("all_directions", "sideways")
+APPEARANCES = ("kitchen", "varied")
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,9 @@ class SynthParams:
     viewpoints: str = "robot_range"
     # all_directions: the bowl and the veggies move any way on the counter; sideways: mostly ±x (former)
     free_motion: str = "all_directions"
+    # kitchen: the counters, walls and finishes of sample_layout; varied: any colours, open-plan
+    # kitchens, any lights (kitchen.vary_appearance), the look drawn as widely as real kitchens differ
+    appearance: str = "kitchen"
     participants: int = 4
     validation_fraction: float = 0.2
     third_person_fraction: float = 0.15
@@ -90,6 +94,8 @@ class SynthParams:
                 raise SynthError(f"synthesize: resolution {w}x{h}; valid: 16..640 x 16..480")
         if self.viewpoints not in VIEWPOINTS:
             raise SynthError(f"synthesize: viewpoints={self.viewpoints!r}; valid: {list(VIEWPOINTS)}")
+        if self.appearance not in APPEARANCES:
+            raise SynthError(f"synthesize: appearance={self.appearance!r}; valid: {list(APPEARANCES)}")
         if self.free_motion not in FREE_MOTIONS:
             raise SynthError(f"synthesize: free_motion={self.free_motion!r}; valid: {list(FREE_MOTIONS)}")
         if not 1 <= self.participants <= 99:
@@ -170,6 +176,8 @@ def plan_dataset(params: SynthParams) -> list[VideoPlan]:
     while sum(pool.values()) > 0:
         vrng = np.random.default_rng([params.seed, index, 17])
         layout = kt.sample_layout(vrng)
+        if params.appearance == "varied":  # its own stream: the layout stays the one drawn above
+            layout = kt.vary_appearance(layout, np.random.default_rng([params.seed, index, 29]))
         ranges = _ranges(layout)
         is_open = {part: bool(vrng.random() < 0.5) for part in ranges}
         init = {

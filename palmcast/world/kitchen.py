@@ -31,6 +31,7 @@ __all__ = [
     "build_kitchen",
     "render_flags",
     "sample_layout",
+    "vary_appearance",
 ]
 
 VIEW_CAMERA = "view"  # the one camera; scripts move it per frame (model.cam_pos / cam_quat)
@@ -81,6 +82,7 @@ class KitchenLayout:
     lights: tuple[Light, ...] = ()
     ambient: float = 0.3
     skin_rgba: RGBA = (0.9, 0.7, 0.5, 1.0)
+    wall: bool = True  # False: an open-plan kitchen, nothing behind the counter but the floor
 
     @property
     def counter_top(self) -> float:
@@ -213,6 +215,47 @@ def sample_layout(rng: np.random.Generator) -> KitchenLayout:
     )
 
 
+def _any_colour(rng: np.random.Generator, lo: float = 0.05, hi: float = 0.95) -> RGBA:
+    v = rng.uniform(lo, hi, 3)
+    return (float(v[0]), float(v[1]), float(v[2]), 1.0)
+
+
+def vary_appearance(layout: KitchenLayout, rng: np.random.Generator) -> KitchenLayout:
+    """The same kitchen (objects, places, sizes, states) with its look drawn from a much wider
+    range, as real kitchens differ (``synthesize.appearance: varied``, docs/smoke-world.md):
+    surfaces and object bodies of any colour, a wall or none (open plan), one to three lights
+    of any strength, any ambient level. Drawn from its own generator, so the kitchen's layout
+    is the one ``sample_layout`` drew. Nothing here is the robot world's: its table, textures
+    and lights are fixed values there, and these are continuous draws."""
+    p = dict(layout.params)
+    fin = lambda: ob.Finish(_any_colour(rng))  # noqa: E731
+    p["drawers"] = replace(p["drawers"], carcass=fin(), front=fin())
+    p["door"] = replace(p["door"], carcass=fin(), door=fin())
+    p["toaster"] = replace(p["toaster"], body=fin())
+    p["bowl"] = replace(p["bowl"], finish=fin())
+    p["veggies"] = replace(p["veggies"], board=fin())
+    h = layout.counter_height
+    lights = []
+    for _ in range(int(rng.integers(1, 4))):
+        pos = np.array([rng.uniform(-1.5, 1.5), rng.uniform(-1.8, 0.2), h + rng.uniform(0.6, 2.0)])
+        d = np.array([rng.uniform(-0.4, 0.4), 0.15, h]) - pos
+        d = d / np.linalg.norm(d)
+        lights.append(Light(tuple(float(v) for v in pos), tuple(float(v) for v in d), float(rng.uniform(0.2, 0.9))))  # type: ignore[arg-type]
+    wall = _any_colour(rng)
+    return replace(
+        layout,
+        params=p,
+        counter_rgba=_any_colour(rng),
+        counter_rgb2=tuple(float(v) for v in rng.uniform(0.05, 0.95, 3)),  # type: ignore[arg-type]
+        wall_rgb=(wall[:3], tuple(float(v) * float(rng.uniform(0.6, 1.0)) for v in wall[:3])),  # type: ignore[arg-type]
+        floor_rgb=(tuple(float(v) for v in rng.uniform(0.02, 0.7, 3)),
+                   tuple(float(v) for v in rng.uniform(0.02, 0.5, 3))),  # type: ignore[arg-type]
+        lights=tuple(lights),
+        ambient=float(rng.uniform(0.1, 0.5)),
+        wall=bool(rng.random() < 0.6),
+    )
+
+
 @dataclass
 class Kitchen:
     """A compiled kitchen: the model, its object infos by kind, the hand's names and the camera id."""
@@ -266,15 +309,16 @@ def build_kitchen(layout: KitchenLayout, hand_side: str = "right") -> Kitchen:
     )
     w.add_geom(name="counter_base", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx - 0.02, hy - 0.04, (h - 0.04) / 2],
                pos=[0, 0.02, (h - 0.04) / 2], rgba=list(_darker(layout.counter_rgba)))  # fmt: skip
-    w.add_geom(
-        name="wall",
-        type=mujoco.mjtGeom.mjGEOM_BOX,
-        size=[2.5, 0.02, 1.4],
-        pos=[0, layout.wall_y + 0.02, 1.4],
-        material="mat_wall",
-    )
-    w.add_geom(name="upper_cabinets", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, 0.17, 0.35],
-               pos=[0, layout.wall_y - 0.17, h + 0.62 + 0.35], rgba=list(_darker(layout.counter_rgba, 0.9)))  # fmt: skip
+    if layout.wall:
+        w.add_geom(
+            name="wall",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[2.5, 0.02, 1.4],
+            pos=[0, layout.wall_y + 0.02, 1.4],
+            material="mat_wall",
+        )
+        w.add_geom(name="upper_cabinets", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, 0.17, 0.35],
+                   pos=[0, layout.wall_y - 0.17, h + 0.62 + 0.35], rgba=list(_darker(layout.counter_rgba, 0.9)))  # fmt: skip
     for k, c in enumerate(layout.clutter):
         gtype = mujoco.mjtGeom.mjGEOM_BOX if c.shape == "box" else mujoco.mjtGeom.mjGEOM_CYLINDER
         size = list(c.size) if c.shape == "box" else [c.size[0], c.size[2], 0.0]
