@@ -1,38 +1,39 @@
-"""The runner: decide what to build, build it in worker processes, record the run.
+"""The runner: decide what to build, hand it to the execute loop, record the run.
 
-Units are stages, shards and merges. A unit starts when every unit it reads
-from has been built or reused; up to ``jobs`` run at once, each in its own
-``python -m palmcast.engine.worker`` process (so a crashing stage cannot take
-the runner down). A failure skips its dependants; without ``keep_going`` no
-new unit starts after it (running ones finish), as with make. Ctrl-C (or
-SIGTERM) stops the workers, which remove their temporary builds. Every run
-writes ``runs/<id>.json``.
+Units are stages, shards and merges. ``prepare`` decides which instances are
+reused and which units must run; ``schedule.execute`` runs them (one runner's,
+or every point of a sweep at once) in worker processes of an executor
+(``local_executor.LocalExecutor`` by default): a unit starts when every unit it
+reads from has been built or reused, up to ``jobs`` at once. A failure skips
+its dependants; without ``keep_going`` no new unit starts after it (running
+ones finish), as with make. Ctrl-C (or SIGTERM) stops the workers, which
+remove their temporary builds. ``summarise`` publishes and every run writes
+``runs/<id>.json``.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import signal
 import sys
-import threading
 import time
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from palmcast.engine.executor import Done, Executor
+from palmcast.engine.executor import Executor
 from palmcast.engine.explain import explain_all, summary
 from palmcast.engine.keys import Keyed, shard_key
+from palmcast.engine.local_executor import LocalExecutor
 from palmcast.engine.platform_info import platform_info
 from palmcast.engine.project import Project
 from palmcast.engine.publish import publish_output
-from palmcast.engine.resources import Resources
 from palmcast.engine.runs import record_facts
+from palmcast.engine.schedule import ENGINE_PARENT
 from palmcast.engine.spec import Plan
 
-ENGINE_PARENT = str(Path(__file__).resolve().parents[2])
+__all__ = ["ENGINE_PARENT", "LocalExecutor", "RunOptions", "Runner", "Unit", "plan_keys", "run_id", "write_record"]
 
 
 @dataclass
@@ -59,180 +60,17 @@ class RunOptions:
     dry_run: bool = False
 
 
-class Proc:
-    """A running worker: a forked child (default) or a ``python -m palmcast.engine.worker`` process.
-
-    Fork is the fast path (about 1 ms instead of about 80 ms of interpreter
-    start and imports); ``PALMCAST_EXECUTOR=subprocess`` selects the other.
-    Either way the stage runs in its own process, so its crash cannot take
-    the runner down, and its result comes back as one JSON line on a pipe.
-    """
-
-    def __init__(self, pid: int, fd: int, popen: Any = None) -> None:
-        self.pid, self.fd, self.popen, self.rc = pid, fd, popen, None
-
-    def poll(self) -> bool:
-        """Whether the process has exited (reaps it)."""
-        if self.rc is None:
-            pid, status = os.waitpid(self.pid, os.WNOHANG)
-            if pid:
-                self.rc = os.waitstatus_to_exitcode(status)
-                if self.popen is not None:
-                    self.popen.returncode = self.rc
-        return self.rc is not None
-
-    def drain(self, buf: bytearray) -> bool:
-        """Read what the pipe holds into ``buf``; True at end of file."""
-        while True:
-            try:
-                chunk = os.read(self.fd, 65536)
-            except BlockingIOError:
-                return False
-            if not chunk:
-                return True
-            buf.extend(chunk)
-
-    def wait(self) -> int:
-        if self.rc is None:
-            if self.popen is not None:
-                self.rc = self.popen.wait()
-            else:
-                _, status = os.waitpid(self.pid, 0)
-                self.rc = os.waitstatus_to_exitcode(status)
-        self.close()
-        return self.rc
-
-    def close(self) -> None:
-        if self.fd >= 0:
-            os.close(self.fd)
-            self.fd = -1
-
-    def wait_until(self, deadline: float) -> bool:
-        while time.monotonic() < deadline:
-            if self.poll():
-                self.close()
-                return True
-            time.sleep(0.02)
-        return False
-
-    def terminate(self) -> None:
-        os.kill(self.pid, 15)
-
-    def kill(self) -> None:
-        try:
-            os.kill(self.pid, 9)
-        except ProcessLookupError:
-            pass
-
-
-def spawn(job: dict[str, Any], env: dict[str, str]) -> Proc:
-    """Start a worker for ``job``."""
-    if os.environ.get("PALMCAST_EXECUTOR", "fork") == "subprocess" or not hasattr(os, "fork"):
-        import subprocess
-
-        p = subprocess.Popen([sys.executable, "-m", "palmcast.engine.worker"], stdin=subprocess.PIPE,
-                             stdout=subprocess.PIPE, cwd=job["root"], env=env)
-        assert p.stdin is not None and p.stdout is not None
-        p.stdin.write(json.dumps(job).encode())
-        p.stdin.close()
-        fd = os.dup(p.stdout.fileno())
-        p.stdout.close()
-        os.set_blocking(fd, False)
-        return Proc(p.pid, fd, p)
-    from palmcast.engine import worker
-
-    worker.preload()
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # child: build, report, and never return into the runner
-        code = 1
-        try:
-            os.close(r)
-            os.environ.update(env)
-            code = worker.serve(job, w)
-        finally:
-            os._exit(code)
-    os.close(w)
-    os.set_blocking(r, False)
-    return Proc(pid, r)
-
-
-class LocalExecutor:
-    """Units as worker processes on this machine (``spawn``), up to ``jobs`` at once."""
-
-    name = "local"
-
-    def __init__(self, jobs: int) -> None:
-        import selectors
-
-        self.jobs = max(1, jobs)
-        self.sel: selectors.BaseSelector | None = None  # opened by the first submit
-        self.running: dict[str, tuple[Proc, bytearray]] = {}
-
-    def check(self, needs: dict[str, Resources]) -> None:
-        pass  # -j decides how many units run at once; declared resources are for cluster executors
-
-    def capacity(self) -> int:
-        return self.jobs
-
-    def in_flight(self) -> int:
-        return len(self.running)
-
-    def submit(self, uid: str, job: dict[str, Any], env: dict[str, str], resources: Resources) -> None:
-        import selectors
-
-        if self.sel is None:
-            self.sel = selectors.DefaultSelector()
-        proc = spawn(job, env)
-        self.sel.register(proc.fd, selectors.EVENT_READ, uid)
-        self.running[uid] = (proc, bytearray())
-
-    def wait(self, timeout: float) -> list[Done]:
-        assert self.sel is not None
-        done: list[str] = []
-        for sk, _ in self.sel.select(timeout=timeout):
-            proc, buf = self.running[sk.data]
-            if proc.drain(buf):
-                done.append(sk.data)
-        # A worker whose stage left a child holding the pipe open is done when it exits.
-        for uid, (proc, buf) in self.running.items():
-            if uid not in done and proc.poll():
-                proc.drain(buf)
-                done.append(uid)
-        out = []
-        for uid in done:
-            proc, buf = self.running.pop(uid)
-            self.sel.unregister(proc.fd)
-            out.append(Done(uid, proc.wait(), bytes(buf)))
-        return out
-
-    def cancel(self) -> list[str]:
-        # Ctrl-C reaches the workers too (same process group): give them a moment to
-        # clean up on their own, then SIGTERM, then SIGKILL.
-        soft = time.monotonic() + 2
-        for proc, _ in self.running.values():
-            if not proc.wait_until(soft):
-                try:
-                    proc.terminate()
-                except ProcessLookupError:
-                    pass
-        hard = time.monotonic() + 10
-        for proc, _ in self.running.values():
-            if proc.rc is None and not proc.wait_until(hard):
-                proc.kill()
-                proc.wait()
-        uids = list(self.running)
-        self.running.clear()
-        return uids
-
-    def close(self) -> None:
-        if self.sel is not None:
-            self.sel.close()
-            self.sel = None
+_last_id = [""]
 
 
 def run_id() -> str:
-    return datetime.now(UTC).strftime("%Y%m%dT%H%M%S%fZ") + f"-{os.getpid()}"
+    """A new run id: UTC time to the microsecond and the pid (never the same twice in a process,
+    so the points of a sweep, created one after another, each get their own)."""
+    while True:
+        rid = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%fZ") + f"-{os.getpid()}"
+        if rid != _last_id[0]:
+            _last_id[0] = rid
+            return rid
 
 
 class Runner:
@@ -363,117 +201,16 @@ class Runner:
     # ------------------------------------------------------------ execution
 
     def execute(self) -> str:
-        """Run every unit; returns the run status: ok | failed | interrupted."""
-        if not self.units:
-            return "ok"
-        ex = self.executor
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(x for x in (os.fspath(self.p.root), ENGINE_PARENT, env.get("PYTHONPATH", "")) if x)
-        env["PALMCAST_ROOT"] = os.fspath(self.p.root)
-        started: dict[str, float] = {}
-        stopping = False
-        status = "ok"
-        # Workers turn Ctrl-C into "interrupted" whatever they inherit; the runner must hear it
-        # too, even when started with SIGINT ignored (a background job, some test harnesses)
-        main_thread = threading.current_thread() is threading.main_thread()  # signal.signal's rule
-        previous = signal.signal(signal.SIGINT, signal.default_int_handler) if main_thread else None
-        try:
-            ex.check({u.instance: self.keyed[u.instance].instance.resources for u in self.units.values()})
-            while True:
-                self._skip_failed_deps()
-                if not stopping:
-                    for u in self.units.values():
-                        if ex.in_flight() >= ex.capacity():
-                            break
-                        if u.status == "pending" and all(self.units[d].status in ("built", "reused") for d in u.deps):
-                            ex.submit(u.id, self.job(u), env, self.keyed[u.instance].instance.resources)
-                            started[u.id] = time.monotonic()
-                            u.status = "running"
-                            self.rep.start(u, self.actions[u.instance]["reason"])
-                if not ex.in_flight():
-                    break
-                for d in ex.wait(0.5):
-                    u = self.units[d.uid]
-                    u.duration = time.monotonic() - started[d.uid]
-                    self._finish(u, d.rc, d.out, d.lost)
-                    if u.status == "interrupted":  # the worker got a signal the runner did not see
-                        raise KeyboardInterrupt
-                    if u.status == "failed":
-                        status = "failed"
-                        if not self.opt.keep_going:
-                            stopping = True
-        except KeyboardInterrupt:
-            status = "interrupted"
-            for uid in ex.cancel():
-                self.units[uid].status = "interrupted"
-                self._clean(self.units[uid].key)
-        finally:
-            ex.close()
-            if main_thread:
-                signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
-        for u in self.units.values():
-            if u.status == "pending":
-                u.status = "skipped" if status != "interrupted" else "interrupted"
-                if not u.error:
-                    u.error = "not started (an earlier stage failed)" if status == "failed" else "interrupted"
-        return status
+        """Run every unit; returns the run status: ok | failed | interrupted (``schedule.execute``)."""
+        from palmcast.engine.schedule import execute
 
-    def _clean(self, key: str) -> None:
-        """Remove what a dead worker left in ``.tmp`` for ``key`` (unless another run builds it)."""
-        from filelock import Timeout
-
-        try:
-            with self.p.store.lock(key).acquire(timeout=0):
-                self.p.store.clean_tmp(key)
-        except Timeout:
-            pass
-
-    def _skip_failed_deps(self) -> None:
-        changed = True
-        while changed:
-            changed = False
-            for u in self.units.values():
-                if u.status == "pending":
-                    bad = [d for d in u.deps if self.units[d].status in ("failed", "skipped")]
-                    if bad:
-                        u.status = "skipped"
-                        u.error = f"skipped: {self.units[bad[0]].instance} failed"
-                        self.rep.skipped(u)
-                        changed = True
-
-    def _finish(self, u: Unit, rc: int, out: bytes, lost: str = "") -> None:
-        res: dict[str, Any] = {}
-        try:
-            res = json.loads(out.decode().strip().splitlines()[-1]) if out.strip() else {}
-        except (ValueError, IndexError):
-            res = {}
-        st = res.get("status")
-        if st in ("built", "reused") and rc == 0:
-            u.status = st
-            if st == "reused":
-                u.log = ""
-        elif st == "interrupted":
-            u.status = "interrupted"
-            u.error = "interrupted"
-        else:
-            u.status = "failed"
-            u.error = res.get("error") or lost or (f"worker died from signal {-rc}" if rc < 0 else f"worker exited with status {rc}")
-            u.bad_input = bool(res.get("bad_input"))
-            if not res:
-                self._clean(u.key)
-        self.rep.finish(u, self._tail(u.log) if u.status == "failed" else "")
+        return execute([self], self.executor, self.opt.keep_going, self.rep)[0]
 
     @staticmethod
     def _tail(log: str, n: int = 12) -> str:
-        try:
-            with open(log, "rb") as f:
-                f.seek(0, 2)
-                size = f.tell()
-                f.seek(max(0, size - 8192))
-                lines = f.read().decode(errors="replace").splitlines()
-            return "\n".join(lines[-n:])
-        except OSError:
-            return ""
+        from palmcast.engine.schedule import tail
+
+        return tail(log, n)
 
     # ------------------------------------------------------------ after
 
