@@ -74,6 +74,14 @@ def _summary(values: list[float]) -> dict[str, float]:
     return {"mean": mean(values), "min": min(values), "max": max(values)}
 
 
+def _rate_summary(values: list[list[int]]) -> dict[str, Any]:
+    """Mean and range of k (``mean``/``min``/``max``) and of k/n (``rate_*``; the mean pools k and n)."""
+    ks, ns = [k for k, _ in values], [n for _, n in values]
+    fr = [k / n if n else 0.0 for k, n in values]
+    return {**_summary(ks), "n": ns[0] if len(set(ns)) == 1 else None,
+            "rate_mean": sum(ks) / sum(ns) if sum(ns) else 0.0, "rate_min": min(fr), "rate_max": max(fr)}
+
+
 def comparison(prefix: str, axes: list[tuple[str, list[Any]]], plans: list[Plan], records: list[dict[str, Any] | None]) -> dict[str, Any]:
     """Headline metrics per point, grouped by the non-seed swept keys, with mean and range across seeds."""
     reps = replicates(axes)
@@ -100,15 +108,31 @@ def comparison(prefix: str, axes: list[tuple[str, list[Any]]], plans: list[Plan]
                     if name not in pair and isinstance(v, int | float) and not isinstance(v, bool):
                         metrics.setdefault(f"{stage}: {name}", {"kind": "number", "values": []})["values"].append(v)
         for e in metrics.values():
-            e.update(_summary([v[0] if e["kind"] == "rate" else v for v in e["values"]]))
+            e.update(_rate_summary(e["values"]) if e["kind"] == "rate" else _summary(e["values"]))
         out_groups.append({"params": json.loads(gkey), "points": [m["name"] for m in members],
                            "replicates": [{k: m["params"][k] for k in reps} for m in ok], "metrics": metrics})
     return {"sweep": prefix, "profile": plans[0].profile if plans else None, "axes": dict(axes), "replicates": reps,
             "points": points, "groups": out_groups}
 
 
+def _pct(x: float) -> str:
+    return f"{100 * x:.1f}%"
+
+
+def _rate_cells(e: dict[str, Any]) -> tuple[str, str]:
+    """Mean and min–max of a rate across the points: ``5/10 (50.0%)``, ``4/10–6/10 (40.0–60.0%)``."""
+    pcts = f"{_pct(e['rate_min']).removesuffix('%')}–{_pct(e['rate_max'])}"
+    if e["n"] is not None:
+        n = e["n"]
+        return f"{fmt_value(float(e['mean']))}/{n} ({_pct(e['rate_mean'])})", f"{e['min']}/{n}–{e['max']}/{n} ({pcts})"
+    k, n = sum(v[0] for v in e["values"]), sum(v[1] for v in e["values"])
+    return f"{k}/{n} pooled ({_pct(e['rate_mean'])})", pcts
+
+
 def markdown(c: dict[str, Any]) -> str:
-    """The comparison as Markdown: one table per combination of the non-seed keys."""
+    """The comparison as Markdown: per combination of the non-seed keys, a table of the success
+    rates (each stage's cells: the report's are its methods) and one of the other numbers, each
+    with its value per seed, the mean and the range."""
     out = [f"# Sweep {c['sweep']} (profile {c['profile']})", ""]
     out.append("Swept: " + "; ".join(f"`{k}` = {', '.join(fmt_value(v) for v in vs)}" for k, vs in c["axes"].items()) + ".")
     if c["replicates"]:
@@ -119,12 +143,23 @@ def markdown(c: dict[str, Any]) -> str:
     for g in c["groups"]:
         title = ", ".join(f"{k} = {fmt_value(v)}" for k, v in g["params"].items()) or "all points"
         cols = [", ".join(f"{k.rpartition('.')[2]}={fmt_value(v)}" for k, v in r.items()) or "value" for r in g["replicates"]]
-        out += ["", f"## {title}", "", "| metric | " + " | ".join(cols) + " | mean | range |",
-                "|---" * (len(cols) + 3) + "|"]
-        for name, e in sorted(g["metrics"].items()):
-            cells = [f"{v[0]}/{v[1]}" if e["kind"] == "rate" else fmt_value(v) for v in e["values"]]
-            rng = f"{fmt_value(e['min'])}–{fmt_value(e['max'])}"
-            out.append(f"| {name} | " + " | ".join(cells) + f" | {e['mean']:.4g} | {rng} |")
+        ok = f"{len(g['replicates'])} of {len(g['points'])} points ok"
+        out += ["", f"## {title}", "", f"{ok}; a rate's mean pools its successes over the points' trials."]
+        head = " | ".join(cols) + " | mean | min–max |"
+        for kind, label in (("rate", "success rate (k/n)"), ("number", "metric")):
+            rows = sorted((n, e) for n, e in g["metrics"].items() if e["kind"] == kind)
+            if not rows:
+                continue
+            out += ["", f"| {label} | {head}", "|---" * (len(cols) + 3) + "|"]
+            for name, e in rows:
+                if kind == "rate":
+                    cells = [f"{v[0]}/{v[1]}" for v in e["values"]]
+                    avg, rng = _rate_cells(e)
+                    name = name.removesuffix(" (k/n)")
+                else:
+                    cells = [fmt_value(v) for v in e["values"]]
+                    avg, rng = f"{e['mean']:.4g}", f"{fmt_value(e['min'])}–{fmt_value(e['max'])}"
+                out.append(f"| {name} | " + " | ".join(cells) + f" | {avg} | {rng} |")
     return "\n".join(out) + "\n"
 
 

@@ -147,8 +147,9 @@ def test_a_sweep_over_seeds_reports_mean_and_range(exp):
     assert g1["params"] == {"leaf.k": 1} and g4["params"] == {"leaf.k": 4}
     rate = g4["metrics"]["leaf: cell (k/n)"]
     assert rate["values"] == [[4, 10], [6, 10]] and (rate["mean"], rate["min"], rate["max"]) == (5, 4, 6)
+    assert (rate["n"], rate["rate_mean"], rate["rate_min"], rate["rate_max"]) == (10, 0.5, 0.4, 0.6)
     md = (exp / "reports/s/sweep.md").read_text()
-    assert "## leaf.k = 4" in md and "| leaf: cell (k/n) | 4/10 | 6/10 | 5 | 4–6 |" in md and "One seed is one draw" in md
+    assert "## leaf.k = 4" in md and "| leaf: cell | 4/10 | 6/10 | 5/10 (50.0%) | 4/10–6/10 (40.0–60.0%) |" in md and "One seed is one draw" in md
 
 
 @pytest.mark.parametrize(("sweep", "message"), [
