@@ -1,14 +1,15 @@
 """Sweeps: ``palmcast run --sweep KEY=V1,V2 [--sweep KEY2=...]`` runs the grid of named runs.
 
 Each grid point is the profile with the ``--set`` overrides plus one value per
-swept key, run as a named run ``<sweep>+<key>=<value>+...`` (``<sweep>`` is
-``--name``, default ``<profile>-sweep``): it shares every artifact whose key
-does not change with the other points and with the profile (a stage upstream of
-every swept parameter is built once). Every point is planned (and its
-parameters checked) before any stage runs. Afterwards one comparison is written
-to ``reports/<sweep>/sweep.md`` and ``sweep.json``: the headline metrics of every
-point; swept keys whose last component ends in ``seed`` are replicates, so each
-combination of the other keys gets the mean and range across seeds.
+swept key, a named run ``<sweep>+<key>=<value>+...`` (``<sweep>`` is ``--name``,
+default ``<profile>-sweep``). Every point is planned (and its parameters checked)
+before any stage runs; then the points' units run as one graph (``schedule.py``:
+a key several points share is built once, the points' own units side by side
+under ``-j``) and each point is recorded and published under its own name.
+Afterwards one comparison is written to ``reports/<sweep>/sweep.md`` and
+``sweep.json``: the headline metrics of every point; swept keys whose last
+component ends in ``seed`` are replicates, so each combination of the other keys
+gets, per success rate and per number, its value per seed, the mean and the range.
 """
 
 from __future__ import annotations

@@ -117,7 +117,34 @@ def test_a_seed_sweep_shares_the_upstream_and_leaves_the_profile_alone(study: tu
     trials = json.loads(palmcast(root, "show", "trials[uncond]", "--profile", "tiny", "--json").stdout)
     rows = (root / trials["trials[uncond]"]["outputs"]["trials"] / "trials.csv").read_text().splitlines()[1:]
     assert rate["values"][0] == [sum(int(r.split(",")[6]) for r in rows), len(rows)]  # seed 0 = a recount
-    assert rate["min"] <= rate["mean"] <= rate["max"] and "| mean | range |" in (root / "reports/e2e-seeds/sweep.md").read_text()
+    assert rate["min"] <= rate["mean"] <= rate["max"] and "| mean | min–max |" in (root / "reports/e2e-seeds/sweep.md").read_text()
+    assert [p["status"] for p in cmp["points"]] == ["ok", "ok"]
     assert diff.returncode == 0 and [p["parameter"] for p in json.loads(diff.stdout)["params"]] == ["train.train.seed"]
     assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
         "palmcast: --set train.train.seed: expected int >= 0, got 'x' (str)"]
+
+
+def test_a_sweep_builds_its_shared_upstream_once_and_a_failing_point_leaves_the_other_published(
+        study: tuple[Path, dict]) -> None:
+    """Both points need a calibration the study does not have (views=9): built once, by the first
+    point. n_heads=3 does not divide d_model=64, so that point's train fails; the other point
+    (n_heads=4, the study's model) goes on without -k, deploys its model and publishes."""
+    root, _ = study
+    with FileLock(str(root) + ".rerun.lock"):
+        proc = palmcast(root, "run", "--profile", "tiny", "-j", "2", "-q", "--name", "e2e-fail", "--json",
+                        "--set", "calibrate.views=9", "--sweep", "train.model.n_heads=4,3", "trials[uncond]")
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    cmp = json.loads(proc.stdout)
+    good, bad = (json.loads((root / "runs" / f"{p['run']}.json").read_text()) for p in cmp["points"])
+    assert (good["name"], good["status"], bad["name"], bad["status"]) == (
+        "e2e-fail+n_heads=4", "ok", "e2e-fail+n_heads=3", "failed")
+    assert "palmcast: stage train[uncond] (in 'e2e-fail+n_heads=3') failed:" in proc.stderr
+    assert (good["stages"]["calibrate"]["action"], bad["stages"]["calibrate"]["action"]) == ("built", "reused")
+    assert good["stages"]["calibrate"]["key"] == bad["stages"]["calibrate"]["key"]
+    assert built(good) == {"calibrate", "trials[uncond]"}  # its model is the study's
+    assert built(bad) == set() and bad["stages"]["trials[uncond]"]["action"] == "skipped"
+    for rec in (good, bad):  # every other stage is the study's own artifact
+        assert all(a["action"] == "reused" for n, a in rec["stages"].items() if n not in ("calibrate", "trials[uncond]", "train[uncond]"))
+    assert (root / "artifacts" / "latest" / "e2e-fail+n_heads=4" / "trials[uncond]").is_dir()
+    assert [p["status"] for p in cmp["points"]] == ["ok", "failed"]
+    assert "| e2e-fail+n_heads=3 |" in (root / "reports/e2e-fail/sweep.md").read_text()
