@@ -232,17 +232,38 @@ def test_docs_study_example_resolves_in_both_profiles(tmp_path):
 
 
 def test_independent_stages_run_in_parallel_with_j2(tmp_path):
-    stage = "import time\n\ndef run(ctx):\n    time.sleep(0.6)\n    ctx.outputs['out'].write_text(ctx.name)\n"
-    write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}},
-                          "stages": {"a": {"entry": "stages/s.py", "outputs": ["out"]},
-                                     "b": {"entry": "stages/s.py", "outputs": ["out"]}}})
+    # No wall-time bound (that is a benchmark's job, and fails on a loaded machine): each stage
+    # records its own start, then waits up to 60 s for the other stage's start before it records
+    # its end. Run in parallel, both see each other and their intervals overlap; run serially, the
+    # first waits alone, gives up, and the assertions below fail.
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    stage = ("import json, time\nfrom pathlib import Path\n\n"
+             f"MARKS = Path({str(marks)!r})\n\n"
+             "def run(ctx):\n"
+             "    me, other = ctx.name, {'a': 'b', 'b': 'a'}[ctx.name]\n"
+             "    (MARKS / f'{me}.start').write_text(repr(time.time()))\n"
+             "    deadline = time.monotonic() + 60\n"
+             "    while not (MARKS / f'{other}.start').exists() and time.monotonic() < deadline:\n"
+             "        time.sleep(0.01)\n"
+             "    saw = (MARKS / f'{other}.start').exists()\n"
+             "    (MARKS / f'{me}.json').write_text(json.dumps({'start': float((MARKS / f'{me}.start').read_text()),\n"
+             "                                                'end': time.time(), 'saw_other': saw}))\n"
+             "    ctx.outputs['out'].write_text(ctx.name)\n")
+    # distinct params: two identical stages would share one key, and one unit would stand for both
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {"pa": {"n": 1}, "pb": {"n": 2}}}},
+                          "stages": {"a": {"entry": "stages/s.py", "params": "pa", "outputs": ["out"]},
+                                     "b": {"entry": "stages/s.py", "params": "pb", "outputs": ["out"]}}})
     write(tmp_path, "stages/s.py", stage)
     rec = run(tmp_path, "-j", "2")
-    assert rec["_code"] == 0
+    assert rec["stages"]["a"]["key"] != rec["stages"]["b"]["key"]
+    assert rec["_code"] == 0 and {s["action"] for s in rec["stages"].values()} == {"built"}
+    a, b = (json.loads((marks / f"{n}.json").read_text()) for n in ("a", "b"))
+    assert a["saw_other"] and b["saw_other"]  # each was running while the other started
+    assert a["start"] < b["end"] and b["start"] < a["end"]  # the stages' own intervals overlap
     st = Store(tmp_path)
     m = {n: st.manifest(s["key"]) for n, s in rec["stages"].items()}
-    assert m["a"]["started"] < m["b"]["ended"] and m["b"]["started"] < m["a"]["ended"]  # overlapping
-    assert rec["duration_s"] < 1.15
+    assert m["a"]["started"] < m["b"]["ended"] and m["b"]["started"] < m["a"]["ended"]  # and the engine's record says so
 
 
 def test_dry_run_says_what_and_why_and_builds_nothing(tmp_path):
