@@ -274,13 +274,28 @@ def test_dry_run_says_what_and_why_and_builds_nothing(tmp_path):
 
 
 def test_stage_leaving_a_child_behind_does_not_hang_the_run(tmp_path):
-    stage = ("import os, time\n\ndef run(ctx):\n    if os.fork() == 0:\n        time.sleep(6)\n        os._exit(0)\n"
+    # No wall-time bound (a loaded machine breaks any): the child lives for 5 minutes and then
+    # leaves a file. A run that waited for the child would end after that file exists.
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    stage = ("import os, time\n\n"
+             f"MARKS = {str(marks)!r}\n\n"
+             "def run(ctx):\n    if os.fork() == 0:\n"
+             "        open(os.path.join(MARKS, 'child.pid'), 'w').write(str(os.getpid()))\n"
+             "        time.sleep(300)\n"
+             "        open(os.path.join(MARKS, 'child.done'), 'w').close()\n"
+             "        os._exit(0)\n"
+             "    while not os.path.exists(os.path.join(MARKS, 'child.pid')):\n        time.sleep(0.01)\n"
              "    ctx.outputs['out'].write_text('x')\n")
     write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}}, "stages": {"a": {"entry": "stages/s.py", "outputs": ["out"]}}})
     write(tmp_path, "stages/s.py", stage)
-    import time
-
-    t = time.monotonic()
     rec = run(tmp_path)
-    assert rec["_code"] == 0 and rec["stages"]["a"]["action"] == "built"
-    assert time.monotonic() - t < 4
+    pid = int((marks / "child.pid").read_text())
+    try:
+        assert rec["_code"] == 0 and rec["stages"]["a"]["action"] == "built"
+        assert not (marks / "child.done").exists()  # the run returned before the child's end
+    finally:
+        try:
+            os.kill(pid, 9)
+        except ProcessLookupError:
+            pass
