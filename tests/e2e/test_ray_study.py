@@ -1,5 +1,6 @@
 """End to end under Ray: the `tiny` study from an empty store with `--executor ray` (a local
-Ray instance), against the local executor's study: same keys, same output digests."""
+Ray instance), against the local executor's study (the session's shared one, as its build left
+it: tests/e2e/conftest.py): same keys, same output digests."""
 
 from __future__ import annotations
 
@@ -11,11 +12,12 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_smoke_study import IGNORE, REPO, built, palmcast, study  # noqa: F401 - study is a fixture
 
 from palmcast.engine.store import Store
+from tests.e2e.tiny_study import IGNORE, REPO, built, palmcast
 
-pytestmark = pytest.mark.slow
+# a hang guard, not a speed check: the study under Ray alone may take 40 min on a loaded machine
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(3600)]
 # Their numbers depend on torch's thread count, which the stage leaves to the process: all
 # cores in a local worker, the unit's reserved CPUs (OMP_NUM_THREADS) in a Ray task (evaluate, and
 # localisation, which encodes robot views); train and trials pin theirs and are byte-identical.
@@ -36,24 +38,30 @@ def ray_study(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     return root, json.loads(proc.stdout)
 
 
-def differing(ray_study: tuple[Path, dict], study: tuple[Path, dict]) -> list[str]:  # noqa: F811
-    (root, rec), (local_root, _) = ray_study, study
-    ours, theirs = Store(root), Store(local_root)
-    return [n for n, st in rec["stages"].items() if ours.manifest(st["key"])["outputs"] != theirs.manifest(st["key"])["outputs"]]
+def differing(ray_study: tuple[Path, dict], study_snapshot: dict) -> list[str]:
+    (root, rec), theirs = ray_study, study_snapshot["outputs"]
+    ours = Store(root)
+    return [n for n, st in rec["stages"].items() if ours.manifest(st["key"])["outputs"] != theirs[st["key"]]]
 
 
-def test_tiny_study_under_ray_matches_the_local_study(ray_study: tuple[Path, dict], study: tuple[Path, dict]) -> None:  # noqa: F811
-    (root, rec), (local_root, local) = ray_study, study
+# The shared study is asked for inside each test, not as an argument: pytest sets up a session
+# fixture before a module one, so as an argument this worker would wait for the other worker to
+# finish building it before starting the Ray build, instead of building beside it.
+
+
+def test_tiny_study_under_ray_matches_the_local_study(ray_study: tuple[Path, dict], request: pytest.FixtureRequest) -> None:
+    study_snapshot = request.getfixturevalue("study_snapshot")
+    (root, rec), local = ray_study, study_snapshot["record"]
     assert rec["status"] == "ok" and rec["executor"] == "ray"
     assert built(rec) == set(rec["stages"])  # an empty store: everything is built
     assert {n: s["key"] for n, s in rec["stages"].items()} == {n: s["key"] for n, s in local["stages"].items()}
-    assert Store(root).keys() == Store(local_root).keys()  # shards included
-    assert [n for n in differing(ray_study, study) if n.split("[")[0] not in THREAD_DEPENDENT] == []
-    assert (root / "reports" / "tiny" / "report.md").read_bytes() == (local_root / "reports" / "tiny" / "report.md").read_bytes()
+    assert Store(root).keys() == study_snapshot["keys"]  # shards included
+    assert [n for n in differing(ray_study, study_snapshot) if n.split("[")[0] not in THREAD_DEPENDENT] == []
+    assert (root / "reports" / "tiny" / "report.md").read_bytes().decode() == study_snapshot["report"]
     check = palmcast(root, "verify")
     assert check.returncode == 0, check.stdout + check.stderr
 
 
 @pytest.mark.xfail(strict=True, reason="evaluate does not pin torch's thread count; its metrics differ in the 8th digit")
-def test_thread_dependent_stages_match_too(ray_study: tuple[Path, dict], study: tuple[Path, dict]) -> None:  # noqa: F811
-    assert differing(ray_study, study) == []
+def test_thread_dependent_stages_match_too(ray_study: tuple[Path, dict], request: pytest.FixtureRequest) -> None:
+    assert differing(ray_study, request.getfixturevalue("study_snapshot")) == []

@@ -4,53 +4,19 @@ then a no-op rerun and a one-parameter rerun, through the real CLI in a copy of 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from filelock import FileLock
 
-REPO = Path(__file__).resolve().parents[2]
-IGNORE = shutil.ignore_patterns(".venv", ".git", "artifacts", "runs", "reports", ".palmcast",
-                                "__pycache__", ".pytest_cache", ".ruff_cache", ".hypothesis")
-MODEL_VARIANTS = ("uncond", "goal", "uncond-30", "goal-30")
+from tests.e2e.tiny_study import MODEL_VARIANTS, built, palmcast, run_json
 
-pytestmark = pytest.mark.slow
-
-
-def palmcast(root: Path, *args: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(root))
-    return subprocess.run([sys.executable, "-m", "palmcast.engine", "-C", str(root), *args],
-                          capture_output=True, text=True, env=env, timeout=1200)
-
-
-def run_json(root: Path, *args: str) -> dict:
-    proc = palmcast(root, "run", "--profile", "tiny", "-j", "2", "--json", "-q", *args)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return json.loads(proc.stdout)
-
-
-def built(record: dict) -> set[str]:
-    return {name for name, st in record["stages"].items() if st["action"] == "built"}
-
-
-@pytest.fixture(scope="session")
-def study(tmp_path_factory: pytest.TempPathFactory, worker_id: str) -> tuple[Path, dict]:
-    """A copy of the repository with the tiny study built once (shared by xdist workers)."""
-    # xdist workers' base temps share a per-session parent; without xdist that parent holds
-    # every earlier session's temps, so a study built there could be a stale one
-    base = tmp_path_factory.getbasetemp() if worker_id == "master" else tmp_path_factory.getbasetemp().parent
-    root, done = base / "e2e-study", base / "e2e-study.json"
-    with FileLock(str(base / "e2e-study.lock")):
-        if not done.is_file():
-            if root.exists():
-                shutil.rmtree(root)
-            shutil.copytree(REPO, root, ignore=IGNORE)
-            done.write_text(json.dumps(run_json(root)))
-    return root, json.loads(done.read_text())
+# a hang guard, not a speed check: the first test's setup builds the whole study (5 min on an idle
+# CI machine, over 20 on one shared with other jobs)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(3600)]
+# The study is built once per session (tests/e2e/conftest.py); the tests that build more than a
+# no-op run in their own copy of it, so they need not wait for one another and the shared study
+# stays the first run's (the Ray test compares against it).
 
 
 def test_first_run_builds_every_stage_and_publishes_the_report(study: tuple[Path, dict]) -> None:
@@ -76,15 +42,14 @@ def test_second_run_is_a_no_op(study: tuple[Path, dict]) -> None:
     assert all(st["action"] == "reused" for st in again["stages"].values())
 
 
-def test_one_training_parameter_reruns_exactly_its_dependants(study: tuple[Path, dict]) -> None:
-    root, first = study
-    with FileLock(str(root) + ".rerun.lock"):
-        dry = palmcast(root, "run", "--profile", "tiny", "--set", "train.train.epochs=2", "--dry-run", "--json")
-        assert dry.returncode == 0, dry.stderr
-        latest = (root / "artifacts" / "latest" / "tiny.json").read_text()
-        changed = run_json(root, "--set", "train.train.epochs=2")
-        assert (root / "artifacts" / "latest" / "tiny.json").read_text() == latest  # a named run: tiny+epochs=2
-        assert changed["name"] == "tiny+epochs=2" and (root / "reports" / "tiny+epochs=2" / "report.md").is_file()
+def test_one_training_parameter_reruns_exactly_its_dependants(study_copy: tuple[Path, dict]) -> None:
+    root, first = study_copy
+    dry = palmcast(root, "run", "--profile", "tiny", "--set", "train.train.epochs=2", "--dry-run", "--json")
+    assert dry.returncode == 0, dry.stderr
+    latest = (root / "artifacts" / "latest" / "tiny.json").read_text()
+    changed = run_json(root, "--set", "train.train.epochs=2")
+    assert (root / "artifacts" / "latest" / "tiny.json").read_text() == latest  # a named run: tiny+epochs=2
+    assert changed["name"] == "tiny+epochs=2" and (root / "reports" / "tiny+epochs=2" / "report.md").is_file()
     expected = ({f"train[{v}]" for v in MODEL_VARIANTS} | {f"evaluate[{v}]" for v in MODEL_VARIANTS}
                 | {f"trials[{v}]" for v in MODEL_VARIANTS} | {"report"}
                 | {"recordings[uncond]", "recordings[goal]"}  # the replays read the models too
@@ -93,21 +58,20 @@ def test_one_training_parameter_reruns_exactly_its_dependants(study: tuple[Path,
     assert {n for n, st in json.loads(dry.stdout)["stages"].items() if st["action"] != "reused"} == expected
 
 
-def test_a_seed_sweep_shares_the_upstream_and_leaves_the_profile_alone(study: tuple[Path, dict]) -> None:
-    root, _ = study
+def test_a_seed_sweep_shares_the_upstream_and_leaves_the_profile_alone(study_copy: tuple[Path, dict]) -> None:
+    root, _ = study_copy
     targets = ["evaluate[uncond]", "trials[uncond]"]
-    with FileLock(str(root) + ".rerun.lock"):
-        latest_before = (root / "artifacts" / "latest" / "tiny.json").read_text()
-        report_before = (root / "reports" / "tiny" / "report.md").read_text()
-        proc = palmcast(root, "run", "--profile", "tiny", "-j", "2", "-q", "--name", "e2e-seeds",
-                        "--sweep", "train.train.seed=0,1", "--json", *targets)
-        assert proc.returncode == 0, proc.stderr[-3000:]
-        cmp = json.loads(proc.stdout)
-        records = {p["name"]: json.loads((root / "runs" / f"{p['run']}.json").read_text()) for p in cmp["points"]}
-        diff = palmcast(root, "diff", "e2e-seeds+seed=0", "e2e-seeds+seed=1", "--json")
-        bad = palmcast(root, "run", "--profile", "tiny", "--sweep", "train.train.seed=0,x", *targets)
-        assert (root / "artifacts" / "latest" / "tiny.json").read_text() == latest_before
-        assert (root / "reports" / "tiny" / "report.md").read_text() == report_before
+    latest_before = (root / "artifacts" / "latest" / "tiny.json").read_text()
+    report_before = (root / "reports" / "tiny" / "report.md").read_text()
+    proc = palmcast(root, "run", "--profile", "tiny", "-j", "2", "-q", "--name", "e2e-seeds",
+                    "--sweep", "train.train.seed=0,1", "--json", *targets)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    cmp = json.loads(proc.stdout)
+    records = {p["name"]: json.loads((root / "runs" / f"{p['run']}.json").read_text()) for p in cmp["points"]}
+    diff = palmcast(root, "diff", "e2e-seeds+seed=0", "e2e-seeds+seed=1", "--json")
+    bad = palmcast(root, "run", "--profile", "tiny", "--sweep", "train.train.seed=0,x", *targets)
+    assert (root / "artifacts" / "latest" / "tiny.json").read_text() == latest_before
+    assert (root / "reports" / "tiny" / "report.md").read_text() == report_before
     seed0, seed1 = records["e2e-seeds+seed=0"], records["e2e-seeds+seed=1"]
     assert built(seed0) == set()  # seed 0 is the profile's own setting: every artifact is the study's
     assert built(seed1) == {"train[uncond]", "evaluate[uncond]", "trials[uncond]"}  # the upstream is shared
