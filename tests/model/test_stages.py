@@ -25,15 +25,14 @@ def _ctx(tmp: Path, name: str, params: dict, inputs: dict, output: str, **kw) ->
                         workdir=tmp / f"{name}.work", show_progress=False, **kw)
 
 
-@pytest.fixture(scope="module")
-def tiny_study(tmp_path_factory) -> tuple[Path, Path]:
-    """Clips whose first frame shows a red square where the palm starts; motion depends on its row."""
-    root = tmp_path_factory.mktemp("study")
+def make_study(root: Path, n: int, n_val: int) -> tuple[Path, Path]:
+    """``n`` clips whose first frame shows a red square where the palm starts; motion depends on
+    its row; the last ``n_val`` are validation clips. Hand-free first frames under truth/."""
     clips, labels = root / "clips", root / "labels"
-    labels.mkdir()
+    labels.mkdir(parents=True)
     rng = np.random.default_rng(0)
     rows, trajs = [], []
-    for i in range(40):
+    for i in range(n):
         cid = f"P01_01_{i:03d}"
         x, y = rng.uniform(0.2, 0.8, 2)
         d = clips / "frames" / cid
@@ -44,25 +43,29 @@ def tiny_study(tmp_path_factory) -> tuple[Path, Path]:
             cv2.imwrite(str(d / f"{k}.png"), img)
         t = np.zeros((7, 8), np.float32)
         t[:, 0] = x + np.linspace(0, 0.1 if y < 0.5 else -0.1, 7)
-        t[:, 1] = y
-        t[:, 2] = 0.3
+        t[:, 1], t[:, 2] = y, 0.3
         trajs.append(t)
         free = root / "truth" / "P01_01" / "frames"
         free.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(free / f"{i:03d}_first.png"), np.full((64, 64, 3), 200, np.uint8))  # no hand, no square
-        rows.append({"clip_id": cid, "narration_id": f"P01_01_{i}", "video_id": "P01_01", "split": "train" if i < 30 else "validation", "narration": "open cupboard door",
+        rows.append({"clip_id": cid, "narration_id": f"P01_01_{i}", "video_id": "P01_01",
+                     "split": "train" if i < n - n_val else "validation", "narration": "open cupboard door",
                      "verb": "open", "noun": "cupboard", "frames": ";".join(f"frames/{cid}/{k}.png" for k in range(7))})
-    with open(clips / "index.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["clip_id", "split", "frames"], extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
-    with open(labels / "clips.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["clip_id", "narration_id", "video_id", "split", "narration", "verb", "noun"], extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
+    for path, fields in ((clips / "index.csv", ["clip_id", "split", "frames"]),
+                         (labels / "clips.csv", ["clip_id", "narration_id", "video_id", "split", "narration", "verb", "noun"])):
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(rows)
     np.save(labels / "trajectories.npy", np.stack(trajs))
-    np.save(labels / "valid.npy", np.ones((40, 7), bool))
+    np.save(labels / "valid.npy", np.ones((n, 7), bool))
     return clips, labels
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory) -> tuple[Path, Path]:
+    """40 clips (10 for validation): see make_study."""
+    return make_study(tmp_path_factory.mktemp("study"), 40, 10)
 
 
 FEAT_PARAMS = {"arch": "resnet18", "weights": "none", "input_size": [64, 64], "batch_size": 8, "shards": 2}

@@ -4,7 +4,6 @@ reserves (OMP_NUM_THREADS); the stages pin their own (``threads``, default 1).""
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import os
@@ -13,9 +12,8 @@ import sys
 from pathlib import Path
 
 import cv2
-import numpy as np
 import pytest
-from test_stages import FEAT_PARAMS, _ctx
+from test_stages import FEAT_PARAMS, _ctx, make_study
 
 from palmcast.runtime.threads import pin_threads, set_blas_threads
 from stages import features as features_stage
@@ -55,43 +53,11 @@ def run_with_threads(threads: int, stage: str, params: dict, inputs: dict, outpu
     return digests(out / output)
 
 
-def make_study(root: Path, n: int, n_val: int) -> tuple[Path, Path]:
-    """As test_stages.tiny_study, with ``n`` clips: from about 100 rows on, OpenBLAS splits the gate's
-    products over threads, so an unpinned stage gives other bytes at 2 threads than at 1 (checked)."""
-    clips, labels = root / "clips", root / "labels"
-    labels.mkdir(parents=True)
-    rng = np.random.default_rng(0)
-    rows, trajs = [], []
-    for i in range(n):
-        cid = f"P01_01_{i:03d}"
-        x, y = rng.uniform(0.2, 0.8, 2)
-        d = clips / "frames" / cid
-        d.mkdir(parents=True)
-        for k in range(7):
-            img = np.full((64, 64, 3), 200, np.uint8)
-            cv2.rectangle(img, (int(x * 64) - 5, int(y * 64) - 5), (int(x * 64) + 5, int(y * 64) + 5), (0, 0, 255), -1)
-            cv2.imwrite(str(d / f"{k}.png"), img)
-        t = np.zeros((7, 8), np.float32)
-        t[:, 0] = x + np.linspace(0, 0.1 if y < 0.5 else -0.1, 7)
-        t[:, 1], t[:, 2] = y, 0.3
-        trajs.append(t)
-        rows.append({"clip_id": cid, "narration_id": f"P01_01_{i}", "video_id": "P01_01",
-                     "split": "train" if i < n - n_val else "validation", "narration": "open cupboard door",
-                     "verb": "open", "noun": "cupboard", "frames": ";".join(f"frames/{cid}/{k}.png" for k in range(7))})
-    for path, fields in ((clips / "index.csv", ["clip_id", "split", "frames"]),
-                         (labels / "clips.csv", ["clip_id", "narration_id", "video_id", "split", "narration", "verb", "noun"])):
-        with open(path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
-            w.writeheader()
-            w.writerows(rows)
-    np.save(labels / "trajectories.npy", np.stack(trajs))
-    np.save(labels / "valid.npy", np.ones((n, 7), bool))
-    return clips, labels
-
-
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("threads")
+    # 160 clips: from about 100 rows on, OpenBLAS splits the gate's products over threads, so an
+    # unpinned stage gives other bytes at 2 threads than at 1 (checked)
     clips, labels = make_study(tmp / "study", 160, 60)
     # 4 x 7 tokens (the smoke profile's grid): enough rows for torch's products to split over threads
     feat = {**FEAT_PARAMS, "input_size": [128, 224]}
@@ -127,7 +93,6 @@ def test_localisation_is_byte_identical_at_1_and_2_threads(tmp_path, trained):
 def test_pin_threads_sets_torch_opencv_and_openblas():
     import ctypes
 
-    import cv2
     import torch
 
     from palmcast.runtime.threads import _mapped_openblas
