@@ -122,6 +122,7 @@ profiles:
         viewpoints: robot_range   # or ego_locked: the former world, gaze on the contact (ablation)
         free_motion: all_directions
         appearance: kitchen       # or varied: any colours, open-plan kitchens, any lights (docs/smoke-world.md)
+        composition: full         # or varied: fewer objects per kitchen, moved along the counter
         participants: 4
         validation_fraction: 0.2
         third_person_fraction: 0.15
@@ -203,6 +204,7 @@ stages:
       viewpoints: one of robot_range, ego_locked
       free_motion: one of all_directions, sideways
       appearance: one of kitchen, varied
+      composition: one of full, varied
 
   clip:
     params: clip

@@ -45,6 +45,7 @@ __all__ = ["SynthParams", "VideoPlan", "merge_shards", "plan_dataset", "record_s
 VIEWPOINTS = ("robot_range", "ego_locked")
 FREE_MOTIONS = ("all_directions", "sideways")
 APPEARANCES = ("kitchen", "varied")
+COMPOSITIONS = ("full", "varied")
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,9 @@ class SynthParams:
     # kitchen: the counters, walls and finishes of sample_layout; varied: any colours, open-plan
     # kitchens, any lights (kitchen.vary_appearance), the look drawn as widely as real kitchens differ
     appearance: str = "kitchen"
+    # full: every kitchen holds all five objects in their slots; varied: the acted objects and each
+    # other one with probability 0.3, moved along the counter (kitchen.thin_layout), often one alone
+    composition: str = "full"
     participants: int = 4
     validation_fraction: float = 0.2
     third_person_fraction: float = 0.15
@@ -96,6 +100,8 @@ class SynthParams:
             raise SynthError(f"synthesize: viewpoints={self.viewpoints!r}; valid: {list(VIEWPOINTS)}")
         if self.appearance not in APPEARANCES:
             raise SynthError(f"synthesize: appearance={self.appearance!r}; valid: {list(APPEARANCES)}")
+        if self.composition not in COMPOSITIONS:
+            raise SynthError(f"synthesize: composition={self.composition!r}; valid: {list(COMPOSITIONS)}")
         if self.free_motion not in FREE_MOTIONS:
             raise SynthError(f"synthesize: free_motion={self.free_motion!r}; valid: {list(FREE_MOTIONS)}")
         if not 1 <= self.participants <= 99:
@@ -242,6 +248,10 @@ def plan_dataset(params: SynthParams) -> list[VideoPlan]:
         per_participant[pid] = per_participant.get(pid, 0) + 1
         vid = f"{pid}_{per_participant[pid]:02d}"
         layout = kt.KitchenLayout(**{**layout.__dict__, "initial_state": initial})
+        if params.composition == "varied":  # its own stream, so the plan above is unchanged
+            acted = {task(t).kind for t in tasks}
+            layout = kt.thin_layout(layout, acted, np.random.default_rng([params.seed, seed_index, 31]))
+            initial = layout.initial_state
         plans.append(
             VideoPlan(
                 index=seed_index,

@@ -256,6 +256,33 @@ def vary_appearance(layout: KitchenLayout, rng: np.random.Generator) -> KitchenL
     )
 
 
+def thin_layout(layout: KitchenLayout, acted: set[str], rng: np.random.Generator, keep: float = 0.3) -> KitchenLayout:
+    """The same kitchen holding fewer objects, placed more freely (``synthesize.composition: varied``,
+    docs/smoke-world.md): the objects the video acts on stay, every other stays with probability
+    ``keep``, and so does each clutter item. Each object left moves along the counter within the
+    room its absent neighbours free (never into a neighbour's slot) and turns up to ±0.35 rad, so the
+    acted object is often alone on the counter, anywhere along it. Drawn from its own generator, so
+    the layout ``sample_layout`` drew is otherwise unchanged."""
+    kinds = [k for k in layout.placements if k in acted or rng.random() < keep]
+    slots = sorted(layout.placements.items(), key=lambda kv: kv[1].x)
+    xs = [pl.x for _, pl in slots]
+    placements: dict[str, ob.Placement] = {}
+    for i, (kind, pl) in enumerate(slots):
+        if kind not in kinds:
+            continue
+        # free room: half-way to the nearest kept neighbour on each side, at most 0.35 m
+        left = next((xs[j] for j in range(i - 1, -1, -1) if slots[j][0] in kinds), None)
+        right = next((xs[j] for j in range(i + 1, len(slots)) if slots[j][0] in kinds), None)
+        lo = max(-0.35, -(pl.x - left) / 2 + 0.25) if left is not None else -0.35
+        hi = min(0.35, (right - pl.x) / 2 - 0.25) if right is not None else 0.35
+        dx = float(rng.uniform(min(lo, 0.0), max(hi, 0.0)))
+        x = float(np.clip(pl.x + dx, -layout.counter_half[0] + 0.25, layout.counter_half[0] - 0.25))
+        placements[kind] = replace(pl, x=x, yaw=float(np.clip(pl.yaw + rng.uniform(-0.2, 0.2), -0.35, 0.35)))
+    clutter = tuple(c for c in layout.clutter if rng.random() < keep)
+    initial = {k: v for k, v in layout.initial_state.items() if k in placements}
+    return replace(layout, placements=placements, clutter=clutter, initial_state=initial)
+
+
 @dataclass
 class Kitchen:
     """A compiled kitchen: the model, its object infos by kind, the hand's names and the camera id."""

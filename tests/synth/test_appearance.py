@@ -51,3 +51,37 @@ def test_an_open_plan_kitchen_compiles_without_its_wall() -> None:
 def test_an_unknown_appearance_is_refused_by_name() -> None:
     with pytest.raises(SynthError, match="appearance='cartoon'"):
         SynthParams(appearance="cartoon")
+
+
+def test_varied_composition_keeps_the_acted_objects_and_thins_the_rest() -> None:
+    from palmcast.synth.vocabulary import task
+
+    base = plan_dataset(SynthParams(clips_per_task=4, actions_per_video=(1, 2)))
+    thin = plan_dataset(SynthParams(clips_per_task=4, actions_per_video=(1, 2), composition="varied"))
+    assert [p.tasks for p in base] == [p.tasks for p in thin]  # the same videos and actions
+    counts = []
+    for b, t in zip(base, thin, strict=True):
+        kinds = set(t.layout.placements)
+        assert {task(x).kind for x in t.tasks} <= kinds  # every acted object stays
+        assert kinds <= set(b.layout.placements)
+        assert set(t.initial) == set(t.layout.initial_state) <= kinds  # no state for an absent object
+        xs = sorted((t.layout.placements[k].x, k) for k in kinds)
+        for (x0, k0), (x1, k1) in zip(xs, xs[1:]):  # moved objects never reach a kept neighbour
+            assert x1 - x0 >= 0.42 or x1 - x0 >= (b.layout.placements[k1].x - b.layout.placements[k0].x) - 1e-9
+        counts.append(len(kinds))
+    assert min(counts) == 1 and max(counts) >= 3  # single-object kitchens, and fuller ones
+    moved = [abs(t.layout.placements[k].x - b.layout.placements[k].x) for b, t in zip(base, thin) for k in t.layout.placements]
+    assert max(moved) > 0.1
+
+
+def test_a_single_object_kitchen_compiles_and_records_nothing_absent() -> None:
+    layout = kt.sample_layout(np.random.default_rng(5))
+    layout = kt.KitchenLayout(**{**layout.__dict__, "initial_state": {"door": {"hinge": 0.0}, "drawers": {"top": 0.0}}})
+    alone = kt.thin_layout(layout, {"door"}, np.random.default_rng(1), keep=0.0)
+    assert set(alone.placements) == {"door"} and alone.clutter == () and set(alone.initial_state) == {"door"}
+    assert set(kt.build_kitchen(alone).objects) == {"door"}
+
+
+def test_an_unknown_composition_is_refused_by_name() -> None:
+    with pytest.raises(SynthError, match="composition='sparse'"):
+        SynthParams(composition="sparse")
