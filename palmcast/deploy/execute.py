@@ -52,7 +52,8 @@ from palmcast.deploy.inverse_projection import (
 from palmcast.deploy.refine import RefineParams, refine_contact
 from palmcast.world import success as crit
 from palmcast.world.objects import ObjectState
-from palmcast.world.robot import FINGER_OPEN, SPATULA_REACH, RobotScene
+from palmcast.world.panda import SPATULA_REACH
+from palmcast.world.robot import FINGER_OPEN, RobotScene
 
 __all__ = [
     "CRITERIA",

@@ -1,6 +1,6 @@
 """Inverse kinematics of the Panda's TCP with mink: reach a pose, or say it cannot.
 
-Differential IK on the bare Panda (``palmcast.world.robot.panda_kinematics_model``:
+Differential IK on the bare Panda (``palmcast.world.panda.panda_kinematics_model``:
 the scene's base, joints and TCP site, without the scene): each iteration solves
 
 .. math::  \\min_{\\Delta q}\\ \\|J_{tcp}\\Delta q + k\\,e_{tcp}\\|^2_{W}
@@ -35,7 +35,8 @@ import numpy as np
 from mink.exceptions import NoSolutionFound
 
 from palmcast.deploy.errors import IKError
-from palmcast.world.robot import HOME_Q, panda_kinematics_model
+from palmcast.world.panda import panda_kinematics_model
+from palmcast.world.robot import HOME_Q
 
 __all__ = ["IKParams", "IKResult", "PandaIK", "rotation_angle"]
 

@@ -32,7 +32,8 @@ from scipy.spatial.transform import Rotation
 from palmcast.deploy.gripper import palm_from_tcp
 from palmcast.deploy.inverse_projection import CameraCalibration, project_palm
 from palmcast.world import objects as obj
-from palmcast.world.robot import SPATULA_REACH, RobotScene
+from palmcast.world.panda import SPATULA_REACH
+from palmcast.world.robot import RobotScene
 
 __all__ = ["HORIZON", "human_shaped_trajectory", "oracle_tcp_poses", "oracle_trajectory", "true_calibration"]
 
