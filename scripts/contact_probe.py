@@ -59,21 +59,10 @@ def maps_of(trunk: nn.Module, images: list[np.ndarray], cfg) -> torch.Tensor:
 
 
 def robot_views(trials_per_cell: int, width: int, height: int) -> tuple[list[np.ndarray], np.ndarray]:
-    """Initial renders of Tables 1–2's seeded scenes and the oracle's contact pixel in each."""
-    from palmcast.trials.oracle import oracle_trajectory
-    from palmcast.trials.runner import TrialsConfig, render_initial
-    from palmcast.world.robot import RobotScene
+    """Initial renders of Tables 1–2's seeded scenes (the trials' seeds) and the oracle's contact pixel in each."""
+    from palmcast.probes.localisation import robot_contact_views
 
-    cfg = TrialsConfig.from_params({"trials_per_cell": trials_per_cell, "table3_trials": 1, "seed": 0,
-                                    "scene": {"width": width, "height": height}, "execute": {}})
-    images, contacts = [], []
-    for s in cfg.specs("oracle"):
-        if s.cell.table == "table3":
-            continue
-        scene = RobotScene.make(s.task, s.seed, cfg.scene, preset=s.cell.scene)
-        images.append(render_initial(scene)[0])
-        contacts.append(oracle_trajectory(scene)[0, :2])
-    return images, np.asarray(contacts)
+    return robot_contact_views(trials_per_cell, width, height, 0)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -114,20 +114,10 @@ def cv_alpha(x: np.ndarray, y: np.ndarray, seed: int = 0, alphas: tuple[float, .
 def robot_contact_views(scenes_per_cell: int, width: int, height: int, seed: int) -> tuple[list[np.ndarray], np.ndarray]:
     """Initial RGB renders of Tables 1-2-style robot scenes (trial seeds from ``seed``) and the
     oracle's contact pixel (its h_1, normalised) in each: the robot-view contact ground truth."""
-    from palmcast.trials.oracle import oracle_trajectory
-    from palmcast.trials.runner import TrialsConfig, render_initial
-    from palmcast.world.robot import RobotScene
+    from palmcast.trials.views import contact_views
 
-    cfg = TrialsConfig.from_params({"trials_per_cell": scenes_per_cell, "table3_trials": 1, "seed": seed,
-                                    "scene": {"width": width, "height": height}, "execute": {}})
-    images, contacts = [], []
-    for s in cfg.specs("oracle"):
-        if s.cell.table == "table3":
-            continue
-        scene = RobotScene.make(s.task, s.seed, cfg.scene, preset=s.cell.scene)
-        images.append(render_initial(scene)[0])
-        contacts.append(oracle_trajectory(scene)[0, :2])
-    return images, np.asarray(contacts, np.float64)
+    views = list(contact_views(scenes_per_cell, seed, {"width": width, "height": height}))
+    return [rgb for _, _, rgb, _ in views], np.asarray([h[0, :2] for _, _, _, h in views], np.float64)
 
 
 def gate(human_tokens: np.ndarray, human_contact: np.ndarray, robot_tokens: np.ndarray,

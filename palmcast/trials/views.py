@@ -17,7 +17,7 @@ scores forecasts on it.
 from __future__ import annotations
 
 import csv
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from palmcast.config import check_keys
-from palmcast.trials.design import plan
+from palmcast.trials.design import TrialSpec, plan
 from palmcast.trials.errors import TrialsError
 from palmcast.trials.oracle import oracle_trajectory
 from palmcast.trials.runner import render_initial
@@ -56,16 +56,25 @@ class ViewsConfig:
         return cls(**params)
 
 
+def contact_views(views_per_cell: int, seed: int, scene: dict[str, Any],
+                  progress: Callable[[Iterable[Any]], Iterable[Any]] = lambda it: it,
+                  ) -> Iterator[tuple[TrialSpec, RobotScene, np.ndarray, np.ndarray]]:
+    """Each Table 1-2 scene seeded as the trials seed them from ``seed``: (spec, scene, its initial
+    RGB, the oracle's trajectory from the true camera, whose row 1 is the contact). The one renderer
+    of robot views: this stage, the localisation gate (own seeds) and scripts/contact_probe.py."""
+    params = SceneParams(**{"randomize_camera": False, **scene})
+    for spec in progress(plan("oracle", views_per_cell, 1, seed, ("table1", "table2"))):
+        s = RobotScene.make(spec.task, spec.seed, params, preset=spec.cell.scene)
+        rgb, _ = render_initial(s)
+        yield spec, s, rgb, oracle_trajectory(s)
+
+
 def render_views(cfg: ViewsConfig, out: Path,
                  progress: Callable[[Iterable[Any]], Iterable[Any]] = lambda it: it) -> dict[str, int]:
     """Render every view into ``out`` (``views.csv`` + ``images/``); returns the stage's metrics."""
-    specs = plan("oracle", cfg.views_per_cell, 1, cfg.seed, ("table1", "table2"))
-    scene_params = SceneParams(**{"randomize_camera": False, **cfg.scene})
     (out / "images").mkdir(parents=True, exist_ok=True)
     rows = []
-    for i, spec in enumerate(progress(specs)):
-        scene = RobotScene.make(spec.task, spec.seed, scene_params, preset=spec.cell.scene)
-        rgb, _ = render_initial(scene)
+    for i, (spec, scene, rgb, h) in enumerate(contact_views(cfg.views_per_cell, cfg.seed, cfg.scene, progress)):
         name = f"{i:04d}_{spec.cell.table}_{spec.cell.name}_{spec.index}"
         _write_png(out / "images" / f"{name}.png", rgb)
         goal = ""
@@ -73,7 +82,6 @@ def render_views(cfg: ViewsConfig, out: Path,
             goal_rgb, _ = scene.render_goal_rgbd()
             goal = f"images/{name}_goal.png"
             _write_png(out / goal, goal_rgb)
-        h = oracle_trajectory(scene)  # the true camera: the reference, not a calibrated estimate
         x, y, rx, ry, rz = (float(v) for v in (h[0, 0], h[0, 1], h[0, 5], h[0, 6], h[0, 7]))
         rows.append([i, spec.cell.table, spec.cell.name, spec.task, spec.seed,
                      *(f"{v:.6f}" for v in (x, y, rx, ry, rz)), f"images/{name}.png", goal])
