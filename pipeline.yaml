@@ -86,6 +86,7 @@ profiles:
         # refinement from the RGB-D image on the same seeds)
         examples: 1
         clips: 1              # GIFs of the first trial of each cell (the report shows a few)
+        clip_fps: 12.5        # every other control step: a recorded trial costs 2.0 CPU-s instead of 3.5 (0.2-0.6 unrecorded)
         shards: 2
       label_preview: {clips: 8, per_sheet: 4, tile_width: 160}   # sheets of clips with their palm track
       recordings:             # rerun replays of a few trials (stage recordings; docs/report.md)
