@@ -110,7 +110,7 @@ def collect(project: Project, keep_last: int = 1, dry_run: bool = False, profile
 
 def _collect(project: Project, keep_last: int, dry_run: bool, leased: set[str] | None,
              profiles: list[str] | None = None, forget: list[str] = ()) -> tuple[list[str], int, list[str]]:
-    from filelock import Timeout
+    from palmcast.engine.flock import LockTimeout
 
     store = project.store
     names = forgotten(project, list(forget))
@@ -134,7 +134,7 @@ def _collect(project: Project, keep_last: int, dry_run: bool, leased: set[str] |
             lock = store.lock(k)
             try:
                 lock.acquire(timeout=0)  # a build holding it is using its scratch: leave it
-            except Timeout:
+            except LockTimeout:
                 continue
             try:
                 rmtree(store.base / ".scratch" / k)

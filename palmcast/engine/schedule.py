@@ -184,12 +184,12 @@ def _share(runners: list[Runner], tasks: dict[str, Task]) -> None:
 
 def clean(store: Any, key: str) -> None:
     """Remove what a dead worker left in ``.tmp`` for ``key`` (unless another run builds it)."""
-    from filelock import Timeout
+    from palmcast.engine.flock import LockTimeout
 
     try:
         with store.lock(key).acquire(timeout=0):
             store.clean_tmp(key)
-    except Timeout:
+    except LockTimeout:
         pass
 
 

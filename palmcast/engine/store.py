@@ -168,12 +168,12 @@ class Store:
         return None
 
     def lock(self, key: str) -> Any:
-        """A per-key inter-process lock (filelock over flock; released by the kernel if the holder dies)."""
-        from filelock import FileLock
+        """A per-key inter-process lock (flock; released by the kernel if the holder dies)."""
+        from palmcast.engine.flock import Lock
 
-        d = self.base / ".locks"
-        d.mkdir(parents=True, exist_ok=True)
-        return FileLock(os.fspath(d / f"{key}.lock"))
+        d = os.path.join(self.base, ".locks")
+        os.makedirs(d, exist_ok=True)
+        return Lock(os.path.join(d, f"{key}.lock"))
 
     def new_tmp(self, key: str) -> Path:
         d = self.base / ".tmp" / f"{key}.{os.getpid()}.{os.urandom(4).hex()}"
@@ -200,7 +200,7 @@ class Store:
 
     def sweep_tmp(self) -> list[str]:
         """Remove every ``.tmp`` build whose key lock nobody holds (crash leftovers)."""
-        from filelock import Timeout
+        from palmcast.engine.flock import LockTimeout
 
         d = self.base / ".tmp"
         removed: list[str] = []
@@ -214,7 +214,7 @@ class Store:
                     if os.path.lexists(e.path):
                         rmtree(Path(e.path))
                         removed.append(e.name)
-            except Timeout:
+            except LockTimeout:
                 continue
         return removed
 
@@ -274,10 +274,10 @@ class Store:
         same = lambda a, b: a is not None and a["key"] == b["key"] and a["components"] == b["components"]  # noqa: E731
         if all(same(cur.get(s), e) and os.path.lexists(links / s) for s, e in entries.items()):
             return  # nothing new (a no-op run writes nothing here)
-        from filelock import FileLock
+        from palmcast.engine.flock import Lock
 
         f.parent.mkdir(parents=True, exist_ok=True)
-        with FileLock(os.fspath(f) + ".lock"):
+        with Lock(os.fspath(f) + ".lock"):
             cur = self.latest(profile)
             cur.update(entries)
             write_atomic(f, json.dumps(cur, sort_keys=True, indent=1))

@@ -37,9 +37,7 @@ KILL_POINTS = ("locked", "tmp", "stage", "outputs", "hashed", "manifest", "fsync
 
 def preload() -> None:
     """Import what every build needs, once, in the runner (forked workers inherit it)."""
-    import filelock  # noqa: F401
-
-    from palmcast.engine import context, errors, hashing, store  # noqa: F401
+    from palmcast.engine import context, errors, flock, hashing, store  # noqa: F401
 
 
 def _hook(point: str) -> None:
