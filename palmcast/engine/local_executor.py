@@ -1,8 +1,9 @@
-"""The local executor: each unit in a worker process on this machine, up to ``-j`` at once.
+"""The local executor: units in worker processes on this machine, up to ``-j`` at once.
 
-A worker is a forked child of the runner (about 1 ms), or ``python -m
-palmcast.engine.worker`` with ``PALMCAST_EXECUTOR=subprocess``; either way a
-crashing stage cannot take the runner down, and its result comes back as one
+A worker is forked from the runner and serves unit after unit while it stays clean
+(``pool.py``: a fork per unit cost most of a unit's 5 ms budget), or is ``python -m
+palmcast.engine.worker``, one per unit, with ``PALMCAST_EXECUTOR=subprocess``. Either
+way a crashing stage cannot take the runner down, and its result comes back as one
 JSON line on a pipe (``executor.Done``).
 """
 
@@ -84,9 +85,78 @@ class Proc:
             pass
 
 
+class PoolProc(Proc):
+    """A forked pool worker (``pool.serve_forever``): jobs go down ``job_fd``, answers come up ``fd``."""
+
+    def __init__(self, pid: int, fd: int, job_fd: int, env: dict[str, str]) -> None:
+        super().__init__(pid, fd)
+        self.job_fd, self.env = job_fd, env
+
+    def send(self, job: dict[str, Any]) -> bool:
+        """Hand the worker a job; False if it is gone (its job pipe is broken)."""
+        data = memoryview((json.dumps(job) + "\n").encode())
+        try:
+            while data:
+                data = data[os.write(self.job_fd, data):]
+        except BrokenPipeError:
+            return False
+        return True
+
+    def answer(self, buf: bytearray) -> dict[str, Any] | None:
+        """The worker's answer to its job once the whole line has arrived (None before)."""
+        if not buf.endswith(b"\n"):
+            return None
+        try:
+            ans = json.loads(bytes(buf))
+        except ValueError:
+            return None
+        return ans if isinstance(ans, dict) and "result" in ans else None
+
+    def close_job(self) -> None:
+        if self.job_fd >= 0:
+            os.close(self.job_fd)  # EOF: the worker exits once idle
+            self.job_fd = -1
+
+    def close(self) -> None:
+        self.close_job()
+        super().close()
+
+
+def subprocess_mode() -> bool:
+    return os.environ.get("PALMCAST_EXECUTOR", "fork") == "subprocess" or not hasattr(os, "fork")
+
+
+def fork_worker(env: dict[str, str], inherited: list[int]) -> PoolProc:
+    """Fork a pool worker; ``inherited``: the runner's descriptors the child must not keep
+    (other workers' pipes: a worker holding another's job pipe would keep it from seeing EOF)."""
+    from palmcast.engine import pool, worker
+
+    worker.preload()
+    job_r, job_w = os.pipe()
+    res_r, res_w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # child: serve jobs, and never return into the runner
+        try:
+            os.close(job_w)
+            os.close(res_r)
+            for fd in inherited:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+            os.environ.update(env)
+            pool.serve_forever(job_r, res_w, once=not pool.reuse_enabled())
+        finally:
+            os._exit(1)
+    os.close(job_r)
+    os.close(res_w)
+    os.set_blocking(res_r, False)
+    return PoolProc(pid, res_r, job_w, env)
+
+
 def spawn(job: dict[str, Any], env: dict[str, str]) -> Proc:
-    """Start a worker for ``job``."""
-    if os.environ.get("PALMCAST_EXECUTOR", "fork") == "subprocess" or not hasattr(os, "fork"):
+    """Start a one-unit worker for ``job``: ``python -m palmcast.engine.worker``, or a fork on request."""
+    if subprocess_mode():
         import subprocess
 
         p = subprocess.Popen([sys.executable, "-m", "palmcast.engine.worker"], stdin=subprocess.PIPE,
@@ -117,7 +187,7 @@ def spawn(job: dict[str, Any], env: dict[str, str]) -> Proc:
 
 
 class LocalExecutor:
-    """Units as worker processes on this machine (``spawn``), up to ``jobs`` at once."""
+    """Units as worker processes on this machine (pool workers, or ``spawn``), up to ``jobs`` at once."""
 
     name = "local"
 
@@ -127,6 +197,7 @@ class LocalExecutor:
         self.jobs = max(1, jobs)
         self.sel: selectors.BaseSelector | None = None  # opened by the first submit
         self.running: dict[str, tuple[Proc, bytearray]] = {}
+        self.idle: list[PoolProc] = []  # pool workers waiting for a job
 
     def check(self, needs: dict[str, Resources]) -> None:
         pass  # -j decides how many units run at once; declared resources are for cluster executors
@@ -142,16 +213,39 @@ class LocalExecutor:
 
         if self.sel is None:
             self.sel = selectors.DefaultSelector()
-        proc = spawn(job, env)
+        proc = spawn(job, env) if subprocess_mode() else self._pooled(job, env)
         self.sel.register(proc.fd, selectors.EVENT_READ, uid)
         self.running[uid] = (proc, bytearray())
+
+    def _pooled(self, job: dict[str, Any], env: dict[str, str]) -> PoolProc:
+        """An idle worker of this environment (else a new one), given ``job``."""
+        while self.idle:
+            proc = self.idle.pop()
+            if proc.env == env and proc.send(job):
+                return proc
+            self._retire(proc)  # another environment, or it died while idle
+        assert self.sel is not None
+        fds = [self.sel.fileno()] if hasattr(self.sel, "fileno") else []
+        for p, _ in self.running.values():
+            fds += [p.fd, getattr(p, "job_fd", -1)]
+        for p in self.idle:
+            fds += [p.fd, p.job_fd]
+        proc = fork_worker(env, [fd for fd in fds if fd >= 0])
+        if not proc.send(job):  # it died at once: its result pipe says so
+            proc.close_job()
+        return proc
+
+    @staticmethod
+    def _retire(proc: PoolProc) -> None:
+        proc.close()
+        proc.wait()
 
     def wait(self, timeout: float) -> list[Done]:
         assert self.sel is not None
         done: list[str] = []
         for sk, _ in self.sel.select(timeout=timeout):
             proc, buf = self.running[sk.data]
-            if proc.drain(buf):
+            if proc.drain(buf) or (isinstance(proc, PoolProc) and proc.answer(buf) is not None):
                 done.append(sk.data)
         # A worker whose stage left a child holding the pipe open is done when it exits.
         for uid, (proc, buf) in self.running.items():
@@ -162,12 +256,25 @@ class LocalExecutor:
         for uid in done:
             proc, buf = self.running.pop(uid)
             self.sel.unregister(proc.fd)
-            out.append(Done(uid, proc.wait(), bytes(buf)))
+            ans = proc.answer(buf) if isinstance(proc, PoolProc) else None
+            if ans is None:  # a one-unit worker, or a pool worker that died building
+                out.append(Done(uid, proc.wait(), bytes(buf)))
+                continue
+            out.append(Done(uid, int(ans["rc"]), (json.dumps(ans["result"]) + "\n").encode()))
+            if ans.get("retire") or proc.rc is not None:
+                self._retire(proc)  # it exits after this answer
+            else:
+                self.idle.append(proc)
         return out
 
     def cancel(self) -> list[str]:
         # Ctrl-C reaches the workers too (same process group): give them a moment to
-        # clean up on their own, then SIGTERM, then SIGKILL.
+        # clean up on their own, then SIGTERM, then SIGKILL. Closing the job pipes first
+        # makes a pool worker exit once its unit ends, however it ends.
+        for proc, _ in self.running.values():
+            if isinstance(proc, PoolProc):
+                proc.close_job()
+        self._close_idle()
         soft = time.monotonic() + 2
         for proc, _ in self.running.values():
             if not proc.wait_until(soft):
@@ -184,7 +291,13 @@ class LocalExecutor:
         self.running.clear()
         return uids
 
+    def _close_idle(self) -> None:
+        idle, self.idle = self.idle, []
+        for proc in idle:
+            self._retire(proc)
+
     def close(self) -> None:
+        self._close_idle()
         if self.sel is not None:
             self.sel.close()
             self.sel = None

@@ -36,8 +36,12 @@ KILL_POINTS = ("locked", "tmp", "stage", "outputs", "hashed", "manifest", "fsync
 
 
 def preload() -> None:
-    """Import what every build needs, once, in the runner (forked workers inherit it)."""
-    from palmcast.engine import context, errors, flock, hashing, store  # noqa: F401
+    """Import what every build needs, once, in the runner (forked workers inherit it, and a pool
+    worker that imports nothing beyond these stays reusable: ``pool.Baseline``)."""
+    import importlib.util  # noqa: F401
+    import shutil  # noqa: F401
+
+    from palmcast.engine import context, errors, flock, hashing, integrity, progress, store  # noqa: F401
 
 
 def _hook(point: str) -> None:
@@ -198,9 +202,9 @@ def run_stage(job: dict[str, Any], tmp: Path, work: Path) -> dict[str, Any]:
     log_path = Path(job["log"])
     log_path.parent.mkdir(parents=True, exist_ok=True)
     # No flush of the inherited streams: in a forked worker their buffers hold the runner's output.
-    logf = open(log_path, "ab", buffering=0)  # noqa: SIM115 - lives as long as the stage
-    os.dup2(logf.fileno(), 1)
-    os.dup2(logf.fileno(), 2)
+    with open(log_path, "ab", buffering=0) as logf:  # fds 1 and 2 keep it open (a pool worker must not leak it)
+        os.dup2(logf.fileno(), 1)
+        os.dup2(logf.fileno(), 2)
     # fresh stream objects: never share buffers or locks with the parent's (forked) ones
     sys.stdout = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115
     sys.stderr = open(2, "w", buffering=1, closefd=False)  # noqa: SIM115
@@ -252,6 +256,13 @@ def _on_term(signum: int, frame: Any) -> None:
 
 def serve(job: dict[str, Any], result_fd: int) -> int:
     """Build ``job`` and write its result line to ``result_fd``; returns the exit code."""
+    code, res = build(job)
+    os.write(result_fd, (json.dumps(res) + "\n").encode())
+    return code
+
+
+def build(job: dict[str, Any]) -> tuple[int, dict[str, Any]]:
+    """Build ``job``: (exit code: 0 built or reused, 1 failed, 130 interrupted; the result record)."""
     signal.signal(signal.SIGTERM, _on_term)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
@@ -282,8 +293,7 @@ def serve(job: dict[str, Any], result_fd: int) -> int:
         res = {"status": "failed", "key": job["key"], "error": msg, "bad_input": bad_input or full,
                "traceback": tb[-4000:]}
         code = 1
-    os.write(result_fd, (json.dumps(res) + "\n").encode())
-    return code
+    return code, res
 
 
 def main() -> None:
