@@ -23,7 +23,6 @@ import json
 import logging
 import os
 import signal
-import socket
 import sys
 import time
 import traceback
@@ -147,7 +146,7 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
             started=started,
             ended=_now(),
             duration_s=round(time.monotonic() - t0, 6),
-            host=socket.gethostname(),
+            host=os.uname().nodename,  # = gethostname(), without importing socket into the runner
             pid=os.getpid(),
             log=job["log"],
         )
@@ -158,7 +157,10 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
         store.publish(tmp, key, replace=replace)
         tmp = None
         _hook("published")
-        rmtree(work)
+        try:
+            os.rmdir(work)  # the usual case, an empty scratch directory: one call
+        except OSError:
+            rmtree(work)
         return {"status": "built", "key": key, "duration_s": manifest["duration_s"], "waited_s": round(waited, 3)}
     finally:
         # a second Ctrl-C / SIGTERM must not interrupt the cleanup
