@@ -151,14 +151,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _sweep(args: argparse.Namespace, project: Project) -> int:
     """Every grid point as its own runner, all units in one execute loop (shared keys built once)."""
-    from datetime import UTC, datetime
-
+    from palmcast.engine.clock import utc_iso_ms
     from palmcast.engine.reporter import PlainReporter
     from palmcast.engine.schedule import execute, merge
     from palmcast.engine.sweep import comparison, parse_axes, plan_points, write_comparison
 
     prefix, plans = plan_points(project, args.profile, args.sets, args.sweep, args.name)  # all checked before any work
-    t0, started = time.monotonic(), datetime.now(UTC).isoformat(timespec="milliseconds")
+    t0, started = time.monotonic(), utc_iso_ms()
     stream = sys.stderr if args.json else sys.stdout
     rep: Any = PlainReporter(stream, args.quiet)
     if (executor := _executor(args)) is None:
@@ -231,12 +230,11 @@ def _runner(args: argparse.Namespace, project: Project, plan: Plan, rep: Any, ex
 
 def _run_plan(args: argparse.Namespace, project: Project, plan: Plan) -> tuple[dict[str, Any] | None, int]:
     """Build one plan; returns (its run record, or None after --dry-run; the exit code)."""
-    from datetime import UTC, datetime
-
+    from palmcast.engine.clock import utc_iso_ms
     from palmcast.engine.reporter import PlainReporter
 
     t0 = time.monotonic()
-    started = datetime.now(UTC).isoformat(timespec="milliseconds")
+    started = utc_iso_ms()
     stream = sys.stderr if args.json else sys.stdout
     runner = _runner(args, project, plan, PlainReporter(stream, args.quiet), _executor(args))
     if args.dry_run:

@@ -10,14 +10,12 @@ hand back the worker's result line exactly as it wrote it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 from palmcast.engine.resources import Resources
 
 
-@dataclass(frozen=True)
-class Done:
+class Done(NamedTuple):  # not a dataclass: see progress.Snapshot
     """A unit that ended: the worker's exit code and output (its last line is the result JSON).
 
     ``lost`` is set instead when no worker outcome exists (the worker or its node died and

@@ -192,10 +192,8 @@ class LocalExecutor:
     name = "local"
 
     def __init__(self, jobs: int) -> None:
-        import selectors
-
         self.jobs = max(1, jobs)
-        self.sel: selectors.BaseSelector | None = None  # opened by the first submit
+        self.sel: Any = None  # a selectors.DefaultSelector, opened by the first submit
         self.running: dict[str, tuple[Proc, bytearray]] = {}
         self.idle: list[PoolProc] = []  # pool workers waiting for a job
 

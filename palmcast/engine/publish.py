@@ -9,7 +9,6 @@ mix. The copy is skipped when the destination already holds the same bytes
 from __future__ import annotations
 
 import os
-import shutil
 from pathlib import Path
 
 from palmcast.engine.hashing import StatCache
@@ -21,6 +20,8 @@ def publish_output(src: Path, dest: Path, stat: StatCache) -> bool:
     if dest.exists() and src.is_dir() == dest.is_dir():
         if stat.path_digest(dest) == stat.path_digest(src):
             return False
+    import shutil  # only when copying: a no-op run finds the destination up to date
+
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = dest.with_name(f".{dest.name}.{os.urandom(4).hex()}.tmp")
     try:

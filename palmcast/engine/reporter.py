@@ -11,13 +11,18 @@ wall time, key prefix.
 
 from __future__ import annotations
 
+import _thread
 import os
 import sys
-import threading
 import time
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
-from palmcast.engine.progress import Snapshot, describe, duration, progress_path, read
+if TYPE_CHECKING:
+    from palmcast.engine.progress import Snapshot
+
+# progress.py is imported where a unit's progress is read: it defines a dataclass, and a no-op
+# run must not import dataclasses (inspect, ast, dis). It stays a dataclass: it is in the code
+# closure of every stage (palmcast.engine -> context -> progress), so editing it changes their keys.
 
 DEFAULT_INTERVAL_S = 30.0
 KEY_PREFIX = 12
@@ -56,10 +61,10 @@ class PlainReporter:
         self.quiet = quiet
         self.interval = interval_from_env() if interval is None else interval
         self.running: dict[str, tuple[Any, float]] = {}  # unit id -> (unit, monotonic start)
-        self._lock = threading.RLock()
+        self._lock = _thread.RLock()  # not threading: a no-op run starts no thread and need not import it
         self._said: dict[str, float] = {}  # unit id -> when its last progress line was printed
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._stop: Any = None  # threading.Event, made with the progress thread
+        self._thread: Any = None
 
     # ------------------------------------------------------------ lines
 
@@ -103,7 +108,8 @@ class PlainReporter:
                 print(row, file=self.out, flush=True)
 
     def close(self) -> None:
-        self._stop.set()
+        if self._stop is not None:
+            self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5)
             self._thread = None
@@ -111,10 +117,15 @@ class PlainReporter:
     # ------------------------------------------------------------ progress
 
     def snapshot(self, unit: Any) -> Snapshot | None:
+        from palmcast.engine.progress import progress_path, read
+
         return read(progress_path(unit.log)) if getattr(unit, "log", "") else None
 
     def _watch(self) -> None:
         if self._thread is None and not self.quiet:
+            import threading
+
+            self._stop = threading.Event()
             self._thread = threading.Thread(target=self._loop, name="palmcast-progress", daemon=True)
             self._thread.start()
 
@@ -135,6 +146,8 @@ class PlainReporter:
             due = [(uid, u, t0) for uid, (u, t0) in self.running.items() if now_m - self._said.get(uid, t0) >= self.interval]
             for uid, _, _ in due:
                 self._said[uid] = now_m
+        from palmcast.engine.progress import describe, duration
+
         for uid, u, t0 in due:
             snap = self.snapshot(u)
             what = describe(snap, now) if snap is not None else "running"
@@ -204,6 +217,8 @@ class RichReporter(PlainReporter):
         now = time.time()
         with self._lock:
             live = [(uid, u, self.bars.get(uid)) for uid, (u, _) in self.running.items()]
+        from palmcast.engine.progress import describe
+
         for uid, u, bar in live:
             snap = self.snapshot(u)
             if bar is None or snap is None:

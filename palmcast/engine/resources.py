@@ -10,14 +10,12 @@ refused with one line instead of waiting forever.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 GIB = 1024**3
 
 
-@dataclass(frozen=True)
-class Resources:
+class Resources(NamedTuple):  # not a dataclass: see progress.Snapshot
     """CPUs, GPUs (fractions allowed, as in Ray) and memory in GiB (0: no reservation) per unit."""
 
     cpus: float = 1.0

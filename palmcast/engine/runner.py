@@ -17,47 +17,60 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from palmcast.engine.executor import Executor
-from palmcast.engine.explain import explain_all, summary
+from palmcast.engine.clock import utc_iso_ms, utc_stamp_us
 from palmcast.engine.keys import Keyed, shard_key
-from palmcast.engine.local_executor import LocalExecutor
-from palmcast.engine.platform_info import platform_info
-from palmcast.engine.project import Project
-from palmcast.engine.publish import publish_output
 from palmcast.engine.runs import record_facts
-from palmcast.engine.schedule import ENGINE_PARENT
-from palmcast.engine.spec import Plan
+
+if TYPE_CHECKING:
+    from palmcast.engine.executor import Executor
+    from palmcast.engine.project import Project
+    from palmcast.engine.spec import Plan
 
 __all__ = ["ENGINE_PARENT", "LocalExecutor", "RunOptions", "Runner", "Unit", "plan_keys", "run_id", "write_record"]
 
 
-@dataclass
+def __getattr__(name: str) -> Any:
+    # imported on first use: a no-op run needs neither the execute loop nor the local executor's module
+    if name == "ENGINE_PARENT":
+        from palmcast.engine.schedule import ENGINE_PARENT
+
+        return ENGINE_PARENT
+    if name == "LocalExecutor":
+        from palmcast.engine.local_executor import LocalExecutor
+
+        return LocalExecutor
+    raise AttributeError(name)
+
+
+# Plain classes, not dataclasses: `dataclasses` imports inspect, ast and dis (about 30 ms of
+# every no-op run, which builds no unit).
 class Unit:
-    id: str
-    instance: str
-    kind: str  # "stage" | "shard" | "merge"
-    key: str
-    deps: list[str]
-    shard: tuple[int, int] | None = None
-    force: bool = False
-    status: str = "pending"  # pending running built reused failed skipped interrupted
-    error: str = ""
-    bad_input: bool = False  # the stage refused its input in one line: no traceback tail
-    duration: float = 0.0
-    log: str = ""
+    __slots__ = ("id", "instance", "kind", "key", "deps", "shard", "force", "status", "error", "bad_input",
+                 "duration", "log")
+
+    def __init__(self, id: str, instance: str, kind: str, key: str, deps: list[str],
+                 shard: tuple[int, int] | None = None, force: bool = False) -> None:
+        self.id, self.instance, self.key, self.deps = id, instance, key, deps
+        self.kind = kind  # "stage" | "shard" | "merge"
+        self.shard, self.force = shard, force
+        self.status = "pending"  # pending running built reused failed skipped interrupted
+        self.error = ""
+        self.bad_input = False  # the stage refused its input in one line: no traceback tail
+        self.duration = 0.0
+        self.log = ""
+
+    def __repr__(self) -> str:
+        return f"Unit({self.id!r}, {self.status})"
 
 
-@dataclass
 class RunOptions:
-    jobs: int = 1
-    keep_going: bool = False
-    force: list[str] = field(default_factory=list)
-    dry_run: bool = False
+    def __init__(self, jobs: int = 1, keep_going: bool = False, force: list[str] | None = None,
+                 dry_run: bool = False) -> None:
+        self.jobs, self.keep_going, self.dry_run = jobs, keep_going, dry_run
+        self.force = force if force is not None else []
 
 
 _last_id = [""]
@@ -67,7 +80,7 @@ def run_id() -> str:
     """A new run id: UTC time to the microsecond and the pid (never the same twice in a process,
     so the points of a sweep, created one after another, each get their own)."""
     while True:
-        rid = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%fZ") + f"-{os.getpid()}"
+        rid = utc_stamp_us() + f"-{os.getpid()}"
         if rid != _last_id[0]:
             _last_id[0] = rid
             return rid
@@ -76,6 +89,8 @@ def run_id() -> str:
 class Runner:
     def __init__(self, project: Project, plan: Plan, keyed: dict[str, Keyed], options: RunOptions, reporter: Any,
                  executor: Executor | None = None) -> None:
+        from palmcast.engine.local_executor import LocalExecutor
+
         self.p = project
         self.executor: Executor = executor or LocalExecutor(options.jobs)
         self.plan = plan
@@ -90,6 +105,7 @@ class Runner:
     # ------------------------------------------------------------ planning
 
     def prepare(self, forced: set[str]) -> None:
+        from palmcast.engine.explain import explain_all, summary
         from palmcast.engine.lease import take_lease
 
         store = self.p.store
@@ -138,6 +154,8 @@ class Runner:
         return d
 
     def job(self, u: Unit) -> dict[str, Any]:
+        from palmcast.engine.platform_info import platform_info
+
         k = self.keyed[u.instance]
         inst = k.instance
         store = self.p.store
@@ -202,6 +220,8 @@ class Runner:
 
     def execute(self) -> str:
         """Run every unit; returns the run status: ok | failed | interrupted (``schedule.execute``)."""
+        if not self.units:
+            return "ok"  # nothing to build: the execute loop (signal, selectors) is not even imported
         from palmcast.engine.schedule import execute
 
         return execute([self], self.executor, self.opt.keep_going, self.rep)[0]
@@ -217,10 +237,13 @@ class Runner:
     def _publish(self, name: str, action: dict[str, Any]) -> bool:
         """Copy the stage's published outputs into the work tree after checking every file's
         digest against the manifest; False (and the stage marked failed) on a mismatch."""
+        k = self.keyed[name]
+        if not k.instance.publish:
+            return True
         from palmcast.engine.integrity import published_damage
         from palmcast.engine.paths import inside
+        from palmcast.engine.publish import publish_output
 
-        k = self.keyed[name]
         for out, dest in k.instance.publish.items():
             target = self.p.root / dest
             problem = published_damage(self.p.store, k.key, out, self.p.keymaker.stat)
@@ -267,7 +290,7 @@ class Runner:
             "profile": self.plan.profile,
             "overrides": self.plan.overrides,
             "started": started,
-            "ended": datetime.now(UTC).isoformat(timespec="milliseconds"),
+            "ended": utc_iso_ms(),
             "duration_s": round(time.monotonic() - t0, 4),
             "status": status,
             "exit_code": {"ok": 0, "failed": 1, "interrupted": 130}[status],

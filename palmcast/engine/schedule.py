@@ -21,9 +21,7 @@ from __future__ import annotations
 import json
 import os
 import signal
-import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -34,16 +32,19 @@ if TYPE_CHECKING:
 ENGINE_PARENT = str(Path(__file__).resolve().parents[2])
 
 
-@dataclass
 class Task:
     """One key to build: the owner's unit, shown as ``id`` (the unit's id, plus ``@<run name>``
-    where the runners' units of that id have different keys)."""
+    where the runners' units of that id have different keys). A plain class: ``dataclasses``
+    imports inspect, ast and dis, about 30 ms of every no-op run."""
 
-    id: str
-    unit: Unit
-    owner: int  # index of the owning runner
-    runners: list[int]  # every runner that needs the key, owner first
-    deps: list[str] = field(default_factory=list)  # keys of the tasks it reads from
+    __slots__ = ("id", "unit", "owner", "runners", "deps")
+
+    def __init__(self, id: str, unit: Unit, owner: int, runners: list[int], deps: list[str] | None = None) -> None:
+        self.id = id
+        self.unit = unit
+        self.owner = owner  # index of the owning runner
+        self.runners = runners  # every runner that needs the key, owner first
+        self.deps = deps if deps is not None else []  # keys of the tasks it reads from
 
     # the reporter reads these off what it is given
     @property
@@ -120,6 +121,8 @@ def execute(runners: list[Runner], executor: Executor, keep_going: bool, rep: An
     interrupted = False
     # Workers turn Ctrl-C into "interrupted" whatever they inherit; the runner must hear it
     # too, even when started with SIGINT ignored (a background job, some test harnesses)
+    import threading
+
     main_thread = threading.current_thread() is threading.main_thread()  # signal.signal's rule
     previous = signal.signal(signal.SIGINT, signal.default_int_handler) if main_thread else None
     try:

@@ -211,6 +211,34 @@ def test_noop_run_imports_neither_yaml_nor_pydantic(tmp_path):
     assert "LOADED []" in p.stdout, p.stdout + p.stderr
 
 
+def test_noop_run_imports_no_build_machinery(tmp_path):
+    # issue 19: a no-op run builds nothing, so it needs neither the execute loop nor dataclasses
+    # (inspect, ast, dis: about 30 ms), threading, datetime, shutil (zlib, bz2, lzma) or selectors
+    root = make(tmp_path)
+    run(root)
+    heavy = ("dataclasses", "inspect", "threading", "datetime", "shutil", "selectors", "signal", "socket")
+    probe = (
+        "import sys\n"
+        f"before = {{m for m in {heavy!r} if m in sys.modules}}\n"
+        "from palmcast.engine.cli import entry\n"
+        "rc = entry(['-C', sys.argv[1], 'run', '-q'])\n"
+        f"print('LOADED', rc, sorted(m for m in {heavy!r} if m in sys.modules and m not in before))\n"
+    )
+    p = subprocess.run([sys.executable, "-c", probe, str(root)], capture_output=True, text=True, env=env(), cwd=REPO)
+    assert "LOADED 0 []" in p.stdout, p.stdout + p.stderr
+
+
+def test_clock_strings_are_those_of_datetime():
+    from datetime import UTC, datetime
+
+    from palmcast.engine.clock import utc_iso_ms, utc_stamp_us
+
+    for ns in (0, 1_781_712_345_678_901_234, 1_781_712_345_000_000_999):
+        dt = datetime.fromtimestamp(ns // 1000 / 1e6, UTC).replace(microsecond=ns // 1000 % 1_000_000)
+        assert utc_iso_ms(ns) == dt.isoformat(timespec="milliseconds")
+        assert utc_stamp_us(ns) == dt.strftime("%Y%m%dT%H%M%S%fZ")
+
+
 def test_docs_study_example_resolves_in_both_profiles(tmp_path):
     text = (REPO / "docs/engine.md").read_text()
     block = text.split("## A study-shaped pipeline.yaml")[1].split("```yaml\n")[1].split("```")[0]
