@@ -23,7 +23,6 @@ import json
 import logging
 import os
 import signal
-import socket
 import sys
 import time
 import traceback
@@ -36,10 +35,12 @@ KILL_POINTS = ("locked", "tmp", "stage", "outputs", "hashed", "manifest", "fsync
 
 
 def preload() -> None:
-    """Import what every build needs, once, in the runner (forked workers inherit it)."""
-    import filelock  # noqa: F401
+    """Import what every build needs, once, in the runner (forked workers inherit it, and a pool
+    worker that imports nothing beyond these stays reusable: ``pool.Baseline``)."""
+    import importlib.util  # noqa: F401
+    import shutil  # noqa: F401
 
-    from palmcast.engine import context, errors, hashing, store  # noqa: F401
+    from palmcast.engine import context, errors, flock, hashing, integrity, progress, store  # noqa: F401
 
 
 def _hook(point: str) -> None:
@@ -145,7 +146,7 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
             started=started,
             ended=_now(),
             duration_s=round(time.monotonic() - t0, 6),
-            host=socket.gethostname(),
+            host=os.uname().nodename,  # = gethostname(), without importing socket into the runner
             pid=os.getpid(),
             log=job["log"],
         )
@@ -156,7 +157,10 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
         store.publish(tmp, key, replace=replace)
         tmp = None
         _hook("published")
-        rmtree(work)
+        try:
+            os.rmdir(work)  # the usual case, an empty scratch directory: one call
+        except OSError:
+            rmtree(work)
         return {"status": "built", "key": key, "duration_s": manifest["duration_s"], "waited_s": round(waited, 3)}
     finally:
         # a second Ctrl-C / SIGTERM must not interrupt the cleanup
@@ -200,9 +204,9 @@ def run_stage(job: dict[str, Any], tmp: Path, work: Path) -> dict[str, Any]:
     log_path = Path(job["log"])
     log_path.parent.mkdir(parents=True, exist_ok=True)
     # No flush of the inherited streams: in a forked worker their buffers hold the runner's output.
-    logf = open(log_path, "ab", buffering=0)  # noqa: SIM115 - lives as long as the stage
-    os.dup2(logf.fileno(), 1)
-    os.dup2(logf.fileno(), 2)
+    with open(log_path, "ab", buffering=0) as logf:  # fds 1 and 2 keep it open (a pool worker must not leak it)
+        os.dup2(logf.fileno(), 1)
+        os.dup2(logf.fileno(), 2)
     # fresh stream objects: never share buffers or locks with the parent's (forked) ones
     sys.stdout = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115
     sys.stderr = open(2, "w", buffering=1, closefd=False)  # noqa: SIM115
@@ -254,6 +258,13 @@ def _on_term(signum: int, frame: Any) -> None:
 
 def serve(job: dict[str, Any], result_fd: int) -> int:
     """Build ``job`` and write its result line to ``result_fd``; returns the exit code."""
+    code, res = build(job)
+    os.write(result_fd, (json.dumps(res) + "\n").encode())
+    return code
+
+
+def build(job: dict[str, Any]) -> tuple[int, dict[str, Any]]:
+    """Build ``job``: (exit code: 0 built or reused, 1 failed, 130 interrupted; the result record)."""
     signal.signal(signal.SIGTERM, _on_term)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
@@ -284,8 +295,7 @@ def serve(job: dict[str, Any], result_fd: int) -> int:
         res = {"status": "failed", "key": job["key"], "error": msg, "bad_input": bad_input or full,
                "traceback": tb[-4000:]}
         code = 1
-    os.write(result_fd, (json.dumps(res) + "\n").encode())
-    return code
+    return code, res
 
 
 def main() -> None:
