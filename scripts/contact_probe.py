@@ -33,6 +33,7 @@ from palmcast.features.clip_tokens import clip_image
 from palmcast.features.extract import preprocess
 from palmcast.features.hand_removal import remove_hands
 from palmcast.probes import contact as cp
+from palmcast.probes.localisation import robot_contact_views
 from palmcast.report.tables import OPEN_TOLERANCE
 
 
@@ -56,13 +57,6 @@ def stride16(model: nn.Module, arch: str, finetune: bool) -> tuple[nn.Module, nn
 def maps_of(trunk: nn.Module, images: list[np.ndarray], cfg) -> torch.Tensor:
     out = [trunk(preprocess(images[s : s + 32], cfg)).float() for s in range(0, len(images), 32)]
     return torch.cat(out).contiguous()
-
-
-def robot_views(trials_per_cell: int, width: int, height: int) -> tuple[list[np.ndarray], np.ndarray]:
-    """Initial renders of Tables 1–2's seeded scenes (the trials' seeds) and the oracle's contact pixel in each."""
-    from palmcast.probes.localisation import robot_contact_views
-
-    return robot_contact_views(trials_per_cell, width, height, 0)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -136,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
             vy += got[1]
         sets["validation hand-free renders, moved"] = (maps_of(trunk, vi, backbone.config), np.array(vy))
     if args.robot_trials > 0:
-        imgs, contacts = robot_views(args.robot_trials, 320, 240)
+        imgs, contacts = robot_contact_views(args.robot_trials, 320, 240, 0)  # the trials' own seeds
         sets["robot initial images (oracle contact)"] = (maps_of(trunk, imgs, backbone.config), contacts)
     model = cp.fit_localiser(xtr, ytr, args.head, blocks, args.epochs, args.seed)
     const = ytr.mean(0).numpy()

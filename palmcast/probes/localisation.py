@@ -116,8 +116,11 @@ def robot_contact_views(scenes_per_cell: int, width: int, height: int, seed: int
     oracle's contact pixel (its h_1, normalised) in each: the robot-view contact ground truth."""
     from palmcast.trials.views import contact_views
 
-    views = list(contact_views(scenes_per_cell, seed, {"width": width, "height": height}))
-    return [rgb for _, _, rgb, _ in views], np.asarray([h[0, :2] for _, _, _, h in views], np.float64)
+    images, contacts = [], []
+    for _, _, rgb, h in contact_views(scenes_per_cell, seed, {"width": width, "height": height}):
+        images.append(rgb)  # each scene (a compiled model and its renderer) is dropped as the loop moves on
+        contacts.append(h[0, :2])
+    return images, np.asarray(contacts, np.float64)
 
 
 def gate(human_tokens: np.ndarray, human_contact: np.ndarray, robot_tokens: np.ndarray,

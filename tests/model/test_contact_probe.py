@@ -131,7 +131,10 @@ def test_script_prints_the_table_and_refuses_bad_rows(tmp_path, capsys):
 
 
 def test_robot_views_pair_each_initial_render_with_the_oracle_contact():
-    images, contacts = contact_probe_script.robot_views(1, 320, 240)
+    # what the script scores on: the trials' own seeds
+    from palmcast.probes.localisation import robot_contact_views
+
+    images, contacts = robot_contact_views(1, 320, 240, 0)
     assert len(images) == len(contacts) == 11  # Tables 1 and 2, one scene per cell
     assert images[0].shape == (240, 320, 3) and images[0].dtype == np.uint8
     assert ((0 < contacts) & (contacts < 1)).all()
