@@ -15,7 +15,7 @@ from typing import Any, NamedTuple, Protocol
 from palmcast.engine.resources import Resources
 
 
-class Done(NamedTuple):  # not a dataclass: see progress.Snapshot
+class Done(NamedTuple):  # not a dataclass: importing dataclasses (inspect, ast, dis) costs a no-op run about 30 ms
     """A unit that ended: the worker's exit code and output (its last line is the result JSON).
 
     ``lost`` is set instead when no worker outcome exists (the worker or its node died and

@@ -94,10 +94,10 @@ class PoolProc(Proc):
 
     def send(self, job: dict[str, Any]) -> bool:
         """Hand the worker a job; False if it is gone (its job pipe is broken)."""
-        data = memoryview((json.dumps(job) + "\n").encode())
+        from palmcast.engine.pool import write_all  # imported by fork_worker already
+
         try:
-            while data:
-                data = data[os.write(self.job_fd, data):]
+            write_all(self.job_fd, (json.dumps(job) + "\n").encode())
         except BrokenPipeError:
             return False
         return True

@@ -103,7 +103,6 @@ class UnitState:
         self.umask = os.umask(0o022)
         os.umask(self.umask)
         self.path = list(sys.path)
-        self.modules = set(sys.modules)
         self.fds = [os.dup(fd) for fd in (0, 1, 2)]
         self.streams = (sys.stdin, sys.stdout, sys.stderr)
         self.signals = {s: _getsignal(s) for s in _SIGNALS}
@@ -154,7 +153,8 @@ class UnitState:
                 os.environ[os.fsdecode(k)] = os.fsdecode(v)
 
 
-def _write_all(fd: int, data: bytes) -> None:
+def write_all(fd: int, data: bytes) -> None:
+    """Write all of ``data`` to the pipe ``fd`` (a pipe takes at most its buffer per call)."""
     view = memoryview(data)
     while view:
         view = view[os.write(fd, view):]
@@ -187,7 +187,7 @@ def serve_forever(job_fd: int, result_fd: int, once: bool) -> None:
                     sys.modules[stage_module] = shadowed
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
             retire = ("one unit per worker" if once else "the unit failed" if code else None) or base.dirty()
-            _write_all(result_fd, (json.dumps({"rc": code, "retire": retire, "result": res}) + "\n").encode())
+            write_all(result_fd, (json.dumps({"rc": code, "retire": retire, "result": res}) + "\n").encode())
             if retire:
                 break
     finally:

@@ -15,7 +15,7 @@ from typing import Any, NamedTuple
 GIB = 1024**3
 
 
-class Resources(NamedTuple):  # not a dataclass: see progress.Snapshot
+class Resources(NamedTuple):  # not a dataclass: importing dataclasses (inspect, ast, dis) costs a no-op run about 30 ms
     """CPUs, GPUs (fractions allowed, as in Ray) and memory in GiB (0: no reservation) per unit."""
 
     cpus: float = 1.0
