@@ -29,7 +29,8 @@ if TYPE_CHECKING:
     from palmcast.engine.project import Project
     from palmcast.engine.spec import Plan
 
-__all__ = ["ENGINE_PARENT", "LocalExecutor", "RunOptions", "Runner", "Unit", "plan_keys", "run_id", "write_record"]
+# ENGINE_PARENT and LocalExecutor come from the module __getattr__ below, on first use
+__all__ = ["ENGINE_PARENT", "LocalExecutor", "RunOptions", "Runner", "Unit", "plan_keys", "run_id", "write_record"]  # noqa: F822
 
 
 def __getattr__(name: str) -> Any:

@@ -9,6 +9,7 @@ import sys
 import pytest
 from engine_helpers import env, write, write_spec
 
+
 def test_the_runner_does_not_import_filelock(tmp_path):
     # filelock's at-fork handlers cost every fork of the runner about 4 ms of CPU
     write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}},

@@ -66,11 +66,11 @@ def test_varied_composition_keeps_the_acted_objects_and_thins_the_rest() -> None
         assert kinds <= set(b.layout.placements)
         assert set(t.initial) == set(t.layout.initial_state) <= kinds  # no state for an absent object
         xs = sorted((t.layout.placements[k].x, k) for k in kinds)
-        for (x0, k0), (x1, k1) in zip(xs, xs[1:]):  # moved objects never reach a kept neighbour
+        for (x0, k0), (x1, k1) in zip(xs, xs[1:], strict=False):  # moved objects never reach a kept neighbour
             assert x1 - x0 >= 0.42 or x1 - x0 >= (b.layout.placements[k1].x - b.layout.placements[k0].x) - 1e-9
         counts.append(len(kinds))
     assert min(counts) == 1 and max(counts) >= 3  # single-object kitchens, and fuller ones
-    moved = [abs(t.layout.placements[k].x - b.layout.placements[k].x) for b, t in zip(base, thin) for k in t.layout.placements]
+    moved = [abs(t.layout.placements[k].x - b.layout.placements[k].x) for b, t in zip(base, thin, strict=True) for k in t.layout.placements]
     assert max(moved) > 0.1
 
 
