@@ -43,6 +43,8 @@ from array import array
 from pathlib import Path
 from typing import Any
 
+from palmcast.engine import statmany
+
 TREE_CACHE_MAGIC = "palmcast-tree"
 TREE_CACHE_VERSION = 1
 NEVER = (-1, -1, -1, -1)  # the signature of a file too young to trust: never matches a stat
@@ -54,21 +56,6 @@ class _Changed(Exception):
 
 def _settled(*ns: int, racy_ns: int) -> bool:
     return time.time_ns() - max(ns) > racy_ns
-
-
-def _sig_bytes(full: str, names: tuple[str, ...]) -> bytes:
-    """The packed (size, mtime_ns, inode, ctime_ns) of each file of ``names`` in directory ``full``."""
-    flat: list[int] = []
-    ext = flat.extend
-    st = os.stat
-    fd = os.open(full, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        for n in names:
-            s = st(n, dir_fd=fd)
-            ext((s.st_size, s.st_mtime_ns, s.st_ino, s.st_ctime_ns))
-    finally:
-        os.close(fd)
-    return array("q", flat).tobytes()
 
 
 def _valid_record(r: Any) -> bool:
@@ -87,6 +74,7 @@ class TreeDigests:
         self.legacy = legacy  # path -> (sig, digest) | None: the per-file stat cache's entry, taken out of it
         self.hashed_bytes = 0
         self._dirty: dict[str, dict[str, tuple]] = {}  # root -> new table, to be saved
+        self._sigs: dict[str, bytes | None] = {}  # directory -> its recorded files' signatures, taken up front
 
     def file_for(self, root: str) -> Path | None:
         if self.cache_dir is None:
@@ -125,6 +113,7 @@ class TreeDigests:
 
         full = os.path.abspath(root)
         table = self._load(full)
+        self._sigs = self._stat_recorded(full, table)
         new: dict[str, tuple] = {}
         chunks: list[bytes] = []
         try:
@@ -139,6 +128,7 @@ class TreeDigests:
             warn(self.file_for(full) or full, "damaged cache discarded; rebuilding it")
             new, chunks = {}, []
             self._walk(full, "", {}, new, chunks, False)
+        self._sigs = {}
         if new != table:
             self._dirty[full] = new
         h = blake3.blake3()
@@ -146,6 +136,16 @@ class TreeDigests:
         h.update(b",".join(chunks))
         h.update(b"]")
         return h.hexdigest()
+
+    @staticmethod
+    def _stat_recorded(full: str, table: dict[str, tuple]) -> dict[str, bytes | None]:
+        """The signatures of the files of every directory whose listing the table may vouch for,
+        in one batch (``statmany``: on several cores for a large tree)."""
+        batch = []
+        for rel, rec in table.items():
+            if rel.__class__ is str and _valid_record(rec) and rec[0] is not None:
+                batch.append((f"{full}/{rel[:-1]}" if rel else full, rec[1]))
+        return {d: sig for (d, _), sig in zip(batch, statmany.many(batch), strict=True)}
 
     def _walk(self, full: str, rel: str, table: dict[str, tuple], new: dict[str, tuple], chunks: list[bytes],
               trust: bool) -> None:
@@ -157,11 +157,7 @@ class TreeDigests:
         if rec is not None and not _valid_record(rec):
             rec = None
         if trust and rec is not None and rec[0] == dsig:
-            try:
-                same = _sig_bytes(full, rec[1]) == rec[2]
-            except (OSError, OverflowError):
-                same = False
-            if not same:
+            if self._sigs.pop(full, None) != rec[2]:
                 rec = self._scan(full, rel, rec, dsig, st)
         else:
             rec = self._scan(full, rel, rec, dsig, st)
