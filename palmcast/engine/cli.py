@@ -174,7 +174,7 @@ def _sweep(args: argparse.Namespace, project: Project) -> int:
         for r in runners:
             for n, a in r.actions.items():
                 (rep.reused if a["action"] == "reused" else rep.planned)(f"{n} @{r.plan.name}", a["reason"])
-        project.keymaker.save()
+        project.save_caches()
         return 0
     if tasks and stream.isatty() and not args.quiet:
         from palmcast.engine.reporter import RichReporter
@@ -240,7 +240,7 @@ def _run_plan(args: argparse.Namespace, project: Project, plan: Plan) -> tuple[d
     if args.dry_run:
         for n, a in runner.actions.items():
             (runner.rep.reused if a["action"] == "reused" else runner.rep.planned)(n, a["reason"])
-        project.keymaker.save()
+        project.save_caches()
         if args.json:
             print(json.dumps({"profile": plan.profile, "name": plan.name, "stages": runner.actions}, indent=1))
         return None, 0
@@ -267,7 +267,7 @@ def _conclude(args: argparse.Namespace, project: Project, runner: Any, status: s
     plan, rep = runner.plan, runner.rep
     record = runner.summarise(status, started, t0)
     path = write_record(project, record)
-    project.keymaker.save()
+    project.save_caches()
     if args.json and print_json:
         print(json.dumps(record, indent=1, sort_keys=True))
     built = sum(1 for a in record["stages"].values() if a["action"] == "built")
@@ -312,7 +312,7 @@ def cmd_diff(args: argparse.Namespace) -> int:
 
     project = _project(args)
     d = compare(side(project, args.a, args.profile), side(project, args.b, args.profile), args.all)
-    project.keymaker.save()
+    project.save_caches()
     print(json.dumps(d, indent=1, sort_keys=True) if args.json else markdown(d))
     return 0
 
@@ -338,7 +338,7 @@ def cmd_status(args: argparse.Namespace) -> int:
     names = select(plan, args.stages)
     keyed = project.keymaker.keys(plan, names)
     report = explain_all(plan, keyed, project.store)
-    project.keymaker.save()
+    project.save_caches()
     if args.json:
         print(json.dumps({"profile": plan.profile, "stages": report}, indent=1))
         return 0
@@ -371,7 +371,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     plan = project.plan(args.profile, args.sets)
     names = _match(plan, args.stage)
     keyed = project.keymaker.keys(plan, names)
-    project.keymaker.save()
+    project.save_caches()
     out: dict[str, Any] = {}
     for n in names:
         k = keyed[n]

@@ -22,7 +22,7 @@ def states(plan: Plan, project: Project) -> dict[str, dict[str, Any]]:
 
     keyed = project.keymaker.keys(plan)
     report = explain_all(plan, keyed, project.store)
-    project.keymaker.save()
+    project.save_caches()
     return report
 
 

@@ -93,6 +93,7 @@ def explain_all(plan: Plan, keyed: dict[str, Keyed], store: Store) -> dict[str, 
     # a named run compares with its own last run, else with the profile's (what --set changes)
     latest = {**store.latest(plan.profile), **(store.latest(plan.name) if plan.name else {})}
     out: dict[str, dict[str, Any]] = {}
+    store.prefetch_checks([k.key for k in keyed.values()])
     for name, k in keyed.items():
         damage = store.damage(k.key) if store.complete(k.key) else None
         if store.complete(k.key) and damage is None:

@@ -45,7 +45,7 @@ class Project:
         root = root.resolve()
         cache = root / ".palmcast"
         spec = load_spec(root / SPEC_FILE, cache / "spec")
-        return cls(root, spec, Store(root), cache)
+        return cls(root, spec, Store(root, cache), cache)
 
     def plan(self, profile: str | None, overrides: list[str] | dict[str, Any] = (), name: str | None = None) -> Plan:
         from palmcast.engine.params_schema import check_plan
@@ -66,6 +66,11 @@ class Project:
         if self._keymaker is None:
             self._keymaker = KeyMaker(self.root, self.cache_dir)
         return self._keymaker
+
+    def save_caches(self) -> None:
+        """Write back what this command learnt (stat, code and damage-check caches)."""
+        self.keymaker.save()
+        self.store.save()
 
     def commit(self) -> str | None:
         """The git commit of the work tree (read from .git without running git)."""

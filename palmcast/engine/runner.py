@@ -111,6 +111,7 @@ class Runner:
 
         store = self.p.store
         self.lease = take_lease(self, store, plan_keys(self.keyed))  # gc keeps these until the run ends
+        store.prefetch_checks([k.key for k in self.keyed.values()])
         why = None
         for name, k in self.keyed.items():
             inst = k.instance

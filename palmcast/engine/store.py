@@ -114,8 +114,14 @@ def rmtree(p: Path) -> None:
 class Store:
     """Paths, completeness, locks and atomic publication of artifacts."""
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, cache_dir: Path | None = None) -> None:
+        from palmcast.engine.checked import CheckedArtifacts
+        from palmcast.engine.hashing import RACY_NS
+
         self.base = root / "artifacts"
+        self._base_s = os.fspath(self.base)
+        # artifacts that passed ``damage``, by their files' signatures (None: check every time)
+        self.checked = CheckedArtifacts(cache_dir / "checked.bin" if cache_dir is not None else None, RACY_NS)
 
     def path(self, key: str) -> Path:
         return self.base / key[:2] / key
@@ -141,7 +147,10 @@ class Store:
         its manifest's shape, and each output file's size and mtime against the manifest. A
         file whose mtime alone differs (a store copied without ``-p``) is hashed and compared
         (``digest(path, stat)``, e.g. the stat cache's, else a plain hash). None when it passes
-        (``verify`` re-hashes every byte)."""
+        (``verify`` re-hashes every byte). An artifact that passed before and whose files are all
+        unchanged since passes at once (``checked``)."""
+        if self.checked.passes(self._base_s, key):
+            return None
         base = self.path(key)
         try:
             m = self.manifest(key)
@@ -149,6 +158,7 @@ class Store:
             return str(e).split("; ")[0]
         mtimes = m.get("mtimes") if isinstance(m.get("mtimes"), dict) else {}
         base_s = os.fspath(base)
+        groups: dict[str, list[str]] = {"": ["manifest.json"]}
         for name, o in m["outputs"].items():
             files = {name: (o["size"], o["digest"])} if o["type"] == "file" else {
                 f"{name}/{rel}": (v[0], v[1]) for rel, v in o["files"].items()}
@@ -165,7 +175,17 @@ class Store:
 
                     if (digest(p, st) if digest else hash_file(p, st.st_size)) != want:
                         return f"{p}: content differs from the manifest"
+                d, _, n = rel.rpartition("/")
+                groups.setdefault(d, []).append(n)
+        self.checked.record(self._base_s, key, [(d, tuple(ns)) for d, ns in groups.items()])
         return None
+
+    def prefetch_checks(self, keys: list[str]) -> None:
+        """Take the signatures that ``damage`` of each of ``keys`` compares, in one batch."""
+        self.checked.prefetch(self._base_s, keys)
+
+    def save(self) -> None:
+        self.checked.save(self._base_s)
 
     def lock(self, key: str) -> Any:
         """A per-key inter-process lock (flock; released by the kernel if the holder dies)."""

@@ -1,0 +1,134 @@
+"""Artifacts that passed the damage check, remembered by the signatures of their files.
+
+``Store.damage`` compares each output file's size and mtime with the manifest before an
+artifact is reused or called up to date: for the smoke study that is 29 manifests (3.5 MB
+of JSON) and 10,700 files, most of a warm ``status``. Once an artifact has passed, this
+cache keeps, per key, the (size, mtime_ns, inode, ctime_ns) of every file the check read,
+the manifest included, grouped by directory. The next check ``stat``-s the same files
+(``statmany``, in one batch for all keys) and, if every signature is unchanged, the
+artifact passes without its manifest being read: nothing the full check looks at can have
+changed, since any write, ``chmod``, ``touch`` or replacement changes a file's ctime or
+inode, and no call sets a ctime back. Anything else (a signature differs, a file is
+missing, no entry) falls back to the full check. As everywhere in the engine, signatures
+younger than ``RACY_NS`` are not kept.
+
+``.palmcast/checked.bin`` is ``marshal``-ed, written only by this engine, and disposable:
+a damaged one is discarded with one warning. Entries of artifacts no longer in the store
+are dropped when it is saved.
+"""
+
+from __future__ import annotations
+
+import marshal
+import os
+import time
+from array import array
+from pathlib import Path
+from typing import Any
+
+from palmcast.engine import statmany
+
+MAGIC, VERSION = "palmcast-checked", 1
+Groups = list[tuple[str, tuple[str, ...]]]  # (directory relative to the artifact, file names)
+
+
+def _valid(entry: Any) -> bool:
+    return (entry.__class__ is tuple and len(entry) == 2 and entry[0].__class__ is tuple
+            and entry[1].__class__ is tuple and len(entry[0]) == len(entry[1])
+            and all(g.__class__ is tuple and len(g) == 2 and g[0].__class__ is str and g[1].__class__ is tuple
+                    for g in entry[0])
+            and all(s.__class__ is bytes for s in entry[1]))
+
+
+def _abs(base: str, d: str) -> str:
+    return f"{base}/{d}" if d else base
+
+
+class CheckedArtifacts:
+    """``key -> (groups, signatures)`` of the artifacts that passed ``Store.damage``."""
+
+    def __init__(self, path: Path | None, racy_ns: int) -> None:
+        self.path = path
+        self.racy_ns = racy_ns
+        self._table: dict[str, tuple] | None = None
+        self._now: dict[str, list[bytes | None]] = {}  # key -> signatures taken by prefetch
+        self._dirty = False
+
+    @property
+    def table(self) -> dict[str, tuple]:
+        if self._table is None:
+            self._table = self._load()
+        return self._table
+
+    def _load(self) -> dict[str, tuple]:
+        from palmcast.engine.jsonio import warn
+
+        if self.path is None:
+            return {}
+        try:
+            raw = self.path.read_bytes()
+        except FileNotFoundError:
+            return {}
+        except OSError as e:
+            warn(self.path, f"cache unreadable ({e.strerror}); rebuilding it")
+            return {}
+        try:
+            data = marshal.loads(raw)
+            ok = data.__class__ is tuple and len(data) == 3 and data[0] == MAGIC and data[2].__class__ is dict
+        except (ValueError, EOFError, TypeError):
+            ok = False
+        if not ok:
+            warn(self.path, "damaged cache discarded; rebuilding it")
+            return {}
+        return data[2] if data[1] == VERSION else {}
+
+    def prefetch(self, store_base: str, keys: list[str]) -> None:
+        """Take the signatures of every remembered file of ``keys`` in one batch (on several
+        cores when it is large), for the ``passes`` calls that follow."""
+        batch, spans = [], []
+        for key in keys:
+            e = self.table.get(key)
+            if e is None or not _valid(e):
+                continue
+            base = f"{store_base}/{key[:2]}/{key}"
+            spans.append((key, len(batch), len(e[0])))
+            batch.extend((_abs(base, d), names) for d, names in e[0])
+        sigs = statmany.many(batch)
+        for key, start, n in spans:
+            self._now[key] = sigs[start:start + n]
+
+    def passes(self, store_base: str, key: str) -> bool:
+        """Whether every file the last passing check of ``key`` read is unchanged since."""
+        e = self.table.get(key)
+        if e is None or not _valid(e):
+            return False
+        now = self._now.pop(key, None)
+        if now is None:
+            base = f"{store_base}/{key[:2]}/{key}"
+            now = statmany.many([(_abs(base, d), names) for d, names in e[0]])
+        return list(e[1]) == now
+
+    def record(self, store_base: str, key: str, groups: Groups) -> None:
+        """Remember ``key`` as passed, with the signatures its files have now (none if one is racy)."""
+        base = f"{store_base}/{key[:2]}/{key}"
+        sigs = statmany.many([(_abs(base, d), names) for d, names in groups])
+        newest = time.time_ns() - self.racy_ns
+        for s in sigs:
+            if s is None:
+                return
+            a = array("q")
+            a.frombytes(s)
+            if any(a[i] > newest or a[i + 2] > newest for i in range(1, len(a), 4)):  # mtime, ctime
+                return
+        self.table[key] = (tuple(groups), tuple(sigs))
+        self._dirty = True
+
+    def save(self, store_base: str) -> None:
+        """Write the table back if it changed, without the keys no longer in the store."""
+        from palmcast.engine.jsonio import write_cache_bytes
+
+        if not self._dirty or self.path is None:
+            return
+        table = {k: v for k, v in self.table.items() if os.path.isdir(f"{store_base}/{k[:2]}/{k}")}
+        write_cache_bytes(self.path, marshal.dumps((MAGIC, VERSION, table)))
+        self._dirty = False

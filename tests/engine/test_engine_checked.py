@@ -1,0 +1,148 @@
+"""The damage check remembers artifacts that passed it (``checked``): an unchanged artifact
+passes without its manifest being read, and any change to one of its files is checked in full."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import pytest
+from engine_helpers import built, cli, run
+
+from palmcast.engine.checked import CheckedArtifacts
+from palmcast.engine.errors import StoreError
+from palmcast.engine.hashing import RACY_NS
+from palmcast.engine.store import Store
+
+
+def _settle() -> None:
+    time.sleep(RACY_NS / 1e9 + 0.05)  # signatures younger than RACY_NS are never remembered
+
+
+def _store(root):
+    return Store(root, root / ".palmcast")
+
+
+def _key(root, stage):
+    return Store(root).latest("smoke")[stage]["key"]
+
+
+def _no_manifest_reads(monkeypatch):
+    def refuse(self, key):
+        raise AssertionError(f"manifest of {key} read")
+
+    monkeypatch.setattr(Store, "manifest", refuse)
+
+
+def test_a_passed_artifact_passes_again_without_its_manifest(proj, monkeypatch):
+    _settle()
+    key = _key(proj, "shardy")  # a merge: its manifest names shard outputs too
+    st = _store(proj)
+    assert st.damage(key) is None
+    st.save()
+    assert (proj / ".palmcast/checked.bin").is_file()
+    again = _store(proj)
+    _no_manifest_reads(monkeypatch)
+    again.prefetch_checks([key])
+    assert again.damage(key) is None
+
+
+@pytest.mark.parametrize("how", ["resize", "remove", "manifest"])
+def test_a_change_after_a_pass_is_checked_in_full(proj, how):
+    _settle()
+    key = _key(proj, "mid")
+    st = _store(proj)
+    assert st.damage(key) is None
+    st.save()
+    art = st.path(key)
+    if how == "resize":
+        os.chmod(art / "out", 0o644)
+        with open(art / "out", "a") as f:
+            f.write("tampered")
+        want = "size differs from the manifest"
+    elif how == "remove":
+        os.unlink(art / "out")
+        want = "missing"
+    else:
+        m = art / "manifest.json"
+        os.chmod(m, 0o644)
+        m.write_text("[]")
+        want = "corrupt manifest"
+    got = _store(proj).damage(key)
+    assert got is not None and want in got, got
+
+
+def test_same_bytes_touched_passes_and_is_remembered_anew(proj, monkeypatch):
+    _settle()
+    key = _key(proj, "leaf")
+    st = _store(proj)
+    assert st.damage(key) is None
+    st.save()
+    os.utime(st.path(key) / "out", ns=(1_000_000_000, 1_000_000_000))  # mtime differs from the manifest
+    _settle()
+    st2 = _store(proj)
+    assert st2.damage(key) is None  # hashed, same digest
+    st2.save()
+    _no_manifest_reads(monkeypatch)
+    assert _store(proj).damage(key) is None
+
+
+def test_racy_artifacts_are_not_remembered(proj):
+    key = _key(proj, "gen")
+    art = _store(proj).path(key) / "out"
+    os.chmod(art, 0o644)
+    os.utime(art)  # its ctime is now: too young to vouch for
+    os.chmod(art, 0o444)
+    st = _store(proj)
+    # the mtime now differs from the manifest: a full check hashes the file, same bytes
+    assert st.damage(key) is None
+    assert key not in st.checked.table
+
+
+def test_damaged_cache_file_is_discarded_with_one_warning(proj, capfd):
+    _settle()
+    key = _key(proj, "gen")
+    (proj / ".palmcast").mkdir(exist_ok=True)
+    (proj / ".palmcast/checked.bin").write_bytes(b"\x00not marshal")
+    assert _store(proj).damage(key) is None
+    err = capfd.readouterr().err
+    assert err.count("palmcast: warning:") == 1 and "checked.bin: damaged cache discarded" in err
+
+
+def test_wrong_shaped_entry_falls_back_to_the_full_check():
+    c = CheckedArtifacts(None, RACY_NS)
+    c.table["k" * 64] = ("not", "an entry")
+    assert not c.passes("/nonexistent", "k" * 64)
+    c.prefetch("/nonexistent", ["k" * 64])
+
+
+def test_status_and_run_agree_through_the_cache(proj):
+    _settle()
+    for _ in range(2):  # the first status records, the second reads the cache
+        code, out, err = cli(proj, "status", "--json")
+        assert code == 0 and {s["state"] for s in json.loads(out)["stages"].values()} == {"up-to-date"}, err
+    assert (proj / ".palmcast/checked.bin").is_file()
+    f = _store(proj).path(_key(proj, "mid")) / "out"
+    os.chmod(f, 0o644)
+    with open(f, "a") as fh:
+        fh.write("x")
+    code, out, err = cli(proj, "status", "--json")
+    assert json.loads(out)["stages"]["mid"]["state"] == "stale"
+    rec = run(proj)
+    assert "mid" in built(rec) and "damaged" in rec["stages"]["mid"]["reason"]
+
+
+def test_entries_of_removed_artifacts_are_dropped_on_save(proj):
+    _settle()
+    st = _store(proj)
+    keys = [_key(proj, s) for s in ("gen", "mid")]
+    for k in keys:
+        assert st.damage(k) is None
+    from palmcast.engine.store import rmtree
+
+    rmtree(st.path(keys[0]))
+    st.save()
+    assert set(_store(proj).checked.table) == {keys[1]}
+    with pytest.raises(StoreError):
+        _store(proj).manifest(keys[0])
