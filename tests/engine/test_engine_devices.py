@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from conftest import write_base
+from base_project import write_base
 from engine_helpers import REPO, cli, counts, write_spec
 
 from palmcast.engine import devices

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from conftest import write_base
+from base_project import write_base
 from engine_helpers import cli, counts, env, run, write, write_spec
 from ray.cluster_utils import Cluster
 
