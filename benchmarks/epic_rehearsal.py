@@ -14,6 +14,9 @@ Run: ``.venv/bin/python benchmarks/epic_rehearsal.py [--out /tmp/palmcast-rehear
   the 145k files of ``data/frankmocap``) and ``python -c pass``, interleaved (baselines). ``--status-only`` skips the planning and labels
   figures (it still plans once, to know which pickles to write).
 
+The warm status is timed with its stat calls on every core (default) and in one process
+(``PALMCAST_STAT_WORKERS=1``), interleaved.
+
 Targets (issue 16): warm status <= 0.5 s; planning <= 10 s.
 """
 
@@ -102,11 +105,14 @@ def project_copy(out: Path) -> Path:
     return proj
 
 
-def cli_time(proj: Path, *args: str, python: list[str] | None = None) -> tuple[float, float]:
+def cli_time(proj: Path, *args: str, python: list[str] | None = None, **extra_env: str) -> tuple[float, float]:
     """(wall s, CPU s = user + sys) of one ``palmcast ARGS`` (or ``python PYTHON``) in ``proj``."""
     import resource
 
-    env = dict(os.environ, PYTHONPATH=str(proj))
+    env = dict(os.environ, PYTHONPATH=str(proj), **extra_env)
+    # as installed software runs: byte-code caches written and used (an environment that sets this
+    # variable would otherwise recompile the engine's modules on every call, 60 ms of each status)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     cmd = [sys.executable, *(python or ["-m", "palmcast.engine", "-C", str(proj), *args])]
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
@@ -177,18 +183,21 @@ def status_figures(out: Path, repeats: int) -> None:
     start-up and plan, without hashing ``data/frankmocap``) and ``python -c pass`` as baselines."""
     proj = project_copy(out)
     t_cold, c_cold = cli_time(proj, "status", "--profile", "paper")
-    warm, clip, bare = [], [], []
-    for _ in range(repeats):  # interleaved, so a change of load hits all three alike
+    warm, serial, clip, bare = [], [], [], []
+    for _ in range(repeats):  # interleaved, so a change of load hits all four alike
         bare.append(cli_time(proj, python=["-c", "pass"]))
         clip.append(cli_time(proj, "status", "--profile", "paper", "clip"))
         warm.append(cli_time(proj, "status", "--profile", "paper"))
-    (t_warm, c_warm), (t_clip, c_clip), (t_bare, c_bare) = (
-        (statistics.median(w for w, _ in xs), statistics.median(c for _, c in xs)) for xs in (warm, clip, bare))
+        serial.append(cli_time(proj, "status", "--profile", "paper", PALMCAST_STAT_WORKERS="1"))
+    (t_warm, c_warm), (t_serial, c_serial), (t_clip, c_clip), (t_bare, c_bare) = (
+        (statistics.median(w for w, _ in xs), statistics.median(c for _, c in xs)) for xs in (warm, serial, clip, bare))
     print(f"palmcast status --profile paper: cold {t_cold:.2f} s ({c_cold:.2f} CPU-s), warm {t_warm:.3f} s median, "
           f"{c_warm:.3f} CPU-s (target <= 0.5 s: {'met' if t_warm <= 0.5 else 'MISSED'}); "
           f"status of clip alone (no data/frankmocap) {t_clip:.3f} s / {c_clip:.3f} CPU-s "
           f"(the 145k-file input costs {t_warm - t_clip:.3f} s, {c_warm - c_clip:.3f} CPU-s); "
-          f"python -c pass {t_bare:.3f} s / {c_bare:.3f} CPU-s (status / bare {t_warm / t_bare:.1f}x)")
+          f"python -c pass {t_bare:.3f} s / {c_bare:.3f} CPU-s (status / bare {t_warm / t_bare:.1f}x); "
+          f"the same status stat-ing in one process (PALMCAST_STAT_WORKERS=1) {t_serial:.3f} s / {c_serial:.3f} CPU-s "
+          f"(parallel / one process {t_warm / t_serial:.2f}x)")
     print(f"load average at end: {os.getloadavg()[0]:.1f}")
 
 
