@@ -14,7 +14,9 @@ A child is forked only where that is safe and worth it: on Linux, from a process
 one thread (``/proc/self/task``: a fork beside other threads could inherit a lock that
 one of them holds), and for at least ``PARALLEL_MIN_FILES`` files.
 ``PALMCAST_STAT_WORKERS`` caps the number of processes (``1``: never fork). A child
-that fails for any reason only costs time: its share is done again in the parent.
+that fails for any reason only costs time: its share is done again in the parent. A child
+never runs the caller's code: it leaves with ``os._exit``, and signals are blocked across the
+fork and reset to their default actions in the child (a Ctrl-C ends it).
 """
 
 from __future__ import annotations
@@ -102,21 +104,7 @@ def many(batch: Batch) -> list[bytes | None]:
     children: list[tuple[int, int]] = []  # (pid, read end)
     try:
         for share in shares[1:]:
-            r, w = os.pipe()
-            pid = os.fork()
-            if pid == 0:  # the child: stat its share, send it, leave without running any cleanup
-                code = 1
-                try:
-                    os.close(r)
-                    data = marshal.dumps(_serial(share))
-                    view = memoryview(data)
-                    while view:
-                        view = view[os.write(w, view):]
-                    code = 0
-                finally:
-                    os._exit(code)
-            os.close(w)
-            children.append((pid, r))
+            children.append(_fork(share))
         out = _serial(shares[0])
         for (pid, r), share in zip(children, shares[1:], strict=True):
             out.extend(_receive(r, pid, share))
@@ -131,6 +119,43 @@ def many(batch: Batch) -> list[bytes | None]:
                 os.waitpid(pid, 0)
             except ChildProcessError:
                 pass
+
+
+def _fork(share: Batch) -> tuple[int, int]:
+    """A child that stats ``share`` and writes the marshalled signatures to a pipe: (pid, read end).
+
+    Signals are blocked across the fork: a Ctrl-C landing in the child before it has reset the
+    handlers would otherwise raise in a copy of the caller and run its cleanup there. The child
+    takes the default actions (a signal ends it; its share is then done in the parent)."""
+    import signal
+
+    stop = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
+    r, w = os.pipe()
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, stop)
+    pid = -1
+    try:
+        pid = os.fork()
+        if pid == 0:  # the child: leave without running any of the caller's cleanup
+            code = 1
+            try:
+                for s in stop:
+                    signal.signal(s, signal.SIG_DFL)
+                signal.pthread_sigmask(signal.SIG_SETMASK, old)
+                os.close(r)
+                view = memoryview(marshal.dumps(_serial(share)))
+                while view:
+                    view = view[os.write(w, view):]
+                code = 0
+            finally:
+                os._exit(code)
+    except BaseException:
+        os.close(r)
+        raise
+    finally:
+        if pid != 0:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        os.close(w)
+    return pid, r
 
 
 def _receive(r: int, pid: int, share: Batch) -> list[bytes | None]:

@@ -106,3 +106,33 @@ def test_when_not_to_fork(monkeypatch: pytest.MonkeyPatch) -> None:
     finally:
         stop.set()
         t.join()
+
+
+def test_a_signal_ends_the_child_and_never_runs_the_callers_cleanup(tmp_path, forking, monkeypatch):
+    """A SIGINT delivered to the child (as Ctrl-C reaches the whole process group) ends it by the
+    default action; its share is done in the parent, and no KeyboardInterrupt is raised there."""
+    import signal
+
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("needs two cores to split a batch")
+    batch = _tree(tmp_path)
+    want = [statmany.sig_bytes(d, n) for d, n in batch]
+    parent, real = os.getpid(), statmany._serial
+
+    def serial(share):  # noqa: ANN001, ANN202
+        if os.getpid() != parent:
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(share)
+
+    def cleanup(signum, frame):  # noqa: ANN001, ANN202
+        (tmp_path / f"cleanup-ran-in-{os.getpid()}").touch()  # what a caller's handler might do
+
+    monkeypatch.setattr(statmany, "_serial", serial)
+    previous = signal.signal(signal.SIGINT, cleanup)
+    try:
+        assert statmany.many(batch) == want
+        assert signal.getsignal(signal.SIGINT) is cleanup
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert not list(tmp_path.glob("cleanup-ran-in-*"))
+    assert not signal.pthread_sigmask(signal.SIG_BLOCK, set())  # nothing left blocked here
