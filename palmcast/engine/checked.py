@@ -28,16 +28,16 @@ from typing import Any
 
 from palmcast.engine import statmany
 
-MAGIC, VERSION = "palmcast-checked", 1
+MAGIC, VERSION = "palmcast-checked", 2  # 2: the manifest's metrics kept beside the signatures
 Groups = list[tuple[str, tuple[str, ...]]]  # (directory relative to the artifact, file names)
 
 
 def _valid(entry: Any) -> bool:
-    return (entry.__class__ is tuple and len(entry) == 2 and entry[0].__class__ is tuple
+    return (entry.__class__ is tuple and len(entry) == 3 and entry[0].__class__ is tuple
             and entry[1].__class__ is tuple and len(entry[0]) == len(entry[1])
             and all(g.__class__ is tuple and len(g) == 2 and g[0].__class__ is str and g[1].__class__ is tuple
                     for g in entry[0])
-            and all(s.__class__ is bytes for s in entry[1]))
+            and all(s.__class__ is bytes for s in entry[1]) and entry[2].__class__ is dict)
 
 
 def _abs(base: str, d: str) -> str:
@@ -45,7 +45,8 @@ def _abs(base: str, d: str) -> str:
 
 
 class CheckedArtifacts:
-    """``key -> (groups, signatures)`` of the artifacts that passed ``Store.damage``."""
+    """``key -> (groups, signatures, metrics)`` of the artifacts that passed ``Store.damage``
+    (the metrics are the manifest's, so a run record need not decode it either)."""
 
     def __init__(self, path: Path | None, racy_ns: int) -> None:
         self.path = path
@@ -53,6 +54,7 @@ class CheckedArtifacts:
         self._table: dict[str, tuple] | None = None
         self._now: dict[str, list[bytes | None]] = {}  # key -> signatures taken by prefetch
         self._dirty = False
+        self.passed: set[str] = set()  # keys that passed here by their signatures
 
     @property
     def table(self) -> dict[str, tuple]:
@@ -106,9 +108,16 @@ class CheckedArtifacts:
         if now is None:
             base = f"{store_base}/{key[:2]}/{key}"
             now = statmany.many([(_abs(base, d), names) for d, names in e[0]])
-        return list(e[1]) == now
+        if list(e[1]) != now:
+            return False
+        self.passed.add(key)
+        return True
 
-    def record(self, store_base: str, key: str, groups: Groups) -> None:
+    def metrics(self, key: str) -> dict[str, Any] | None:
+        """The manifest's metrics of a key that passed here by its signatures (else None)."""
+        return self.table[key][2] if key in self.passed else None
+
+    def record(self, store_base: str, key: str, groups: Groups, metrics: dict[str, Any]) -> None:
         """Remember ``key`` as passed, with the signatures its files have now (none if one is racy)."""
         base = f"{store_base}/{key[:2]}/{key}"
         sigs = statmany.many([(_abs(base, d), names) for d, names in groups])
@@ -120,7 +129,11 @@ class CheckedArtifacts:
             a.frombytes(s)
             if any(a[i] > newest or a[i + 2] > newest for i in range(1, len(a), 4)):  # mtime, ctime
                 return
-        self.table[key] = (tuple(groups), tuple(sigs))
+        try:
+            marshal.dumps(metrics)
+        except ValueError:  # not plain data: keep no entry rather than a partial one
+            return
+        self.table[key] = (tuple(groups), tuple(sigs), metrics)
         self._dirty = True
 
     def save(self, store_base: str) -> None:

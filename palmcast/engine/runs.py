@@ -138,7 +138,7 @@ def record_facts(store: Any, plan: Any, keyed: dict[str, Any], stages: dict[str,
         key = keyed[name].key
         if a.get("action") in ("built", "reused") and store.complete(key):
             try:
-                a["metrics"] = store.manifest(key).get("metrics", {})
+                a["metrics"] = store.metrics(key)
             except Exception:  # noqa: BLE001 - a corrupt manifest is verify's business, not the record's
                 a["metrics"] = {}
     read = {u for k in keyed.values() for u in k.instance.upstream}

@@ -177,8 +177,16 @@ class Store:
                         return f"{p}: content differs from the manifest"
                 d, _, n = rel.rpartition("/")
                 groups.setdefault(d, []).append(n)
-        self.checked.record(self._base_s, key, [(d, tuple(ns)) for d, ns in groups.items()])
+        metrics = m.get("metrics") if isinstance(m.get("metrics"), dict) else {}
+        self.checked.record(self._base_s, key, [(d, tuple(ns)) for d, ns in groups.items()], metrics)
         return None
+
+    def metrics(self, key: str) -> dict[str, Any]:
+        """The manifest's ``metrics`` (from the checked cache when ``damage`` passed there)."""
+        got = self.checked.metrics(key)
+        if got is None:
+            got = self.manifest(key).get("metrics", {})
+        return got
 
     def prefetch_checks(self, keys: list[str]) -> None:
         """Take the signatures that ``damage`` of each of ``keys`` compares, in one batch."""

@@ -146,3 +146,21 @@ def test_entries_of_removed_artifacts_are_dropped_on_save(proj):
     assert set(_store(proj).checked.table) == {keys[1]}
     with pytest.raises(StoreError):
         _store(proj).manifest(keys[0])
+
+
+def test_metrics_come_from_the_cache_once_an_artifact_passed_there(proj, monkeypatch):
+    key = _key(proj, "shardy")
+    m = _store(proj).path(key) / "manifest.json"
+    data = json.loads(m.read_text())
+    data["metrics"] = want = {"ade": 0.25, "cells": {"open": [3, 20]}, "n": 7}
+    os.chmod(m, 0o644)
+    m.write_text(json.dumps(data))
+    _settle()
+    st = _store(proj)
+    assert st.damage(key) is None and st.metrics(key) == want  # full check: the manifest was read
+    st.save()
+    again = _store(proj)
+    _no_manifest_reads(monkeypatch)
+    again.prefetch_checks([key])
+    assert again.damage(key) is None
+    assert again.metrics(key) == want
