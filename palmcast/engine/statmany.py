@@ -83,15 +83,29 @@ def _single_threaded() -> bool:
         return False
 
 
-def _shares(batch: Batch, n: int) -> list[Batch]:
-    """``batch`` cut into ``n`` contiguous runs of about equal file counts."""
+def _shares(batch: Batch, n: int) -> tuple[list[Batch], list[int]]:
+    """``batch`` cut into ``n`` runs of about equal file counts, a large directory's names split
+    between runs; and, per piece in run order, the index of the batch item it belongs to."""
     total = sum(len(names) for _, names in batch)
-    shares: list[Batch] = [[] for _ in range(n)]
-    done = 0
-    for item in batch:
-        shares[min(n - 1, done * n // max(total, 1))].append(item)
-        done += len(item[1])
-    return shares
+    per = -(-total // n)  # ceiling: every run but the last holds this many files
+    shares: list[Batch] = [[]]
+    owner: list[int] = []
+    room = per
+    for i, (d, names) in enumerate(batch):
+        start = 0
+        while True:
+            take = names[start:start + room]
+            if take or not names:
+                shares[-1].append((d, take))
+                owner.append(i)
+            start += len(take)
+            room -= len(take)
+            if room == 0 and len(shares) < n:
+                shares.append([])
+                room = per if len(shares) < n else total  # the last run takes whatever is left
+            if start >= len(names):
+                break
+    return [sh for sh in shares if sh], owner
 
 
 def many(batch: Batch) -> list[bytes | None]:
@@ -100,15 +114,16 @@ def many(batch: Batch) -> list[bytes | None]:
     n = workers_for(sum(len(names) for _, names in batch))
     if n <= 1:
         return _serial(batch)
-    shares = _shares(batch, n)
+    shares, owner = _shares(batch, n)
+    if len(shares) < 2:
+        return _serial(batch)
     children: list[tuple[int, int]] = []  # (pid, read end)
     try:
         for share in shares[1:]:
             children.append(_fork(share))
-        out = _serial(shares[0])
+        pieces = _serial(shares[0])
         for (pid, r), share in zip(children, shares[1:], strict=True):
-            out.extend(_receive(r, pid, share))
-        return out
+            pieces.extend(_receive(r, pid, share))
     finally:
         for pid, r in children:
             try:
@@ -119,6 +134,10 @@ def many(batch: Batch) -> list[bytes | None]:
                 os.waitpid(pid, 0)
             except ChildProcessError:
                 pass
+    out: list[list[bytes | None]] = [[] for _ in batch]
+    for i, piece in zip(owner, pieces, strict=True):
+        out[i].append(piece)
+    return [None if any(p is None for p in ps) else b"".join(ps) for ps in out]  # type: ignore[arg-type]
 
 
 def _fork(share: Batch) -> tuple[int, int]:

@@ -136,3 +136,25 @@ def test_a_signal_ends_the_child_and_never_runs_the_callers_cleanup(tmp_path, fo
         signal.signal(signal.SIGINT, previous)
     assert not list(tmp_path.glob("cleanup-ran-in-*"))
     assert not signal.pthread_sigmask(signal.SIG_BLOCK, set())  # nothing left blocked here
+
+
+@pytest.mark.parametrize("shape", [(1, 60), (2, 1), (3, 0), (5, 13)])
+def test_shares_cover_every_file_once_in_order(shape):
+    dirs, files = shape
+    batch = [(f"/d{i}", tuple(f"f{j}" for j in range(files + i))) for i in range(dirs)]
+    for n in (2, 3, 4):
+        shares, owner = statmany._shares(batch, n)
+        assert 1 <= len(shares) <= n and all(shares)
+        pieces = [p for sh in shares for p in sh]
+        assert len(pieces) == len(owner)
+        for i, (d, names) in enumerate(batch):
+            assert [x for (pd, ns), o in zip(pieces, owner, strict=True) if o == i for x in ns] == list(names)
+            assert all(pd == d for (pd, _), o in zip(pieces, owner, strict=True) if o == i)
+
+
+def test_one_large_directory_is_split_too(tmp_path, forking):
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("needs two cores to split a batch")
+    batch = _tree(tmp_path, dirs=1, files=40)
+    assert statmany.many(batch) == [statmany.sig_bytes(*batch[0])]
+    assert forking
