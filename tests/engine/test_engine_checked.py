@@ -28,6 +28,16 @@ def _key(root, stage):
     return Store(root).latest("smoke")[stage]["key"]
 
 
+def _passed(root, stage):
+    """(key, store) of ``stage`` after a full damage check that passed and was saved."""
+    _settle()
+    key = _key(root, stage)
+    st = _store(root)
+    assert st.damage(key) is None
+    st.save()
+    return key, st
+
+
 def _no_manifest_reads(monkeypatch):
     def refuse(self, key):
         raise AssertionError(f"manifest of {key} read")
@@ -36,11 +46,7 @@ def _no_manifest_reads(monkeypatch):
 
 
 def test_a_passed_artifact_passes_again_without_its_manifest(proj, monkeypatch):
-    _settle()
-    key = _key(proj, "shardy")  # a merge: its manifest names shard outputs too
-    st = _store(proj)
-    assert st.damage(key) is None
-    st.save()
+    key, _ = _passed(proj, "shardy")  # a merge: its manifest names shard outputs too
     assert (proj / ".palmcast/checked.bin").is_file()
     again = _store(proj)
     _no_manifest_reads(monkeypatch)
@@ -50,11 +56,7 @@ def test_a_passed_artifact_passes_again_without_its_manifest(proj, monkeypatch):
 
 @pytest.mark.parametrize("how", ["resize", "remove", "manifest"])
 def test_a_change_after_a_pass_is_checked_in_full(proj, how):
-    _settle()
-    key = _key(proj, "mid")
-    st = _store(proj)
-    assert st.damage(key) is None
-    st.save()
+    key, st = _passed(proj, "mid")
     art = st.path(key)
     if how == "resize":
         os.chmod(art / "out", 0o644)
@@ -74,11 +76,7 @@ def test_a_change_after_a_pass_is_checked_in_full(proj, how):
 
 
 def test_same_bytes_touched_passes_and_is_remembered_anew(proj, monkeypatch):
-    _settle()
-    key = _key(proj, "leaf")
-    st = _store(proj)
-    assert st.damage(key) is None
-    st.save()
+    key, st = _passed(proj, "leaf")
     os.utime(st.path(key) / "out", ns=(1_000_000_000, 1_000_000_000))  # mtime differs from the manifest
     _settle()
     st2 = _store(proj)

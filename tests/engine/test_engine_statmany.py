@@ -59,19 +59,24 @@ def test_missing_file_reads_as_none(tmp_path: Path, forking: list[int]) -> None:
     assert got[:2] == [statmany.sig_bytes(d, n) for d, n in batch[:2]]
 
 
-def test_dead_child_share_done_again(tmp_path: Path, forking: list[int], monkeypatch: pytest.MonkeyPatch) -> None:
+def _in_children(monkeypatch: pytest.MonkeyPatch, act) -> None:  # noqa: ANN001
+    """Run ``act()`` in each child before it stats its share."""
     if len(os.sched_getaffinity(0)) < 2:
         pytest.skip("needs two cores to split a batch")
-    batch = _tree(tmp_path)
-    want = [statmany.sig_bytes(d, n) for d, n in batch]
     parent, real = os.getpid(), statmany._serial
 
     def serial(share):  # noqa: ANN001, ANN202
         if os.getpid() != parent:
-            os._exit(3)  # the child dies before it sends anything
+            act()
         return real(share)
 
     monkeypatch.setattr(statmany, "_serial", serial)
+
+
+def test_dead_child_share_done_again(tmp_path: Path, forking: list[int], monkeypatch: pytest.MonkeyPatch) -> None:
+    batch = _tree(tmp_path)
+    want = [statmany.sig_bytes(d, n) for d, n in batch]
+    _in_children(monkeypatch, lambda: os._exit(3))  # the child dies before it sends anything
     assert statmany.many(batch) == want
     assert forking
 
@@ -113,21 +118,13 @@ def test_a_signal_ends_the_child_and_never_runs_the_callers_cleanup(tmp_path, fo
     default action; its share is done in the parent, and no KeyboardInterrupt is raised there."""
     import signal
 
-    if len(os.sched_getaffinity(0)) < 2:
-        pytest.skip("needs two cores to split a batch")
     batch = _tree(tmp_path)
     want = [statmany.sig_bytes(d, n) for d, n in batch]
-    parent, real = os.getpid(), statmany._serial
-
-    def serial(share):  # noqa: ANN001, ANN202
-        if os.getpid() != parent:
-            os.kill(os.getpid(), signal.SIGINT)
-        return real(share)
+    _in_children(monkeypatch, lambda: os.kill(os.getpid(), signal.SIGINT))
 
     def cleanup(signum, frame):  # noqa: ANN001, ANN202
         (tmp_path / f"cleanup-ran-in-{os.getpid()}").touch()  # what a caller's handler might do
 
-    monkeypatch.setattr(statmany, "_serial", serial)
     previous = signal.signal(signal.SIGINT, cleanup)
     try:
         assert statmany.many(batch) == want
