@@ -4,7 +4,9 @@
 artifact is reused or called up to date: for the smoke study that is 29 manifests (3.5 MB
 of JSON) and 10,700 files, most of a warm ``status``. Once an artifact has passed, this
 cache keeps, per key, the (size, mtime_ns, inode, ctime_ns) of every file the check read,
-the manifest included, grouped by directory. The next check ``stat``-s the same files
+the manifest included, grouped by directory: the signatures the check itself saw (each file's
+taken before it was compared, the manifest's before it was read), so a change while the check
+ran shows as another signature next time. The next check ``stat``-s the same files
 (``statmany``, in one batch for all keys) and, if every signature is unchanged, the
 artifact passes without its manifest being read: nothing the full check looks at can have
 changed, since any write, ``chmod``, ``touch`` or replacement changes a file's ctime or
@@ -117,18 +119,19 @@ class CheckedArtifacts:
         """The manifest's metrics of a key that passed here by its signatures (else None)."""
         return self.table[key][2] if key in self.passed else None
 
-    def record(self, store_base: str, key: str, groups: Groups, metrics: dict[str, Any]) -> None:
-        """Remember ``key`` as passed, with the signatures its files have now (none if one is racy)."""
-        base = f"{store_base}/{key[:2]}/{key}"
-        sigs = statmany.many([(_abs(base, d), names) for d, names in groups])
+    def record(self, key: str, seen: list[tuple[str, tuple[str, ...], list[int]]], metrics: dict[str, Any]) -> None:
+        """Remember ``key`` as passed: per directory, its checked files and the (size, mtime_ns,
+        inode, ctime_ns) each had *when it was checked* (flat); nothing if one is racy."""
         newest = time.time_ns() - self.racy_ns
-        for s in sigs:
-            if s is None:
+        groups, sigs = [], []
+        for d, names, flat in seen:
+            if any(flat[i] > newest or flat[i + 2] > newest for i in range(1, len(flat), 4)):  # mtime, ctime
                 return
-            a = array("q")
-            a.frombytes(s)
-            if any(a[i] > newest or a[i + 2] > newest for i in range(1, len(a), 4)):  # mtime, ctime
+            try:
+                sigs.append(array("q", flat).tobytes())
+            except OverflowError:  # a value beyond int64 (an odd filesystem): keep no entry
                 return
+            groups.append((d, names))
         try:
             marshal.dumps(metrics)
         except ValueError:  # not plain data: keep no entry rather than a partial one

@@ -152,13 +152,17 @@ class Store:
         if self.checked.passes(self._base_s, key):
             return None
         base = self.path(key)
+        base_s = os.fspath(base)
+        try:  # before it is read: a change after this shows as another signature next time
+            mst = os.stat(f"{base_s}/manifest.json")
+        except OSError:
+            mst = None
         try:
             m = self.manifest(key)
         except StoreError as e:
             return str(e).split("; ")[0]
         mtimes = m.get("mtimes") if isinstance(m.get("mtimes"), dict) else {}
-        base_s = os.fspath(base)
-        groups: dict[str, list[str]] = {"": ["manifest.json"]}
+        seen: dict[str, tuple[list[str], list[int]]] = {}  # dir -> (names, their signatures as checked)
         for name, o in m["outputs"].items():
             files = {name: (o["size"], o["digest"])} if o["type"] == "file" else {
                 f"{name}/{rel}": (v[0], v[1]) for rel, v in o["files"].items()}
@@ -176,9 +180,15 @@ class Store:
                     if (digest(p, st) if digest else hash_file(p, st.st_size)) != want:
                         return f"{p}: content differs from the manifest"
                 d, _, n = rel.rpartition("/")
-                groups.setdefault(d, []).append(n)
-        metrics = m.get("metrics") if isinstance(m.get("metrics"), dict) else {}
-        self.checked.record(self._base_s, key, [(d, tuple(ns)) for d, ns in groups.items()], metrics)
+                names, sigs = seen.get(d) or seen.setdefault(d, ([], []))
+                names.append(n)
+                sigs.extend((st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns))
+        if mst is not None:  # remembered with the signatures this check saw, not later ones
+            names, sigs = seen.setdefault("", ([], []))
+            names.insert(0, "manifest.json")
+            sigs[0:0] = (mst.st_size, mst.st_mtime_ns, mst.st_ino, mst.st_ctime_ns)
+            metrics = m.get("metrics") if isinstance(m.get("metrics"), dict) else {}
+            self.checked.record(key, [(d, tuple(ns), sg) for d, (ns, sg) in seen.items()], metrics)
         return None
 
     def metrics(self, key: str) -> dict[str, Any]:

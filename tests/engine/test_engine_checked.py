@@ -162,3 +162,36 @@ def test_metrics_come_from_the_cache_once_an_artifact_passed_there(proj, monkeyp
     again.prefetch_checks([key])
     assert again.damage(key) is None
     assert again.metrics(key) == want
+
+
+def test_a_change_while_the_check_runs_is_not_vouched_for(proj, monkeypatch):
+    """What is remembered is what the check saw: a manifest edited while the check hashed a
+    file is read again next time (remembering signatures taken after the check would skip it)."""
+    from palmcast.engine.hashing import hash_file
+
+    key = _key(proj, "leaf")
+    st = _store(proj)
+    st.checked.racy_ns = 0  # nothing is too young here: the order of events is what is tested
+    art = st.path(key)
+    os.utime(art / "out", ns=(1_000_000_000, 1_000_000_000))  # mtime differs: the check hashes it
+    m = art / "manifest.json"
+    os.chmod(m, 0o644)
+
+    def digest(p, s):  # noqa: ANN001, ANN202
+        with open(m, "a") as f:
+            f.write("  ")  # still valid JSON, but another file than the one the check read
+        return hash_file(p, s.st_size)
+
+    assert st.damage(key, digest) is None
+    st.save()
+    reads, real = [], Store.manifest
+
+    def manifest(self, k):  # noqa: ANN001, ANN202
+        reads.append(k)
+        return real(self, k)
+
+    monkeypatch.setattr(Store, "manifest", manifest)
+    again = _store(proj)
+    again.checked.racy_ns = 0
+    assert again.damage(key) is None
+    assert reads == [key]
