@@ -58,6 +58,19 @@ def _settled(*ns: int, racy_ns: int) -> bool:
     return time.time_ns() - max(ns) > racy_ns
 
 
+def map_file(path: Path) -> Any:
+    """The bytes of ``path`` for ``marshal.loads``: mapped, not read (a 29 MB tree cache took
+    46–99 ms to read and decode, 22 ms mapped: no fresh buffer to fault in and copy into).
+    The engine replaces its caches by rename, never in place, so the mapped file stays whole."""
+    import mmap
+
+    with open(path, "rb") as f:
+        try:
+            return mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        except ValueError:  # an empty file cannot be mapped
+            return b""
+
+
 def _valid_record(r: Any) -> bool:
     return (r.__class__ is tuple and len(r) == 4 and (r[0] is None or r[0].__class__ is tuple)
             and r[1].__class__ is tuple and r[2].__class__ is bytes and r[3].__class__ is tuple
@@ -90,7 +103,7 @@ class TreeDigests:
         if path is None:
             return {}
         try:
-            raw = path.read_bytes()
+            raw = map_file(path)
         except FileNotFoundError:
             return {}
         except OSError as e:
@@ -102,6 +115,9 @@ class TreeDigests:
                   and data[2] == root and data[3].__class__ is dict)
         except (ValueError, EOFError, TypeError):
             ok = False
+        finally:
+            if raw.__class__ is not bytes:
+                raw.close()
         if not ok:
             warn(path, "damaged cache discarded; rebuilding it")
             return {}
