@@ -65,26 +65,11 @@ class CheckedArtifacts:
         return self._table
 
     def _load(self) -> dict[str, tuple]:
-        from palmcast.engine.jsonio import warn
+        from palmcast.engine.jsonio import read_marshal_cache
 
-        if self.path is None:
-            return {}
-        try:
-            raw = self.path.read_bytes()
-        except FileNotFoundError:
-            return {}
-        except OSError as e:
-            warn(self.path, f"cache unreadable ({e.strerror}); rebuilding it")
-            return {}
-        try:
-            data = marshal.loads(raw)
-            ok = data.__class__ is tuple and len(data) == 3 and data[0] == MAGIC and data[2].__class__ is dict
-        except (ValueError, EOFError, TypeError):
-            ok = False
-        if not ok:
-            warn(self.path, "damaged cache discarded; rebuilding it")
-            return {}
-        return data[2] if data[1] == VERSION else {}
+        data = read_marshal_cache(self.path, lambda d: (
+            d.__class__ is tuple and len(d) == 3 and d[0] == MAGIC and d[2].__class__ is dict))
+        return data[2] if data is not None and data[1] == VERSION else {}
 
     def prefetch(self, store_base: str, keys: list[str]) -> None:
         """Take the signatures of every remembered file of ``keys`` in one batch (on several

@@ -1,4 +1,5 @@
-"""JSON files the engine keeps: disposable caches and the records it must not lose.
+"""JSON files the engine keeps: disposable caches and the records it must not lose (and the
+reader of the caches it keeps as ``marshal``).
 
 Caches (stat, code, packages, spec) are an optimisation: one that cannot be read,
 or that holds valid JSON of the wrong shape, is discarded with one warning line
@@ -48,6 +49,42 @@ def read_cache(path: Path | None, valid: Callable[[Any], bool]) -> Any | None:
         ok = valid(data)
     except (ValueError, TypeError, KeyError, IndexError, AttributeError):
         ok = False
+    if not ok:
+        warn(path, "damaged cache discarded; rebuilding it")
+        return None
+    return data
+
+
+def read_marshal_cache(path: Path | None, valid: Callable[[Any], bool]) -> Any | None:
+    """``read_cache`` for a cache the engine ``marshal``-s (tree digests, checked artifacts):
+    the same silence for a missing file and one warning for an unreadable or wrong-shaped one.
+    The file is mapped, not read (a 29 MB tree cache took 46–99 ms to read and decode, 22 ms
+    mapped: no fresh buffer to fault in and copy into); the engine replaces its caches by
+    rename, never in place, so a mapped file stays whole."""
+    import marshal
+    import mmap
+
+    if path is None:
+        return None
+    try:
+        with open(path, "rb") as f:
+            try:
+                raw: Any = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+            except ValueError:  # an empty file cannot be mapped
+                raw = b""
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        warn(path, f"cache unreadable ({e.strerror}); rebuilding it")
+        return None
+    try:
+        data = marshal.loads(raw)
+        ok = valid(data)
+    except (ValueError, EOFError, TypeError):
+        ok = False
+    finally:
+        if raw.__class__ is not bytes:
+            raw.close()
     if not ok:
         warn(path, "damaged cache discarded; rebuilding it")
         return None

@@ -58,19 +58,6 @@ def _settled(*ns: int, racy_ns: int) -> bool:
     return time.time_ns() - max(ns) > racy_ns
 
 
-def map_file(path: Path) -> Any:
-    """The bytes of ``path`` for ``marshal.loads``: mapped, not read (a 29 MB tree cache took
-    46–99 ms to read and decode, 22 ms mapped: no fresh buffer to fault in and copy into).
-    The engine replaces its caches by rename, never in place, so the mapped file stays whole."""
-    import mmap
-
-    with open(path, "rb") as f:
-        try:
-            return mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
-        except ValueError:  # an empty file cannot be mapped
-            return b""
-
-
 def _valid_record(r: Any) -> bool:
     return (r.__class__ is tuple and len(r) == 4 and (r[0] is None or r[0].__class__ is tuple)
             and r[1].__class__ is tuple and r[2].__class__ is bytes and r[3].__class__ is tuple
@@ -97,31 +84,12 @@ class TreeDigests:
         return self.cache_dir / f"{blake3.blake3(root.encode('utf-8', 'surrogateescape')).hexdigest()[:24]}.bin"
 
     def _load(self, root: str) -> dict[str, tuple]:
-        from palmcast.engine.jsonio import warn
+        from palmcast.engine.jsonio import read_marshal_cache
 
-        path = self.file_for(root)
-        if path is None:
-            return {}
-        try:
-            raw = map_file(path)
-        except FileNotFoundError:
-            return {}
-        except OSError as e:
-            warn(path, f"cache unreadable ({e.strerror}); rebuilding it")
-            return {}
-        try:
-            data = marshal.loads(raw)
-            ok = (data.__class__ is tuple and len(data) == 4 and data[0] == TREE_CACHE_MAGIC
-                  and data[2] == root and data[3].__class__ is dict)
-        except (ValueError, EOFError, TypeError):
-            ok = False
-        finally:
-            if raw.__class__ is not bytes:
-                raw.close()
-        if not ok:
-            warn(path, "damaged cache discarded; rebuilding it")
-            return {}
-        return data[3] if data[1] == TREE_CACHE_VERSION else {}
+        data = read_marshal_cache(self.file_for(root), lambda d: (
+            d.__class__ is tuple and len(d) == 4 and d[0] == TREE_CACHE_MAGIC and d[2] == root
+            and d[3].__class__ is dict))
+        return data[3] if data is not None and data[1] == TREE_CACHE_VERSION else {}
 
     def digest(self, root: Path) -> str:
         """BLAKE3 of the canonical JSON of ``[[relpath, size, digest], ...]`` under directory ``root``."""
