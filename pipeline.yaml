@@ -123,7 +123,7 @@ profiles:
         viewpoints: robot_range   # or ego_locked: the former world, gaze on the contact (ablation)
         free_motion: all_directions
         appearance: kitchen       # or varied: any colours, open-plan kitchens, any lights (docs/smoke-world.md)
-        composition: full         # or varied: fewer objects per kitchen, moved along the counter
+        composition: full         # or varied: fewer objects per kitchen, moved along the counter; single: only the acted ones
         participants: 4
         validation_fraction: 0.2
         third_person_fraction: 0.15
@@ -205,7 +205,7 @@ stages:
       viewpoints: one of robot_range, ego_locked
       free_motion: one of all_directions, sideways
       appearance: one of kitchen, varied
-      composition: one of full, varied
+      composition: one of full, varied, single
 
   clip:
     params: clip

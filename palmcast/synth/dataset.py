@@ -45,7 +45,7 @@ __all__ = ["SynthParams", "VideoPlan", "merge_shards", "plan_dataset", "record_s
 VIEWPOINTS = ("robot_range", "ego_locked")
 FREE_MOTIONS = ("all_directions", "sideways")
 APPEARANCES = ("kitchen", "varied")
-COMPOSITIONS = ("full", "varied")
+COMPOSITIONS = ("full", "varied", "single")
 
 
 @dataclass(frozen=True)
@@ -248,9 +248,10 @@ def plan_dataset(params: SynthParams) -> list[VideoPlan]:
         per_participant[pid] = per_participant.get(pid, 0) + 1
         vid = f"{pid}_{per_participant[pid]:02d}"
         layout = kt.KitchenLayout(**{**layout.__dict__, "initial_state": initial})
-        if params.composition == "varied":  # its own stream, so the plan above is unchanged
+        if params.composition in ("varied", "single"):  # its own stream, so the plan above is unchanged
             acted = {task(t).kind for t in tasks}
-            layout = kt.thin_layout(layout, acted, np.random.default_rng([params.seed, seed_index, 31]))
+            keep = 0.3 if params.composition == "varied" else 0.0  # single: only what the video acts on
+            layout = kt.thin_layout(layout, acted, np.random.default_rng([params.seed, seed_index, 31]), keep)
             initial = layout.initial_state
         plans.append(
             VideoPlan(

@@ -74,6 +74,18 @@ def test_varied_composition_keeps_the_acted_objects_and_thins_the_rest() -> None
     assert max(moved) > 0.1
 
 
+def test_single_composition_keeps_only_the_acted_objects() -> None:
+    from palmcast.synth.vocabulary import task
+
+    base = plan_dataset(SynthParams(clips_per_task=4, actions_per_video=(1, 2)))
+    alone = plan_dataset(SynthParams(clips_per_task=4, actions_per_video=(1, 2), composition="single"))
+    assert [p.tasks for p in base] == [p.tasks for p in alone]  # the same videos and actions
+    for p in alone:
+        assert set(p.layout.placements) == {task(x).kind for x in p.tasks}
+        assert p.layout.clutter == ()
+    assert any(len(p.layout.placements) == 1 for p in alone)
+
+
 def test_a_single_object_kitchen_compiles_and_records_nothing_absent() -> None:
     layout = kt.sample_layout(np.random.default_rng(5))
     layout = kt.KitchenLayout(**{**layout.__dict__, "initial_state": {"door": {"hinge": 0.0}, "drawers": {"top": 0.0}}})
