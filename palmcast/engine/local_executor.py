@@ -4,7 +4,9 @@ A worker is forked from the runner and serves unit after unit while it stays cle
 (``pool.py``: a fork per unit cost most of a unit's 5 ms budget), or is ``python -m
 palmcast.engine.worker``, one per unit, with ``PALMCAST_EXECUTOR=subprocess``. Either
 way a crashing stage cannot take the runner down, and its result comes back as one
-JSON line on a pipe (``executor.Done``).
+JSON line on a pipe (``executor.Done``). At ``-j 1`` the next ready job can be queued
+behind the busy worker (``LocalExecutor.queue``), so the runner's work between units
+overlaps the build.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ from typing import Any
 
 from palmcast.engine.executor import Done
 from palmcast.engine.resources import Resources
+
+QUEUE_MAX_BYTES = 16384  # what an empty pipe holds everywhere (64 KiB on Linux, 16 KiB on macOS)
 
 
 class Proc:
@@ -92,22 +96,24 @@ class PoolProc(Proc):
         super().__init__(pid, fd)
         self.job_fd, self.env = job_fd, env
 
-    def send(self, job: dict[str, Any]) -> bool:
-        """Hand the worker a job; False if it is gone (its job pipe is broken)."""
+    def send(self, job: dict[str, Any] | bytes) -> bool:
+        """Hand the worker a job (or its encoded line); False if it is gone (its job pipe is broken)."""
         from palmcast.engine.pool import write_all  # imported by fork_worker already
 
         try:
-            write_all(self.job_fd, (json.dumps(job) + "\n").encode())
+            write_all(self.job_fd, job if isinstance(job, bytes) else (json.dumps(job) + "\n").encode())
         except BrokenPipeError:
             return False
         return True
 
     def answer(self, buf: bytearray) -> dict[str, Any] | None:
-        """The worker's answer to its job once the whole line has arrived (None before)."""
-        if not buf.endswith(b"\n"):
+        """The worker's answer to its current job once its whole line has arrived (None before).
+        Only the first line: the answer to a queued job may follow it in the same read."""
+        end = buf.find(b"\n")
+        if end < 0:
             return None
         try:
-            ans = json.loads(bytes(buf))
+            ans = json.loads(bytes(buf[:end]))
         except ValueError:
             return None
         return ans if isinstance(ans, dict) and "result" in ans else None
@@ -120,6 +126,18 @@ class PoolProc(Proc):
     def close(self) -> None:
         self.close_job()
         super().close()
+
+
+def selectors_read() -> int:
+    import selectors
+
+    return selectors.EVENT_READ
+
+
+def pool_reuse() -> bool:
+    from palmcast.engine.pool import reuse_enabled
+
+    return reuse_enabled()
 
 
 def subprocess_mode() -> bool:
@@ -196,6 +214,9 @@ class LocalExecutor:
         self.sel: Any = None  # a selectors.DefaultSelector, opened by the first submit
         self.running: dict[str, tuple[Proc, bytearray]] = {}
         self.idle: list[PoolProc] = []  # pool workers waiting for a job
+        self.queued: dict[str, str] = {}  # uid of a running unit -> uid of the job queued behind it
+        self.started: list[tuple[str, str]] = []  # (unit that ended, the queued unit that then started)
+        self.returned: list[str] = []  # queued units their worker never took (``take_returned``)
 
     def check(self, needs: dict[str, Resources]) -> None:
         pass  # -j decides how many units run at once; declared resources are for cluster executors
@@ -214,6 +235,40 @@ class LocalExecutor:
         proc = spawn(job, env) if subprocess_mode() else self._pooled(job, env)
         self.sel.register(proc.fd, selectors.EVENT_READ, uid)
         self.running[uid] = (proc, bytearray())
+
+    def can_queue(self) -> bool:
+        """Whether ``queue`` would take a job now: at ``-j 1``, with a reusable pool worker busy
+        and nothing queued behind it. (With more workers a job queued behind a long unit could
+        wait while another worker idles, so only one worker queues.)"""
+        return (self.jobs == 1 and len(self.running) == 1 and not self.queued
+                and isinstance(next(iter(self.running.values()))[0], PoolProc)
+                and pool_reuse() and not subprocess_mode())
+
+    def queue(self, uid: str, job: dict[str, Any], env: dict[str, str], resources: Resources) -> bool:
+        """Write ``job`` to the busy worker's pipe, to start the moment its unit ends: the runner's
+        bookkeeping between two units (the answer, the next job) then overlaps the worker's build
+        instead of following it. ``take_started`` says when it starts; ``take_returned``, if the
+        worker retired or died without taking it (the runner then submits it again). False: not queued."""
+        if not self.can_queue():
+            return False
+        (cur, (proc, _)), = self.running.items()
+        assert isinstance(proc, PoolProc)
+        line = (json.dumps(job) + "\n").encode()
+        # The worker reads it only after its unit: a line the pipe cannot hold at once would block
+        # the runner until then, so such a job waits for its turn instead.
+        if len(line) > QUEUE_MAX_BYTES or proc.env != env or not proc.send(line):
+            return False
+        self.queued[cur] = uid
+        return True
+
+    def take_started(self) -> dict[str, str]:
+        """``{unit that ended: queued unit that started behind it}`` since the last call."""
+        out, self.started = dict(self.started), []
+        return out
+
+    def take_returned(self) -> list[str]:
+        out, self.returned = self.returned, []
+        return out
 
     def _pooled(self, job: dict[str, Any], env: dict[str, str]) -> PoolProc:
         """An idle worker of this environment (else a new one), given ``job``."""
@@ -250,28 +305,50 @@ class LocalExecutor:
             if uid not in done and proc.poll():
                 proc.drain(buf)
                 done.append(uid)
-        out = []
-        for uid in done:
+        out: list[Done] = []
+        while done:
+            uid = done.pop(0)
             proc, buf = self.running.pop(uid)
-            self.sel.unregister(proc.fd)
+            behind = self.queued.pop(uid, None)
             ans = proc.answer(buf) if isinstance(proc, PoolProc) else None
             if ans is None:  # a one-unit worker, or a pool worker that died building
+                self.sel.unregister(proc.fd)
                 out.append(Done(uid, proc.wait(), bytes(buf)))
+                if behind is not None:
+                    self.returned.append(behind)
                 continue
             out.append(Done(uid, int(ans["rc"]), (json.dumps(ans["result"]) + "\n").encode()))
             if ans.get("retire") or proc.rc is not None:
-                self._retire(proc)  # it exits after this answer
+                self.sel.unregister(proc.fd)
+                self._retire(proc)  # it exits after this answer, without reading a queued job
+                if behind is not None:
+                    self.returned.append(behind)
+            elif behind is not None:  # it has already started the queued job
+                rest = bytearray(buf[buf.index(b"\n") + 1:])
+                self.sel.modify(proc.fd, selectors_read(), behind)
+                self.running[behind] = (proc, rest)
+                self.started.append((uid, behind))
+                if proc.answer(rest) is not None:
+                    done.append(behind)
             else:
+                self.sel.unregister(proc.fd)
                 self.idle.append(proc)
         return out
 
     def cancel(self) -> list[str]:
         # Ctrl-C reaches the workers too (same process group): give them a moment to
         # clean up on their own, then SIGTERM, then SIGKILL. Closing the job pipes first
-        # makes a pool worker exit once its unit ends, however it ends.
-        for proc, _ in self.running.values():
+        # makes a pool worker exit once its unit ends, however it ends. A worker with a job
+        # queued behind its unit would start that job next (it is in the pipe already): it
+        # gets the SIGTERM at once, which it takes as the Ctrl-C it may have missed while idle.
+        for uid, (proc, _) in self.running.items():
             if isinstance(proc, PoolProc):
                 proc.close_job()
+                if uid in self.queued:
+                    try:
+                        proc.terminate()
+                    except ProcessLookupError:
+                        pass
         self._close_idle()
         soft = time.monotonic() + 2
         for proc, _ in self.running.values():
@@ -285,8 +362,10 @@ class LocalExecutor:
             if proc.rc is None and not proc.wait_until(hard):
                 proc.kill()
                 proc.wait()
-        uids = list(self.running)
+        uids = list(self.running) + [q for q in [*self.queued.values(), *self.returned] if q not in self.running]
         self.running.clear()
+        self.queued.clear()
+        self.returned.clear()
         return uids
 
     def _close_idle(self) -> None:

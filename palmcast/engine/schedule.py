@@ -127,28 +127,48 @@ def execute(runners: list[Runner], executor: Executor, keep_going: bool, rep: An
     previous = signal.signal(signal.SIGINT, signal.default_int_handler) if main_thread else None
     try:
         ex.check({t.unit.instance: runners[t.owner].keyed[t.unit.instance].instance.resources for t in tasks.values()})
+        # An executor that can queue a job behind a busy worker (the local one at -j 1) gets the
+        # next ready unit early, so the runner's work between units overlaps the worker's build.
+        can_queue = getattr(ex, "can_queue", None)
         while True:
             _skip_failed_deps(tasks, rep)
             for t in tasks.values():
-                if ex.in_flight() >= ex.capacity():
+                full = ex.in_flight() >= ex.capacity()
+                if full and not (can_queue is not None and can_queue()):
                     break
                 if (t.status == "pending" and any(i not in stopped for i in t.runners)
                         and all(tasks[d].status in ("built", "reused") for d in t.deps)):
                     owner = runners[t.owner]
-                    ex.submit(t.id, owner.job(t.unit), env, owner.keyed[t.unit.instance].instance.resources)
+                    job, res = owner.job(t.unit), owner.keyed[t.unit.instance].instance.resources
+                    if full:
+                        if not ex.queue(t.id, job, env, res):  # type: ignore[attr-defined]
+                            break
+                        t.status = "running"  # it starts when the unit ahead of it ends
+                        continue
+                    ex.submit(t.id, job, env, res)
                     started[t.id] = time.monotonic()
                     t.status = "running"
                     rep.start(t, owner.actions[t.unit.instance]["reason"])
             if not ex.in_flight():
                 break
-            for d in ex.wait(0.5):
+            ended = ex.wait(0.5)
+            behind = ex.take_started() if can_queue is not None else {}  # type: ignore[attr-defined]
+            for d in ended:
                 t = by_id[d.uid]
                 t.unit.duration = time.monotonic() - started[d.uid]
                 _finish(runners[t.owner], t, d.rc, d.out, d.lost, rep)
+                nxt = behind.pop(d.uid, None)
+                if nxt is not None:  # the queued unit started as this one ended
+                    started[nxt] = time.monotonic()
+                    q = by_id[nxt]
+                    rep.start(q, runners[q.owner].actions[q.unit.instance]["reason"])
                 if t.status == "interrupted":  # the worker got a signal the runner did not see
                     raise KeyboardInterrupt
                 if t.status == "failed" and not keep_going:
                     stopped.update(t.runners)
+            if can_queue is not None:
+                for uid in ex.take_returned():  # type: ignore[attr-defined]
+                    by_id[uid].status = "pending"  # its worker retired or died before taking it
     except KeyboardInterrupt:
         interrupted = True
         for uid in ex.cancel():

@@ -112,3 +112,99 @@ def test_idle_workers_exit_when_the_run_ends(tmp_path):
         time.sleep(0.05)
     else:
         pytest.fail("the pool worker outlived the run")
+
+
+# At -j 1 the runner queues the next ready unit behind the busy worker (local_executor.queue).
+TIMED = """
+import json, os, time
+
+def run(ctx):
+    if ctx.shard.index == FAIL:
+        raise RuntimeError("shard failed on purpose")
+    time.sleep(0.3 if ctx.shard.index == 0 else 0.0)
+    ctx.outputs["out"].write_text(json.dumps({"pid": os.getpid(), "start": START}))
+
+def merge(ctx):
+    ctx.outputs["out"].write_text("[]")
+"""
+
+
+def make_timed(root, fail: int = -1) -> None:
+    write_spec(root, {"profiles": {"smoke": {"params": {}}},
+                      "stages": {"a": {"entry": "stages/s.py", "outputs": ["out"], "shards": 4}}})
+    write(root, "stages/s.py", TIMED.replace("FAIL", str(fail)).replace("START", "0"))
+
+
+def test_a_queued_unit_is_timed_and_announced_from_its_own_start(tmp_path):
+    from engine_helpers import cli
+
+    make_timed(tmp_path)
+    code, out, err = cli(tmp_path, "run", "-j", "1")
+    assert code == 0, err
+    lines = [ln.split()[1:3] for ln in out.splitlines()
+             if ln.split()[1:2] in (["running"], ["built"]) and ln.split()[2].startswith("a#")]
+    units = [f"a#shard-{i}-of-4" for i in range(4)] + ["a#merge"]
+    assert lines == [[w, u] for u in units for w in ("running", "built")]  # one at a time, in order
+    rec = run(tmp_path, "-j", "1", "--force", "a")
+    durations = {u: rec["stages"]["a"]["units"][u]["duration_s"] for u in units}
+    assert durations["a#shard-0-of-4"] >= 0.3
+    assert durations["a#shard-1-of-4"] < 0.25  # queued behind shard 0: not charged its 0.3 s
+
+
+def test_a_unit_queued_behind_a_failure_never_starts(tmp_path):
+    make_timed(tmp_path, fail=1)
+    rec = run(tmp_path, "-j", "1")
+    assert rec["_code"] == 1
+    units = rec["stages"]["a"]["units"]
+    assert units["a#shard-1-of-4"]["status"] == "failed"
+    for i in (2, 3):  # shard 2 was queued behind shard 1; without -k neither it nor 3 may run
+        assert units[f"a#shard-{i}-of-4"]["status"] == "skipped"
+        assert not Store(tmp_path).complete(units[f"a#shard-{i}-of-4"]["key"])
+    rec = run(tmp_path, "-j", "1", "-k")  # with -k the one queued behind the failure runs after all
+    assert [rec["stages"]["a"]["units"][f"a#shard-{i}-of-4"]["status"] for i in (2, 3)] == ["built", "built"]
+
+
+@pytest.mark.parametrize(("jobs", "reuse", "queued"), [("1", "1", 3), ("2", "1", 0), ("1", "0", 0)])
+def test_only_a_lone_reusable_worker_gets_a_job_queued(tmp_path, monkeypatch, jobs, reuse, queued):
+    from palmcast.engine import local_executor
+
+    taken = []
+    real = local_executor.LocalExecutor.queue
+
+    def counting(self, uid, *a):
+        ok = real(self, uid, *a)
+        taken.extend([uid] if ok else [])
+        return ok
+
+    monkeypatch.setattr(local_executor.LocalExecutor, "queue", counting)
+    monkeypatch.setenv("PALMCAST_WORKER_REUSE", reuse)
+    make_timed(tmp_path)
+    assert run(tmp_path, "-j", jobs)["_code"] == 0
+    assert len(taken) == queued  # shards 1-3 behind their predecessors; the merge waits for all four
+
+
+@pytest.mark.parametrize("to_group", [True, False], ids=["ctrl-c", "sigint-to-the-runner-only"])
+def test_ctrl_c_at_j1_never_starts_the_queued_unit(tmp_path, to_group):
+    import signal
+    import subprocess
+    import sys
+
+    from engine_helpers import env
+
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}},
+                          "stages": {"a": {"entry": "stages/s.py", "outputs": ["out"], "shards": 3}}})
+    write(tmp_path, "stages/s.py", "import time\n\ndef run(ctx):\n    time.sleep(1.0 if ctx.shard.index == 0 else 0)\n"
+                                   "    ctx.outputs['out'].write_text('x')\n\n\ndef merge(ctx):\n    ctx.outputs['out'].write_text('m')\n")
+    proc = subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(tmp_path), "run", "-q", "-j", "1"],
+                            env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    building = tmp_path / "artifacts" / ".tmp"
+    deadline = time.time() + 60
+    while time.time() < deadline and not (building.is_dir() and any(building.iterdir())):
+        time.sleep(0.02)
+    time.sleep(0.3)  # shard 0 is sleeping, shard 1 queued behind it
+    (os.killpg if to_group else os.kill)(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, out + err
+    assert not list(building.glob("*"))
+    published = [p for p in (tmp_path / "artifacts").glob("??/*") if (p / "manifest.json").is_file()]
+    assert published == []  # neither the interrupted shard nor the one queued behind it
