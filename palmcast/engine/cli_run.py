@@ -1,0 +1,174 @@
+"""``palmcast run``: one plan, or every point of a sweep, built, published and recorded.
+
+Split from ``cli.py`` (which keeps the parser and the other commands), and imported only
+by ``run``, so the other commands load none of it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import TYPE_CHECKING, Any
+
+from palmcast.engine.cli import _match, _project
+from palmcast.engine.errors import UsageError
+
+if TYPE_CHECKING:
+    from palmcast.engine.project import Project
+    from palmcast.engine.spec import Plan
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    if args.jobs is not None and args.jobs < 1:
+        raise UsageError(f"run: -j must be >= 1, got {args.jobs}")
+    if args.executor != "ray" and (args.address is not None or args.retries is not None):
+        raise UsageError(f"run: {'--address' if args.address is not None else '--retries'} applies to --executor ray only")
+    if args.retries is not None and args.retries < 0:
+        raise UsageError(f"run: --retries must be >= 0, got {args.retries}")
+    project = _project(args)
+    project.executor = args.executor  # plans for building: a requested GPU the builder lacks stops them (issue 17)
+    if args.sweep:
+        return _sweep(args, project)
+    return _run_plan(args, project, project.plan(args.profile, args.sets, args.name))[1]
+
+
+def _sweep(args: argparse.Namespace, project: Project) -> int:
+    """Every grid point as its own runner, all units in one execute loop (shared keys built once)."""
+    from palmcast.engine.clock import utc_iso_ms
+    from palmcast.engine.reporter import PlainReporter
+    from palmcast.engine.schedule import execute, merge
+    from palmcast.engine.sweep import comparison, parse_axes, plan_points, write_comparison
+
+    prefix, plans = plan_points(project, args.profile, args.sets, args.sweep, args.name)  # all checked before any work
+    t0, started = time.monotonic(), utc_iso_ms()
+    stream = sys.stderr if args.json else sys.stdout
+    rep: Any = PlainReporter(stream, args.quiet)
+    if (executor := _executor(args)) is None:
+        from palmcast.engine.local_executor import LocalExecutor
+
+        executor = LocalExecutor(args.jobs or 1)  # one executor for every point: one -j
+    runners = [_runner(args, project, plan, rep, executor) for plan in plans]
+    tasks = merge(runners)
+    for r in runners:
+        own = sum(1 for t in tasks.values() if runners[t.owner] is r)
+        rep.line(f"== {r.plan.name}: {len(r.units)} units to run ({own} its own, {len(r.units) - own} shared with an "
+                 f"earlier point), {sum(a['action'] == 'reused' for a in r.actions.values())} stages reused")
+    if args.dry_run:
+        for r in runners:
+            for n, a in r.actions.items():
+                (rep.reused if a["action"] == "reused" else rep.planned)(f"{n} @{r.plan.name}", a["reason"])
+        project.save_caches()
+        return 0
+    if tasks and stream.isatty() and not args.quiet:
+        from palmcast.engine.reporter import RichReporter
+
+        rep = RichReporter(len(tasks))
+        for r in runners:
+            r.rep = rep
+    try:
+        statuses = execute(runners, executor, args.keep_going, rep)
+    finally:
+        rep.close()
+    records, code = [], 0
+    for r, status in zip(runners, statuses, strict=True):
+        rep.line(f"== {r.plan.name}")
+        rec, c = _conclude(args, project, r, status, started, t0, print_json=False)
+        records.append(rec)
+        code = max(code, c)
+    if "interrupted" in statuses:
+        print("palmcast: interrupted; temporary builds were removed", file=sys.stderr)
+    cmp = comparison(prefix, parse_axes(args.sweep), plans, records)
+    d = write_comparison(project.root, cmp)
+    if args.json:
+        print(json.dumps(cmp, indent=1, sort_keys=True))
+    else:
+        print(f"sweep: {len(plans)} points; comparison {project.rel(d / 'sweep.md')} and sweep.json")
+    return code
+
+
+def _executor(args: argparse.Namespace) -> Any:
+    """The Ray executor with --executor ray (not for --dry-run), else None (the runner's local one)."""
+    if args.executor != "ray" or args.dry_run:
+        return None
+    from palmcast.engine.ray_executor import RayExecutor
+
+    return RayExecutor(args.address, args.jobs or 0, 2 if args.retries is None else args.retries)
+
+
+def _runner(args: argparse.Namespace, project: Project, plan: Plan, rep: Any, executor: Any) -> Any:
+    """A prepared runner for ``plan`` (what is reused, what must run and why)."""
+    from palmcast.engine.resolve import select
+    from palmcast.engine.runner import Runner, RunOptions
+
+    jobs = args.jobs or (0 if args.executor == "ray" else 1)  # 0: no limit of our own
+    names = select(plan, args.stages, args.until)
+    forced: set[str] = set()
+    for f in args.force:
+        forced.update(_match(plan, f))
+    keyed = project.keymaker.keys(plan, names)
+    runner = Runner(project, plan, keyed, RunOptions(jobs, args.keep_going, args.force, args.dry_run), rep, executor)
+    runner.prepare(forced)
+    return runner
+
+
+def _run_plan(args: argparse.Namespace, project: Project, plan: Plan) -> tuple[dict[str, Any] | None, int]:
+    """Build one plan; returns (its run record, or None after --dry-run; the exit code)."""
+    from palmcast.engine.clock import utc_iso_ms
+    from palmcast.engine.reporter import PlainReporter
+
+    t0 = time.monotonic()
+    started = utc_iso_ms()
+    stream = sys.stderr if args.json else sys.stdout
+    runner = _runner(args, project, plan, PlainReporter(stream, args.quiet), _executor(args))
+    if args.dry_run:
+        for n, a in runner.actions.items():
+            (runner.rep.reused if a["action"] == "reused" else runner.rep.planned)(n, a["reason"])
+        project.save_caches()
+        if args.json:
+            print(json.dumps({"profile": plan.profile, "name": plan.name, "stages": runner.actions}, indent=1))
+        return None, 0
+    rep: Any = runner.rep
+    for n, a in runner.actions.items():
+        if a["action"] == "reused":
+            rep.reused(n, a["reason"])
+    if runner.units and stream.isatty() and not args.quiet:
+        from palmcast.engine.reporter import RichReporter
+
+        rep = runner.rep = RichReporter(len(runner.units))
+    try:
+        status = runner.execute()
+    finally:
+        rep.close()
+    return _conclude(args, project, runner, status, started, t0)
+
+
+def _conclude(args: argparse.Namespace, project: Project, runner: Any, status: str, started: str, t0: float,
+              print_json: bool = True) -> tuple[dict[str, Any], int]:
+    """Publish, write the run record, print its table and every failure; (the record, its exit code)."""
+    from palmcast.engine.runner import write_record
+
+    plan, rep = runner.plan, runner.rep
+    record = runner.summarise(status, started, t0)
+    path = write_record(project, record)
+    project.save_caches()
+    if args.json and print_json:
+        print(json.dumps(record, indent=1, sort_keys=True))
+    built = sum(1 for a in record["stages"].values() if a["action"] == "built")
+    reused = sum(1 for a in record["stages"].values() if a["action"] == "reused")
+    rep.table(record)
+    if record["status"] == "ok":
+        named = f"; published as '{plan.name}'" if plan.name else ""
+        rep.line(f"ok: {built} built, {reused} reused in {record['duration_s']:.2f} s (record {project.rel(path)}{named})")
+    for n, a in record["stages"].items():
+        if a["action"] == "failed":
+            unit = next((u for u in runner.units.values() if u.instance == n and u.status == "failed"), None)
+            tail = runner._tail(unit.log) if unit and not unit.bad_input else ""
+            at = f" (in '{plan.name}')" if args.sweep else ""
+            print(f"palmcast: stage {n}{at} failed: {a.get('error')}; log: {a.get('log')}", file=sys.stderr)
+            if tail:
+                print("  " + tail.replace("\n", "\n  "), file=sys.stderr)
+    if status == "interrupted" and not args.sweep:
+        print("palmcast: interrupted; temporary builds were removed", file=sys.stderr)
+    return record, record["exit_code"]
