@@ -121,7 +121,7 @@ import json, os, time
 def run(ctx):
     if ctx.shard.index == FAIL:
         raise RuntimeError("shard failed on purpose")
-    time.sleep(0.3 if ctx.shard.index == 0 else 0.0)
+    time.sleep(0.6 if ctx.shard.index == 0 else 0.0)
     ctx.outputs["out"].write_text(json.dumps({"pid": os.getpid(), "start": START}))
 
 def merge(ctx):
@@ -147,8 +147,8 @@ def test_a_queued_unit_is_timed_and_announced_from_its_own_start(tmp_path):
     assert lines == [[w, u] for u in units for w in ("running", "built")]  # one at a time, in order
     rec = run(tmp_path, "-j", "1", "--force", "a")
     durations = {u: rec["stages"]["a"]["units"][u]["duration_s"] for u in units}
-    assert durations["a#shard-0-of-4"] >= 0.3
-    assert durations["a#shard-1-of-4"] < 0.25  # queued behind shard 0: not charged its 0.3 s
+    assert durations["a#shard-0-of-4"] >= 0.6
+    assert durations["a#shard-1-of-4"] < 0.4  # queued behind shard 0: not charged its 0.6 s
 
 
 def test_a_unit_queued_behind_a_failure_never_starts(tmp_path):
