@@ -35,24 +35,8 @@ def read_cache(path: Path | None, valid: Callable[[Any], bool]) -> Any | None:
     A missing file is silent; an unreadable or wrong-shaped one is reported once
     and treated as missing (the caller rebuilds it).
     """
-    if path is None:
-        return None
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        return None
-    except OSError as e:
-        warn(path, f"cache unreadable ({e.strerror}); rebuilding it")
-        return None
-    try:
-        data = json.loads(raw)
-        ok = valid(data)
-    except (ValueError, TypeError, KeyError, IndexError, AttributeError):
-        ok = False
-    if not ok:
-        warn(path, "damaged cache discarded; rebuilding it")
-        return None
-    return data
+    return _read_decoded(path, valid, Path.read_bytes, json.loads,
+                         (ValueError, TypeError, KeyError, IndexError, AttributeError))
 
 
 def read_marshal_cache(path: Path | None, valid: Callable[[Any], bool]) -> Any | None:
@@ -62,28 +46,41 @@ def read_marshal_cache(path: Path | None, valid: Callable[[Any], bool]) -> Any |
     mapped: no fresh buffer to fault in and copy into); the engine replaces its caches by
     rename, never in place, so a mapped file stays whole."""
     import marshal
+
+    return _read_decoded(path, valid, _mapped, marshal.loads, (ValueError, EOFError, TypeError))
+
+
+def _mapped(path: Path) -> Any:
+    """The file's bytes mapped read-only (``b""`` for an empty file, which cannot be mapped)."""
     import mmap
 
+    with open(path, "rb") as f:
+        try:
+            return mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        except ValueError:
+            return b""
+
+
+def _read_decoded(path: Path | None, valid: Callable[[Any], bool], raw_of: Callable[[Path], Any],
+                  decode: Callable[[Any], Any], errors: tuple[type[Exception], ...]) -> Any | None:
+    """What both cache readers share: silence for a missing file, one warning for an unreadable
+    one, and one for contents that do not decode (``errors``) or that ``valid`` refuses."""
     if path is None:
         return None
     try:
-        with open(path, "rb") as f:
-            try:
-                raw: Any = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
-            except ValueError:  # an empty file cannot be mapped
-                raw = b""
+        raw = raw_of(path)
     except FileNotFoundError:
         return None
     except OSError as e:
         warn(path, f"cache unreadable ({e.strerror}); rebuilding it")
         return None
     try:
-        data = marshal.loads(raw)
+        data = decode(raw)
         ok = valid(data)
-    except (ValueError, EOFError, TypeError):
+    except errors:
         ok = False
     finally:
-        if raw.__class__ is not bytes:
+        if raw.__class__ is not bytes:  # a mapping
             raw.close()
     if not ok:
         warn(path, "damaged cache discarded; rebuilding it")
