@@ -42,8 +42,10 @@ def _valid(entry: Any) -> bool:
             and all(s.__class__ is bytes for s in entry[1]) and entry[2].__class__ is dict)
 
 
-def _abs(base: str, d: str) -> str:
-    return f"{base}/{d}" if d else base
+def _dirs(store_base: str, key: str, entry: tuple) -> statmany.Batch:
+    """The (directory, names) of ``key``'s remembered files, as ``statmany.many`` takes them."""
+    base = f"{store_base}/{key[:2]}/{key}"
+    return [(f"{base}/{d}" if d else base, names) for d, names in entry[0]]
 
 
 class CheckedArtifacts:
@@ -79,9 +81,8 @@ class CheckedArtifacts:
             e = self.table.get(key)
             if e is None or not _valid(e):
                 continue
-            base = f"{store_base}/{key[:2]}/{key}"
             spans.append((key, len(batch), len(e[0])))
-            batch.extend((_abs(base, d), names) for d, names in e[0])
+            batch.extend(_dirs(store_base, key, e))
         sigs = statmany.many(batch)
         for key, start, n in spans:
             self._now[key] = sigs[start:start + n]
@@ -93,8 +94,7 @@ class CheckedArtifacts:
             return False
         now = self._now.pop(key, None)
         if now is None:
-            base = f"{store_base}/{key[:2]}/{key}"
-            now = statmany.many([(_abs(base, d), names) for d, names in e[0]])
+            now = statmany.many(_dirs(store_base, key, e))
         if list(e[1]) != now:
             return False
         self.passed.add(key)

@@ -128,18 +128,6 @@ class PoolProc(Proc):
         super().close()
 
 
-def selectors_read() -> int:
-    import selectors
-
-    return selectors.EVENT_READ
-
-
-def pool_reuse() -> bool:
-    from palmcast.engine.pool import reuse_enabled
-
-    return reuse_enabled()
-
-
 def subprocess_mode() -> bool:
     return os.environ.get("PALMCAST_EXECUTOR", "fork") == "subprocess" or not hasattr(os, "fork")
 
@@ -240,9 +228,10 @@ class LocalExecutor:
         """Whether ``queue`` would take a job now: at ``-j 1``, with a reusable pool worker busy
         and nothing queued behind it. (With more workers a job queued behind a long unit could
         wait while another worker idles, so only one worker queues.)"""
+        from palmcast.engine.pool import reuse_enabled  # loaded already: a pool worker is running
+
         return (self.jobs == 1 and len(self.running) == 1 and not self.queued
-                and isinstance(next(iter(self.running.values()))[0], PoolProc)
-                and pool_reuse() and not subprocess_mode())
+                and isinstance(next(iter(self.running.values()))[0], PoolProc) and reuse_enabled())
 
     def queue(self, uid: str, job: dict[str, Any], env: dict[str, str], resources: Resources) -> bool:
         """Write ``job`` to the busy worker's pipe, to start the moment its unit ends: the runner's
@@ -294,6 +283,8 @@ class LocalExecutor:
         proc.wait()
 
     def wait(self, timeout: float) -> list[Done]:
+        import selectors  # loaded already by submit
+
         assert self.sel is not None
         done: list[str] = []
         for sk, _ in self.sel.select(timeout=timeout):
@@ -325,7 +316,7 @@ class LocalExecutor:
                     self.returned.append(behind)
             elif behind is not None:  # it has already started the queued job
                 rest = bytearray(buf[buf.index(b"\n") + 1:])
-                self.sel.modify(proc.fd, selectors_read(), behind)
+                self.sel.modify(proc.fd, selectors.EVENT_READ, behind)
                 self.running[behind] = (proc, rest)
                 self.started.append((uid, behind))
                 if proc.answer(rest) is not None:
