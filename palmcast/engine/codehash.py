@@ -46,6 +46,12 @@ def _valid_package_map(m: Any) -> bool:
     return is_str_map(m, lambda v: isinstance(v, list) and all(
         isinstance(x, list) and len(x) == 2 and all(isinstance(y, str) for y in x) for x in v))
 
+
+def _valid_package_maps(maps: Any) -> bool:
+    return isinstance(maps, list) and all(
+        isinstance(e, dict) and is_str_map(e.get("stamp"), lambda v: isinstance(v, int))
+        and isinstance(e.get("python"), str) and _valid_package_map(e.get("map")) for e in maps)
+
 DYNAMIC_CALLS = frozenset(
     {"__import__", "import_module", "spec_from_file_location", "run_module", "run_path", "load_module"}
 )
@@ -265,8 +271,13 @@ class PackageIndex:
     cached in a JSON file and reused while the mtimes of the ``sys.path``
     directories are unchanged (installing, removing or upgrading a
     distribution adds or renames its ``.dist-info`` directory, which changes
-    the mtime of the directory holding it).
+    the mtime of the directory holding it). The file keeps the maps of the last
+    ``KEEP`` distinct ``sys.path`` stamps: ``palmcast`` (the script's directory
+    first on ``sys.path``), ``python -m palmcast.engine`` and the tests see
+    different paths, and one slot made each of them rebuild after the other.
     """
+
+    KEEP = 4
 
     def __init__(self, cache_path: Path | None, exclude: set[str]) -> None:
         self.cache_path = cache_path
@@ -289,10 +300,12 @@ class PackageIndex:
         if self._map is not None:
             return self._map
         stamp = self._path_stamp()
-        data = read_cache(self.cache_path, lambda d: isinstance(d, dict) and (d.get("v") != 1 or _valid_package_map(d["map"])))
-        if isinstance(data, dict) and data.get("v") == 1 and data.get("stamp") == stamp and data.get("python") == sys.version:
-            self._map = data["map"]
-            return self._map
+        data = read_cache(self.cache_path, lambda d: isinstance(d, dict) and (d.get("v") != 2 or _valid_package_maps(d.get("maps"))))
+        kept = data["maps"] if isinstance(data, dict) and data.get("v") == 2 else []
+        for e in kept:
+            if e["stamp"] == stamp and e["python"] == sys.version:
+                self._map = e["map"]
+                return self._map
         import importlib.metadata as md
 
         versions: dict[str, str] = {}
@@ -304,7 +317,8 @@ class PackageIndex:
         for top, dists in md.packages_distributions().items():
             m[top] = sorted({(d, versions.get(d, "?")) for d in dists})  # type: ignore[assignment]
         self._map = {k: [list(x) for x in v] for k, v in m.items()}
-        write_cache(self.cache_path, {"v": 1, "stamp": stamp, "python": sys.version, "map": self._map})
+        mine = {"stamp": stamp, "python": sys.version, "map": self._map}
+        write_cache(self.cache_path, {"v": 2, "maps": [mine, *kept[: self.KEEP - 1]]})
         return self._map
 
     def versions(self, tops: set[str]) -> dict[str, str]:

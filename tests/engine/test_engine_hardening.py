@@ -58,7 +58,7 @@ DAMAGED = [  # (what, how to damage it) -> every command still works
     ("codecache", lambda r: (r / ".palmcast/codecache.json").write_text('{"v": 2, "files": []}')),
     ("codecache-entry", lambda r: (r / ".palmcast/codecache.json").write_text('{"v": 2, "files": {"stages/gen.py": 5}}')),
     ("spec-cache", lambda r: [p.write_text('{"v": 1, "data": [], "lines": {}}') for p in (r / ".palmcast/spec").glob("*.json")]),
-    ("packages", lambda r: (r / ".palmcast/packages.json").write_text('{"v": 1, "map": []}')),
+    ("packages", lambda r: (r / ".palmcast/packages.json").write_text('{"v": 2, "maps": [{"stamp": {}, "python": 3, "map": {}}]}')),
     ("latest", lambda r: (r / "artifacts/latest/smoke.json").write_text('{"gen": []}')),
     ("run-record", lambda r: (r / "runs/99999999T000000000000Z-1.json").write_text('{"profile": "smoke", "stages": []}')),
 ]

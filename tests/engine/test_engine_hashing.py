@@ -120,3 +120,28 @@ def test_closure_follows_project_modules_and_names_third_party(tmp_path):
 def test_syntax_error_names_file_and_line():
     with pytest.raises(CodeAnalysisError, match=r"bad.py:2: syntax error"):
         analyse_source(b"x = 1\ndef (:\n", "bad.py", "bad", False)
+
+
+def test_package_index_keeps_a_map_per_sys_path(tmp_path, monkeypatch):
+    """`palmcast` and `python -m palmcast.engine` see different sys.path: alternating must not rebuild."""
+    import importlib.metadata as md
+    import sys
+
+    from palmcast.engine.codehash import PackageIndex
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    cache = tmp_path / "packages.json"
+    base = list(sys.path)
+    built = []
+    real = md.packages_distributions
+    monkeypatch.setattr(md, "packages_distributions", lambda: built.append(1) or real())
+    for first in (a, b, a, b):
+        monkeypatch.setattr(sys, "path", [str(first), *base])
+        assert "numpy" in PackageIndex(cache, set()).map
+    assert len(built) == 2  # one build per distinct path, then both reused
+    (a / "new.dist-info").mkdir()  # an install into a path directory changes its mtime
+    monkeypatch.setattr(sys, "path", [str(a), *base])
+    assert "numpy" in PackageIndex(cache, set()).map
+    assert len(built) == 3
