@@ -4,12 +4,15 @@
 
 Another CPU runs other SIMD kernels: numpy's dispatched loops (X86_V3 vs X86_V4), OpenBLAS's
 DYNAMIC_ARCH kernel (Haswell vs SkylakeX), torch's ATen kernels and MKL (AVX2 vs AVX-512),
-Mesa llvmpipe's vector width for EGL rendering, and the thread count of reductions. Each
+oneDNN's JIT (torch's convolutions), OpenCV's dispatched loops, Mesa llvmpipe's vector width
+for EGL rendering, and the thread count of reductions. Each
 setting below forces one of those choices on this CPU in a fresh process, which computes:
 
 - ``numpy``: elementwise transcendental functions and float32 reductions (dispatched SIMD);
 - ``blas``: matmul, solve and SVD through numpy's OpenBLAS;
 - ``torch``: a small transformer's forward, backward and 3 AdamW steps (ATen + MKL);
+- ``conv``: MobileNetV2's layer kinds (a strided and a depthwise convolution), through oneDNN;
+- ``opencv``: area resize, Telea inpainting, a Gaussian blur and a homography fit (OpenCV's dispatch);
 - ``physics``: 400 MuJoCo steps of the robot scene under a fixed control;
 - ``render``: the robot camera's RGB-D through MuJoCo's EGL renderer (Mesa llvmpipe here);
 - ``trials``: the random baseline's trials (no torch: physics, IK, rendering, numpy) on the
@@ -39,6 +42,13 @@ SETTINGS: dict[str, dict[str, str]] = {
     "aten=default": {"ATEN_CPU_CAPABILITY": "default"},
     "mkl=SSE4_2": {"MKL_ENABLE_INSTRUCTIONS": "SSE4_2"},
     "llvmpipe=128": {"LP_NATIVE_VECTOR_WIDTH": "128"},
+    "mkl-cnr=AVX2": {"MKL_CBWR": "AVX2"},
+    "onednn=AVX": {"ONEDNN_MAX_CPU_ISA": "AVX"},
+    "opencv=AVX": {"OPENCV_CPU_DISABLE": "AVX2,FMA3,AVX_VNNI"},
+    # what an AVX-512 CPU would be told to run this machine's (AVX2 + FMA) kernels: here, no change expected
+    "cap=X86_V3": {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR", "OPENBLAS_CORETYPE": "Haswell",
+                   "ATEN_CPU_CAPABILITY": "avx2", "MKL_ENABLE_INSTRUCTIONS": "AVX2", "ONEDNN_MAX_CPU_ISA": "AVX2",
+                   "OPENCV_CPU_DISABLE": "AVX512_SKX,AVX512_CLX,AVX_VNNI", "LP_NATIVE_VECTOR_WIDTH": "256"},
 }
 
 
@@ -72,6 +82,19 @@ def probe(trials_per_cell: int) -> dict:
         loss.backward()
         opt.step()
     out["torch"] = _digest(*(p.detach().numpy() for p in layer.parameters()), layer(inp).detach().numpy())
+    conv = torch.nn.Sequential(torch.nn.Conv2d(3, 32, 3, stride=2), torch.nn.ReLU6(), torch.nn.Conv2d(32, 32, 3, groups=32))
+    with torch.no_grad():  # MobileNetV2's layer kinds, through oneDNN as the features stage runs them
+        out["conv"] = _digest(conv(torch.randn(2, 3, 128, 224)).numpy())
+    import cv2
+
+    img = (rng.uniform(0, 255, (256, 456, 3))).astype(np.uint8)
+    mask = np.zeros(img.shape[:2], np.uint8)
+    mask[100:160, 200:280] = 255
+    pts = rng.uniform(0, 400, (40, 2)).astype(np.float32)
+    hom, _ = cv2.findHomography(pts, pts * 1.01 + 3.0)
+    out["opencv"] = _digest(cv2.resize(img, (224, 128), interpolation=cv2.INTER_AREA),
+                            cv2.inpaint(img, mask, 3, cv2.INPAINT_TELEA), cv2.GaussianBlur(img.astype(np.float32), (5, 5), 1.2),
+                            hom)
     out["aten"] = torch.backends.cpu.get_cpu_capability()
 
     import mujoco
@@ -151,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
     ref = results["reference"]
     print(f"load average {os.getloadavg()[0]:.1f}; renderer {ref['renderer']}; ATen {ref['aten']}; "
           f"{len(ref['success'])} random-baseline trials, {ref['trial_seconds']} s each")
-    cols = ("numpy", "blas", "torch", "physics", "render")
+    cols = ("numpy", "blas", "torch", "conv", "opencv", "physics", "render")
     print("| setting | " + " | ".join(cols) + " | successes | outcomes differing | final states differing |")
     print("|---" * (len(cols) + 4) + "|")
     for name, r in results.items():
