@@ -1,7 +1,10 @@
 """Suite-wide setup: headless MuJoCo, and the repository root importable (tests share fixtures)."""
 
+import os
 import sys
 from pathlib import Path
+
+import pytest
 
 # Before anything imports mujoco: palmcast chooses headless EGL rendering (MUJOCO_GL).
 import palmcast  # noqa: E402,F401  (sets MUJOCO_GL before mujoco is imported)
@@ -9,6 +12,16 @@ import palmcast  # noqa: E402,F401  (sets MUJOCO_GL before mujoco is imported)
 ROOT = str(Path(__file__).resolve().parents[1])
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
+
+
+@pytest.fixture(autouse=True)
+def _environ_restored():
+    """In-process `palmcast run` sets the kernel variables (palmcast.engine.kernels): no test leaks them to the next."""
+    saved = dict(os.environ)
+    yield
+    if os.environ != saved:
+        os.environ.clear()
+        os.environ.update(saved)
 
 
 # The longest test files, longest first (seconds on 2 loaded cores: see `--durations` in CI's log).

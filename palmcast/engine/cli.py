@@ -69,6 +69,11 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         sp.add_argument("--profile", "-p", default=None, help="parameter profile (default: the file's default_profile)")
         sp.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE", help="override one parameter (a YAML scalar, or a flow list like [256, 448])")
 
+    def kernels(sp: argparse.ArgumentParser) -> None:  # the values of palmcast.engine.kernels.MODES (not imported here)
+        sp.add_argument("--kernels", choices=("x86-64-v3", "native"), default="x86-64-v3",
+                        help="SIMD kernels of numpy, OpenBLAS, torch, OpenCV and llvmpipe: capped at AVX2 + FMA so that "
+                             "AVX-512 CPUs compute as AVX2 ones (default), or each library's own choice (docs/engine.md, Kernels)")
+
     r = sub.add_parser("run", help="build stale stages")
     r.add_argument("stages", nargs="*", help="stages to build (globs such as 'train[*]'); default: all")
     common(r)
@@ -84,6 +89,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     r.add_argument("--retries", type=int, default=None, metavar="N", help="with --executor ray: retry a unit whose worker died up to N times (default 2)")
     r.add_argument("--name", default=None, help="a named run: publish under NAME, not the profile (default with --set: named after the overrides)")
     r.add_argument("--sweep", action="append", default=[], metavar="KEY=V1,V2", help="run the grid of these values as named runs and compare them")
+    kernels(r)
 
     rs = sub.add_parser("runs", help="run records, newest first, with their headline metrics")
     rs.add_argument("--profile", "-p", default=None, help="only runs of this profile")
@@ -118,6 +124,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     v.add_argument("--recompute", action="append", default=[], metavar="STAGE", help="rebuild this stage outside the store and compare its outputs byte for byte (repeatable, globs)")
     common(v)
     v.add_argument("--json", action="store_true", help="print corrupt artifacts and recompute differences as JSON")
+    kernels(v)
 
     g = sub.add_parser("gc", help="remove artifacts no recent run uses")
     g.add_argument("--keep-last", type=int, default=1, metavar="N", help="keep what the last N runs of each profile used")
@@ -256,6 +263,10 @@ def cmd_show(args: argparse.Namespace) -> int:
 def cmd_verify(args: argparse.Namespace) -> int:
     from palmcast.engine.verify import recompute, verify_store
 
+    if args.recompute:
+        from palmcast.engine.kernels import apply
+
+        apply(args.kernels)  # rebuild with the kernels the stored build had (by default)
     project = _project(args)
     if args.profile is not None:
         project.check_profile(args.profile)

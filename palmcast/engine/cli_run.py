@@ -27,6 +27,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(f"run: {'--address' if args.address is not None else '--retries'} applies to --executor ray only")
     if args.retries is not None and args.retries < 0:
         raise UsageError(f"run: --retries must be >= 0, got {args.retries}")
+    from palmcast.engine.kernels import apply
+
+    apply(args.kernels)  # before any worker (or a local Ray instance) loads numpy or torch
     project = _project(args)
     project.executor = args.executor  # plans for building: a requested GPU the builder lacks stops them (issue 17)
     if args.sweep:

@@ -19,12 +19,15 @@ ISA_FLAGS = ("sse4_2", "avx", "avx2", "fma", "f16c", "avx512f", "avx512bw", "avx
              "avx512_vnni", "avx512_bf16", "avx_vnni", "amx_tile", "amx_bf16", "neon", "asimd", "sve")
 # environment settings that change results or their speed
 ENV_KEYS = ("ATEN_CPU_CAPABILITY", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
-            "OPENBLAS_CORETYPE", "MKL_ENABLE_INSTRUCTIONS", "NPY_DISABLE_CPU_FEATURES", "MUJOCO_GL",
+            "OPENBLAS_CORETYPE", "MKL_ENABLE_INSTRUCTIONS", "MKL_CBWR", "NPY_DISABLE_CPU_FEATURES",
+            "ONEDNN_MAX_CPU_ISA", "OPENCV_CPU_DISABLE", "LP_NATIVE_VECTOR_WIDTH", "MUJOCO_GL",
             "PYOPENGL_PLATFORM", "CUDA_VISIBLE_DEVICES")
 VERSIONED = ("numpy", "torch", "mujoco", "opencv-python-headless", "scipy")
 
 
-def _cpuinfo() -> tuple[str, list[str]]:
+@lru_cache(maxsize=1)
+def cpuinfo() -> tuple[str, list[str]]:
+    """The CPU's model name and which of ``ISA_FLAGS`` it has."""
     model, flags = "", set()
     try:
         with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
@@ -56,7 +59,7 @@ def _os_release() -> str:
 @lru_cache(maxsize=1)
 def platform_info() -> dict[str, Any]:
     """CPU model, ISA flags, core count, OS, kernel, Python and the settings in ``ENV_KEYS``."""
-    model, flags = _cpuinfo()
+    model, flags = cpuinfo()
     u = os.uname()
     return {
         "cpu": model,

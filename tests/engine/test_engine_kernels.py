@@ -1,0 +1,78 @@
+"""The kernel cap: which variables `palmcast run` sets, where, and that a user's own setting wins."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from engine_helpers import REPO, env, write, write_spec
+
+from palmcast.engine.kernels import X86_64_V3, apply, settings
+from palmcast.engine.platform_info import cpuinfo
+
+STAGE = """
+import json, os
+
+def run(ctx):
+    d = ctx.outputs["out"]
+    d.mkdir()
+    (d / "env.json").write_text(json.dumps({k: os.environ.get(k) for k in ctx.params["keys"]}))
+"""
+AVX2 = {"avx2", "fma"} <= set(cpuinfo()[1]) and os.uname().machine == "x86_64"
+
+
+def test_the_cap_applies_to_x86_cpus_with_avx2_and_fma_only():
+    assert settings("x86-64-v3", "x86_64", ["sse4_2", "avx", "avx2", "fma"]) == X86_64_V3
+    assert settings("x86-64-v3", "x86_64", ["sse4_2", "avx", "avx2", "fma", "avx512f"]) == X86_64_V3
+    assert settings("x86-64-v3", "x86_64", ["sse4_2", "avx"]) == {}  # below the cap: its own kernels
+    assert settings("x86-64-v3", "aarch64", ["neon", "asimd"]) == {}
+    assert settings("native", "x86_64", ["avx2", "fma"]) == {}
+
+
+def test_apply_keeps_what_the_environment_already_says():
+    environ = {"OPENBLAS_CORETYPE": "Sandybridge"}
+    chosen = apply("x86-64-v3", environ)
+    assert environ["OPENBLAS_CORETYPE"] == "Sandybridge" and "OPENBLAS_CORETYPE" not in chosen
+    if AVX2:
+        assert chosen == {k: v for k, v in X86_64_V3.items() if k != "OPENBLAS_CORETYPE"}
+    assert apply("native", {}) == {}
+
+
+def _project(root: Path) -> Path:
+    write_spec(root, {"default_profile": "smoke", "profiles": {"smoke": {"params": {"p": {"keys": sorted(X86_64_V3)}}}},
+                      "stages": {"probe": {"entry": "stages/probe.py", "params": "p", "outputs": ["out"]}}})
+    write(root, "stages/probe.py", STAGE)
+    return root
+
+
+def _seen(root: Path, *args: str, **extra: str) -> tuple[dict, dict]:
+    """What the stage saw of the cap's variables, and what its manifest recorded; the caller's own set aside."""
+    e = {k: v for k, v in env().items() if k not in X86_64_V3}
+    e.update(extra)
+    e["PYTHONPATH"] = str(REPO)
+    p = subprocess.run([sys.executable, "-m", "palmcast.engine", "-C", str(root), "run", "-q", "--json", *args],
+                       capture_output=True, text=True, env=e)
+    assert p.returncode == 0, p.stderr
+    record = json.loads(p.stdout)
+    key = record["stages"]["probe"]["key"]
+    manifest = json.loads((root / "artifacts" / key[:2] / key / "manifest.json").read_text())
+    return json.loads((root / "artifacts" / key[:2] / key / "out" / "env.json").read_text()), manifest["platform"]["env"]
+
+
+@pytest.mark.skipif(not AVX2, reason="the cap applies to x86-64 CPUs with AVX2 and FMA")
+def test_a_build_runs_under_the_cap_and_its_manifest_says_so(tmp_path):
+    root = _project(tmp_path)
+    seen, recorded = _seen(root, OPENBLAS_CORETYPE="Sandybridge")
+    assert seen == {**X86_64_V3, "OPENBLAS_CORETYPE": "Sandybridge"}  # the user's own value wins
+    assert {k: recorded[k] for k in X86_64_V3} == seen
+
+
+def test_native_kernels_set_nothing(tmp_path):
+    root = _project(tmp_path)
+    seen, recorded = _seen(root, "--kernels", "native")
+    assert seen == dict.fromkeys(X86_64_V3)
+    assert not set(recorded) & set(X86_64_V3)
