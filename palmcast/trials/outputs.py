@@ -113,7 +113,27 @@ def run_shard(method: str, inputs: Mapping[str, Path], cfg: TrialsConfig, specs:
         "trials_per_cpu_second": len(timings) / max(1e-9, sum(cpus)) if timings else 0.0,
         "undeployable": len(undeployable),
         "first_undeployable": undeployable[0] if undeployable else "",
+        "gl_renderer": gl_renderer(),
     }
+
+
+def gl_renderer() -> str:
+    """The OpenGL renderer that draws the robot's images here ("llvmpipe (LLVM 15.0.6, 256 bits)"), or ""
+    where none can be asked: another renderer draws other pixels, so results name it. Asked after the
+    trials, in a context of its own; every render makes its own context current first."""
+    try:
+        import mujoco
+        from OpenGL import GL
+
+        ctx = mujoco.GLContext(8, 8)
+        try:
+            ctx.make_current()
+            name = GL.glGetString(GL.GL_RENDERER)
+        finally:
+            ctx.free()
+        return name.decode(errors="replace") if name else ""
+    except Exception:  # noqa: BLE001 - no GL at all is an answer too, not a failed shard
+        return ""
 
 
 def merge_shards(parts: list[Path], out: Path) -> int:

@@ -53,6 +53,7 @@ def test_random_trials_rows_and_shards_merge_byte_identically(tmp_path, inputs):
     assert {"bowl_x", "bowl_y", "bowl_tilt"} <= set(state(rows[0], "initial"))
     assert "hinge" in state(rows[1], "final")
     assert whole.metrics["trials"] == 5 and whole.metrics["trials_per_cpu_second"] > 0
+    assert whole.metrics["gl_renderer"]  # which OpenGL drew the images: another one draws other pixels
     assert len(list((tmp_path / "out" / "examples").glob("*.png"))) == 5
     shards = []
     for i in range(2):
