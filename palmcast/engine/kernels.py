@@ -10,8 +10,8 @@ nothing (``benchmarks/cpu_spread.py``, row ``cap=X86_V3``: every digest equal); 
 CPU it should give an AVX2 CPU's bytes, which no machine here could check.
 
 A variable the environment already sets is left as it is, and ``--kernels native`` sets none.
-MuJoCo has no such choice: its wheel runs one build on every x86-64 CPU. What was set is in
-each manifest's and run record's ``platform.env``.
+MuJoCo has no such choice: its wheel runs one build on every x86-64 CPU. What the building
+process had is in each manifest's ``platform.env`` (the run record's: the runner's).
 """
 
 from __future__ import annotations
@@ -44,9 +44,9 @@ def settings(mode: str, machine: str, isa: list[str]) -> dict[str, str]:
 def apply(mode: str, environ: MutableMapping[str, str] | None = None) -> dict[str, str]:
     """Set ``mode``'s variables that ``environ`` (default ``os.environ``) lacks; returns those set.
 
-    Call before any worker loads numpy or torch: the local executor's workers and a local Ray
-    instance inherit the runner's environment. A Ray cluster's nodes keep their own: start them
-    with these variables (docs/engine.md, "Kernels").
+    Call before any worker loads numpy or torch: the local executor's workers inherit the
+    runner's environment; a Ray task is handed ``PALMCAST_KERNELS`` and applies it for its
+    node's own CPU before the stage starts.
     """
     from palmcast.engine.platform_info import cpuinfo
 
@@ -54,4 +54,5 @@ def apply(mode: str, environ: MutableMapping[str, str] | None = None) -> dict[st
     _, isa = cpuinfo()
     chosen = {k: v for k, v in settings(mode, os.uname().machine, isa).items() if k not in env}
     env.update(chosen)
+    env["PALMCAST_KERNELS"] = mode  # forwarded to Ray tasks, which apply it for their own node's CPU
     return chosen

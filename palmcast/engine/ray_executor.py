@@ -50,9 +50,13 @@ def build_unit(job: dict[str, Any], env: dict[str, str]) -> tuple[int, bytes]:
     handlers and logging; a Ray worker process serves many tasks, so all of it is put back.
     """
     from palmcast.engine import worker
+    from palmcast.engine.kernels import apply
 
     saved_env = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
+    # the kernel cap for this node's CPU, before the stage loads numpy or torch; kept afterwards, as those
+    # libraries are by then loaded under it (a Ray worker serves one driver's tasks)
+    apply(env.get("PALMCAST_KERNELS", "native"))
     saved_fds = [os.dup(fd) for fd in (0, 1, 2)]
     saved_streams = (sys.stdin, sys.stdout, sys.stderr)
     saved_signals = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -156,8 +156,6 @@ class Runner:
         return d
 
     def job(self, u: Unit) -> dict[str, Any]:
-        from palmcast.engine.platform_info import platform_info
-
         k = self.keyed[u.instance]
         inst = k.instance
         store = self.p.store
@@ -211,7 +209,6 @@ class Runner:
                 "profile": self.plan.profile,
                 "overrides": self.plan.overrides,
                 "name": self.plan.name,
-                "platform": platform_info(),
                 "run": self.id,
                 "commit": self.p.commit(),
                 "python": sys.version.split()[0],

@@ -96,6 +96,7 @@ def output_mtimes(tmp: Path, outputs: dict[str, Any]) -> dict[str, int]:
 def execute(job: dict[str, Any]) -> dict[str, Any]:
     """Build the unit described by ``job`` (see runner.unit_job) and return the result record."""
     root = Path(job["root"])
+    from palmcast.engine.platform_info import platform_info
     from palmcast.engine.store import Store, make_read_only, rmtree
 
     store = Store(root)
@@ -147,6 +148,7 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
             ended=_now(),
             duration_s=round(time.monotonic() - t0, 6),
             host=os.uname().nodename,  # = gethostname(), without importing socket into the runner
+            platform=platform_info(),  # the machine that built it (a Ray node's own, not the runner's)
             pid=os.getpid(),
             log=job["log"],
         )

@@ -61,7 +61,12 @@ def test_ray_and_local_give_identical_keys_digests_and_manifests(tmp_path, clust
     b = ray_run(remote, cluster)
     assert a["_code"] == 0 and b["_code"] == 0, a["_err"] + b["_err"]
     assert (a["executor"], b["executor"]) == ("local", "ray")
-    assert manifests(local) == manifests(remote)  # keys, output digests, components, params
+    ma, mb = manifests(local), manifests(remote)
+    # each manifest records its builder's environment: Ray runs a task of num_cpus=1 with OMP_NUM_THREADS=1
+    assert {m["platform"]["env"].pop("OMP_NUM_THREADS", None) for m in mb.values()} == {"1"}
+    for m in ma.values():
+        m["platform"]["env"].pop("OMP_NUM_THREADS", None)
+    assert ma == mb  # keys, output digests, components, params, the platform
     assert {n: (s["action"], s["key"], sorted(s["units"])) for n, s in a["stages"].items()} == \
            {n: (s["action"], s["key"], sorted(s["units"])) for n, s in b["stages"].items()}
     assert json.loads((local / "artifacts/latest/smoke.json").read_text()).keys() == \
@@ -258,3 +263,30 @@ def test_unreachable_address_is_one_line_and_fast(tmp_path):
     code, out, err = cli(root, "run", "--executor", "ray", "--address", "headnode")
     assert code == 2 and "expected HOST:PORT" in err
     assert counts(root) == {}
+
+
+@pytest.mark.skipif(not {"avx2", "fma"} <= set(__import__("palmcast.engine.platform_info", fromlist=["x"]).cpuinfo()[1]),
+                    reason="the kernel cap applies to CPUs with AVX2 and FMA")
+def test_a_ray_node_applies_the_kernel_cap_for_its_own_cpu(tmp_path, cluster, monkeypatch):
+    """The cluster started without the cap's variables: the task sets them on its node, and the manifest
+    records the node's own environment."""
+    from palmcast.engine.kernels import X86_64_V3
+
+    for k in X86_64_V3:
+        monkeypatch.delenv(k, raising=False)
+    write_spec(tmp_path, {"default_profile": "smoke", "profiles": {"smoke": {"params": {"p": {"keys": sorted(X86_64_V3)}}}},
+                          "stages": {"probe": {"entry": "stages/probe.py", "params": "p", "outputs": ["out"]}}})
+    write(tmp_path, "stages/probe.py", """
+        import json, os
+
+        def run(ctx):
+            d = ctx.outputs["out"]
+            d.mkdir()
+            (d / "env.json").write_text(json.dumps({k: os.environ.get(k) for k in ctx.params["keys"]}))
+    """)
+    rec = ray_run(tmp_path, cluster, "--kernels", "x86-64-v3")
+    assert rec["_code"] == 0, rec["_err"]
+    key = rec["stages"]["probe"]["key"]
+    art = Store(tmp_path).path(key)
+    assert json.loads((art / "out" / "env.json").read_text()) == X86_64_V3
+    assert {k: v for k, v in Store(tmp_path).manifest(key)["platform"]["env"].items() if k in X86_64_V3} == X86_64_V3
