@@ -76,3 +76,16 @@ def test_native_kernels_set_nothing(tmp_path):
     seen, recorded = _seen(root, "--kernels", "native")
     assert seen == dict.fromkeys(X86_64_V3)
     assert not set(recorded) & set(X86_64_V3)
+
+
+@pytest.mark.skipif(not AVX2, reason="the cap applies to x86-64 CPUs with AVX2 and FMA")
+def test_verify_recompute_rebuilds_under_the_same_cap(tmp_path):
+    root = _project(tmp_path)
+    _seen(root)
+    e = {k: v for k, v in env().items() if k not in X86_64_V3}
+    e["PYTHONPATH"] = str(REPO)
+    verify = [sys.executable, "-m", "palmcast.engine", "-C", str(root), "verify", "--recompute", "probe"]
+    p = subprocess.run(verify, capture_output=True, text=True, env=e)
+    assert p.returncode == 0 and "deterministic  probe" in p.stdout, p.stdout + p.stderr
+    p = subprocess.run([*verify, "--kernels", "native"], capture_output=True, text=True, env=e)
+    assert p.returncode != 0 and "NOT DETERMINISTIC  probe" in p.stderr, p.stdout + p.stderr
