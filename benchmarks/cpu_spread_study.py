@@ -142,7 +142,7 @@ def markdown(stage_rows: list[dict], method_rows: list[dict], meta: dict, trial_
                          f"{'yes' if r['identical'] else 'no'} | {diff} |")
         lines.append("")
     if trial_rows:
-        lines += ["| trials | trials | outcomes differing | final states differing (any bit) |", "|---|---|---|---|"]
+        lines += ["| stage | trials | outcomes differing | final states differing (any bit) |", "|---|---|---|---|"]
         lines += [f"| {r['stage']} | {r['trials']} | {r['outcomes_differing']} | {r['final_states_differing']} |"
                   for r in trial_rows]
         lines.append("")
