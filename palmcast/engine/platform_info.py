@@ -57,8 +57,7 @@ def _os_release() -> str:
 
 
 @lru_cache(maxsize=1)
-def platform_info() -> dict[str, Any]:
-    """CPU model, ISA flags, core count, OS, kernel, Python and the settings in ``ENV_KEYS``."""
+def _machine() -> dict[str, Any]:
     model, flags = cpuinfo()
     u = os.uname()
     return {
@@ -69,8 +68,13 @@ def platform_info() -> dict[str, Any]:
         "os": _os_release() or u.sysname,
         "kernel": f"{u.sysname} {u.release}",
         "python": sys.version.split()[0],
-        "env": {k: os.environ[k] for k in ENV_KEYS if k in os.environ},
     }
+
+
+def platform_info() -> dict[str, Any]:
+    """CPU model, ISA flags, core count, OS, kernel, Python (read once), and the settings in
+    ``ENV_KEYS`` as they are now (the kernel cap sets some of them at the start of a run)."""
+    return {**_machine(), "env": {k: os.environ[k] for k in ENV_KEYS if k in os.environ}}
 
 
 def package_builds(components: list[dict[str, Any]]) -> dict[str, str]:

@@ -89,3 +89,13 @@ def test_verify_recompute_rebuilds_under_the_same_cap(tmp_path):
     assert p.returncode == 0 and "deterministic  probe" in p.stdout, p.stdout + p.stderr
     p = subprocess.run([*verify, "--kernels", "native"], capture_output=True, text=True, env=e)
     assert p.returncode != 0 and "NOT DETERMINISTIC  probe" in p.stderr, p.stdout + p.stderr
+
+
+def test_the_command_line_offers_exactly_the_modes():
+    from palmcast.engine.cli import build_parser
+    from palmcast.engine.kernels import DEFAULT, MODES
+
+    for command in ("run", "verify"):
+        sub = build_parser(command)._subparsers._group_actions[0].choices[command]  # noqa: SLF001
+        action = next(a for a in sub._actions if a.dest == "kernels")  # noqa: SLF001
+        assert tuple(action.choices) == MODES and action.default == DEFAULT
