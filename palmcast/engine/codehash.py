@@ -135,6 +135,8 @@ class CodeAnalyser:
         # per file, once per process: a study's stages share most of their imports (like the
         # closures KeyMaker keeps, this assumes the sources do not change while one command plans)
         self._infos: dict[tuple[str, str], tuple[str, list[str], list[str]]] = {}
+        # and what each file's imports lead to: (files to visit, in order; third-party names)
+        self._edges: dict[tuple[str, str], tuple[list[tuple[str, str, bool]], set[str]]] = {}
 
     @property
     def cache(self) -> dict[str, list]:
@@ -238,8 +240,15 @@ class CodeAnalyser:
             digest, imports, dynamic = self._file_info(rel, name, is_pkg)
             out.files[rel] = digest
             out.dynamic.extend(dynamic)
-            for imp in imports:
-                self._follow(imp, todo, out)
+            edges = self._edges.get((rel, name))
+            if edges is None:  # each file's imports are followed once per process, not once per stage
+                succ: list[tuple[str, str, bool]] = []
+                found = CodeClosure()
+                for imp in imports:
+                    self._follow(imp, succ, found)
+                edges = self._edges[(rel, name)] = (succ, found.third_party)
+            todo.extend(edges[0])
+            out.third_party |= edges[1]
         return out
 
     def _follow(self, imp: str, todo: list[tuple[str, str, bool]], out: CodeClosure) -> None:
