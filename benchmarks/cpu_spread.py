@@ -108,9 +108,9 @@ def probe(trials_per_cell: int) -> dict:
     for _ in range(400):
         mujoco.mj_step(scene.model, scene.data)
     out["physics"] = _digest(scene.data.qpos, scene.data.qvel)
-    from OpenGL import GL
+    from palmcast.trials.outputs import gl_renderer
 
-    out["renderer"] = GL.glGetString(GL.GL_RENDERER).decode()
+    out["renderer"] = gl_renderer()  # what the trials stage records
     out.update(_trials(trials_per_cell))
     return out
 

@@ -32,6 +32,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from palmcast.engine.store import Store  # noqa: E402
+
 SETTINGS: dict[str, dict[str, str]] = {
     "no-avx2": {
         "NPY_DISABLE_CPU_FEATURES": "X86_V3",  # numpy's dispatched loops at their X86_V2 baseline (SSE4.2)
@@ -67,13 +71,12 @@ def run_study(project: Path, profile: str, jobs: int, extra_env: dict[str, str])
 
 def stage_outputs(project: Path, profile: str) -> dict[str, dict]:
     """Per stage instance of the profile's latest run: its key and its outputs' digests (file -> digest)."""
-    latest = json.loads((project / "artifacts" / "latest" / f"{profile}.json").read_text())
+    store = Store(project)
     out: dict[str, dict] = {}
-    for name, entry in latest.items():
-        key = entry["key"]
-        manifest = json.loads((project / "artifacts" / key[:2] / key / "manifest.json").read_text())
+    for name, entry in store.latest(profile).items():
+        manifest = store.manifest(entry["key"])
         files = {f"{o}/{f}": v[1] for o, spec in manifest["outputs"].items() for f, v in spec["files"].items()}
-        out[name] = {"key": key, "digests": {o: spec["digest"] for o, spec in manifest["outputs"].items()},
+        out[name] = {"key": entry["key"], "digests": {o: spec["digest"] for o, spec in manifest["outputs"].items()},
                      "files": files}
     return out
 
@@ -92,18 +95,14 @@ def compare_stages(ref: dict[str, dict], other: dict[str, dict]) -> list[dict]:
     return rows
 
 
-def artifact(project: Path, profile: str, stage: str) -> Path:
-    key = json.loads((project / "artifacts" / "latest" / f"{profile}.json").read_text())[stage]["key"]
-    return project / "artifacts" / key[:2] / key
-
-
 def compare_trials(ref: Path, other: Path, profile: str) -> list[dict]:
     """Per trials stage: trials whose outcome differs, and whose final object state differs at all."""
+    stores = [Store(ref), Store(other)]
+    latest = [st.latest(profile) for st in stores]
     rows = []
-    stages = json.loads((ref / "artifacts" / "latest" / f"{profile}.json").read_text())
-    for stage in sorted(s for s in stages if s.startswith("trials[")):
-        a, b = (list(csv.DictReader((artifact(p, profile, stage) / "trials" / "trials.csv").open()))
-                for p in (ref, other))
+    for stage in sorted(s for s in latest[0] if s.startswith("trials[")):
+        a, b = (list(csv.DictReader((st.path(lt[stage]["key"]) / "trials" / "trials.csv").open()))
+                for st, lt in zip(stores, latest, strict=True))
         pairs = list(zip(a, b, strict=False))
         rows.append({"stage": stage, "trials": len(a), "outcomes_differing": sum(x["success"] != y["success"] for x, y in pairs),
                      "final_states_differing": sum(x["final_state"] != y["final_state"] for x, y in pairs)})

@@ -52,6 +52,7 @@ def _valid_package_maps(maps: Any) -> bool:
         isinstance(e, dict) and is_str_map(e.get("stamp"), lambda v: isinstance(v, int))
         and isinstance(e.get("python"), str) and _valid_package_map(e.get("map")) for e in maps)
 
+
 DYNAMIC_CALLS = frozenset(
     {"__import__", "import_module", "spec_from_file_location", "run_module", "run_path", "load_module"}
 )
