@@ -53,7 +53,8 @@ profiles:
                 latent_dim: 16, cvae_hidden: 128, beta: 0.1, free_bits: 0.0, posterior_future: false,
                 temperature: auto,   # τ of the prior chosen on validation clips (docs/model.md)
                 recon_weights: [1, 1, 0.3, 0.1, 0.1, 0.1, 0.1, 0.1]}   # docs/model.md, "Settings and why"
-        train: {epochs: 80, batch_size: 64, lr: 0.002, weight_decay: 0.01, seed: 0, subset_seed: 0}
+        train: {epochs: 80, batch_size: 64, lr: 0.002, weight_decay: 0.01, seed: 0, subset_seed: 0,
+                select: best_val}   # the epoch with the lowest validation loss (docs/model.md)
         device: auto          # as features.device; on CUDA bf16 autocast, TF32, DataLoader workers
         compile: false        # torch.compile the model (CUDA: faster steps after a minute of compiling)
       evaluate: {num_samples: 20, seed: 0, figures: 4, device: auto, contact_row: 3}
@@ -298,6 +299,7 @@ stages:
       train.weight_decay: float >= 0
       train.seed: int >= 0
       train.subset_seed: int >= 0
+      train.select: one of last, best_val
       train.warmup_frac: float in [0, 1)
       train.threads: int >= 1
       train.min_lr_frac: float in [0, 1]

@@ -9,7 +9,8 @@ error). Params: ``goal`` (bool), ``fraction`` (1.0 or 0.3: a seeded subset of
 the training clips), ``model`` (palmcast.forecast.model.ModelConfig fields except the
 token shape) and ``train`` (palmcast.forecast.train.TrainConfig fields except fraction),
 ``device`` (auto | cpu | cuda | cuda:N, `palmcast.runtime.device`) and ``compile`` (torch.compile).
-The per-epoch training state lives in ``ctx.workdir``; a rerun that finds it resumes.
+``train.select: best_val`` returns the weights of the epoch with the lowest validation loss
+(metric ``selected_epoch``). The per-epoch training state lives in ``ctx.workdir``; a rerun that finds it resumes.
 The manifest's metrics name the device, GPU, torch and CUDA versions it trained on.
 """
 
@@ -28,6 +29,7 @@ from palmcast.forecast.train import (
     TrainConfig,
     TrainError,
     load_study,
+    selected_epoch,
     split_datasets,
     train_model,
     write_history,
@@ -55,6 +57,8 @@ def run(ctx: StageContext) -> None:
     mcfg = ModelConfig.from_dict({**model_p, "goal": goal, "token_dim": study.first.shape[2],
                                   "num_tokens": study.first.shape[1], "horizon": study.traj.shape[1]})
     train_ds, val_ds = split_datasets(study, goal, tcfg)
+    if tcfg.select == "best_val" and not len(val_ds):
+        raise TrainError(f"train[{ctx.variant}]: train.select best_val needs validation clips; use last")
     model, history = train_model(mcfg, tcfg, train_ds, val_ds, Path(ctx.workdir) / "train_state.pt", ctx.log.info,
                                  device=device, compile=compile_model,
                                  progress=lambda epochs: ctx.progress(epochs, len(epochs), "epochs"))
@@ -75,8 +79,9 @@ def run(ctx: StageContext) -> None:
               "train_clips": len(train_ds), "val_clips": len(val_ds), "parameters": model.num_parameters()}
     (out / "config.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
     write_history(history, out / "loss.csv", out / "loss.png")
-    last = history[-1]
-    ctx.log_metrics(train_clips=len(train_ds), val_clips=len(val_ds), epochs=len(history), temperature=mcfg.temperature,
-                    train_loss=round(last["train_loss"], 5),
+    epoch = selected_epoch(history, tcfg.select)
+    last = history[epoch - 1]  # the returned weights' epoch
+    ctx.log_metrics(train_clips=len(train_ds), val_clips=len(val_ds), epochs=len(history), selected_epoch=epoch,
+                    temperature=mcfg.temperature, train_loss=round(last["train_loss"], 5),
                     val_loss=round(last.get("val_loss", float("nan")), 5) if "val_loss" in last else None,
                     **device_record(device))

@@ -42,7 +42,8 @@ from palmcast.forecast.model import ModelConfig, ModelError, TrajectoryModel
 from palmcast.geometry.deltas import to_deltas
 from palmcast.runtime.device import configure, fits_in_memory, loader_workers, resolve_device
 
-STATE_FORMAT = "palmcast.train_state/1"
+STATE_FORMAT = "palmcast.train_state/2"
+SELECT = ("last", "best_val")
 
 
 class TrainError(PalmcastError, ValueError):
@@ -62,6 +63,7 @@ class TrainConfig:
     fraction: float = 1.0  # of the training clips, a seeded subset (the paper's 30% variants)
     subset_seed: int = 0  # the same subset for every variant with the same fraction
     threads: int = 1
+    select: str = "last"  # the weights returned: the last epoch's, or best_val (lowest validation loss)
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "threads"):
@@ -74,6 +76,8 @@ class TrainConfig:
             raise TrainError(f"TrainConfig.lr={self.lr!r}: must be > 0")
         if not 0.0 <= float(self.warmup_frac) < 1.0:
             raise TrainError(f"TrainConfig.warmup_frac={self.warmup_frac!r}: must be in [0, 1)")
+        if self.select not in SELECT:
+            raise TrainError(f"TrainConfig.select={self.select!r}: must be one of {', '.join(SELECT)}")
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
@@ -277,6 +281,7 @@ def train_model(
     key = _key(model_cfg, train_cfg, train_ds)
     history: list[dict[str, float]] = []
     start_epoch = 0
+    best: dict[str, Any] | None = None  # select: best_val: the epoch, its validation loss and weights (on the CPU)
     if state_path is not None and state_path.is_file():
         try:
             st = torch.load(state_path, map_location="cpu", weights_only=True)
@@ -287,6 +292,7 @@ def train_model(
             opt.load_state_dict(st["optimizer"])
             history = [dict(r) for r in st["history"]]
             start_epoch = int(st["epoch"])
+            best = st.get("best")
             if log:
                 log(f"resuming after epoch {start_epoch} from {state_path}")
     model.train()
@@ -317,13 +323,29 @@ def train_model(
         history.append(row)
         if log:
             log(" ".join(f"{k}={v:.4g}" for k, v in row.items()))
+        if train_cfg.select == "best_val" and "val_loss" in row and (best is None or row["val_loss"] < best["val_loss"]):
+            best = {"epoch": epoch + 1, "val_loss": row["val_loss"],
+                    "model": {k: v.detach().to("cpu", copy=True) for k, v in model.state_dict().items()}}
         if state_path is not None:
             _save_state(state_path, {
                 "format": STATE_FORMAT, "key": key, "epoch": epoch + 1, "history": history,
-                "model": model.state_dict(), "optimizer": opt.state_dict(),
+                "model": model.state_dict(), "optimizer": opt.state_dict(), "best": best,
             })
+    if train_cfg.select == "best_val":
+        if best is None:
+            raise TrainError("train.select: best_val needs validation clips with labels; use last")
+        model.load_state_dict(best["model"])
+        if log:
+            log(f"selected epoch {best['epoch']} of {len(history)} (lowest val_loss {best['val_loss']:.4g})")
     model.eval()
     return model, history
+
+
+def selected_epoch(history: list[dict[str, float]], select: str) -> int:
+    """The epoch whose weights ``train_model`` returned (1-based): the last, or the first lowest val_loss."""
+    if select == "best_val":
+        return min(history, key=lambda r: (r["val_loss"], r["epoch"]))["epoch"]
+    return history[-1]["epoch"]
 
 
 def write_history(history: list[dict[str, float]], csv_path: Path, png_path: Path) -> None:

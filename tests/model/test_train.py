@@ -22,6 +22,7 @@ from palmcast.forecast.train import (
     TrainError,
     make_dataset,
     prepare_targets,
+    selected_epoch,
     subset_rows,
     train_model,
 )
@@ -69,6 +70,33 @@ def test_training_is_deterministic_and_learns():
     m2, h2 = train_model(mc, tc, ds)
     assert digest(m1) == digest(m2) and h1 == h2
     assert h1[-1]["train_recon"] < 0.7 * h1[0]["train_recon"]
+
+
+def test_best_val_returns_the_epoch_with_the_lowest_validation_loss(tmp_path, monkeypatch):
+    import palmcast.forecast.train as tr
+
+    sp, va = make_split(96, 0), make_split(24, 1)
+    ds = make_dataset(sp.first, None, sp.traj, sp.valid, np.arange(96))
+    val = make_dataset(va.first, None, va.traj, va.valid, np.arange(24))
+    mc, tc = small_cfgs(epochs=6)
+    best_cfg = TrainConfig(**{**tc.__dict__, "select": "best_val"})
+    losses = iter([5.0, 4.0, 3.0, 3.5, 3.0, 6.0] * 2)  # lowest first at epoch 3 (a tie at 5 keeps 3)
+    monkeypatch.setattr(tr, "evaluate_loss", lambda *a: {"loss": next(losses), "recon": 0.0, "kl": 0.0})
+    saved: list[dict] = []
+    save = tr._save_state
+    monkeypatch.setattr(tr, "_save_state", lambda path, st: (saved.append(
+        {k: v.clone() for k, v in st["model"].items()}), save(path, st)))
+    m_best, h_best = train_model(mc, best_cfg, ds, val, state_path=tmp_path / "state.pt")
+    assert selected_epoch(h_best, "best_val") == 3 and selected_epoch(h_best, "last") == 6
+    got = m_best.state_dict()
+    assert all(torch.equal(got[k], saved[2][k]) for k in got)  # epoch 3's weights
+    assert not all(torch.equal(got[k], saved[5][k]) for k in got)
+    m_again, _ = train_model(mc, best_cfg, ds, val, state_path=tmp_path / "state.pt")  # resumes a finished state
+    assert all(torch.equal(m_again.state_dict()[k], saved[2][k]) for k in got)
+    with pytest.raises(TrainError, match="best_val needs validation clips"):
+        train_model(mc, best_cfg, ds, None)
+    with pytest.raises(TrainError, match="select"):
+        TrainConfig(select="best")
 
 
 def _script(state: Path, out: Path, epochs: int) -> list[str]:
