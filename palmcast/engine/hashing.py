@@ -66,12 +66,27 @@ def digest_json(obj: Any) -> str:
     return digest_bytes(canonical_json(obj))
 
 
+_global_pool_pid: int | None = None  # the process in which BLAKE3's global thread pool was started
+
+
+def _max_threads() -> int:
+    """BLAKE3's threads for a large file. Its global (rayon) pool does not survive a fork: a forked
+    worker that used it would wait forever for threads that live only in the runner (a sweep whose
+    first point published large files hung its next point's workers). So only the process that
+    started the global pool uses it; a forked child hashes with a pool of its own."""
+    global _global_pool_pid
+    pid = os.getpid()
+    if _global_pool_pid is None:
+        _global_pool_pid = pid
+    return blake3.blake3.AUTO if _global_pool_pid == pid else (os.cpu_count() or 1)
+
+
 def hash_file(path: str | os.PathLike[str], size: int | None = None) -> str:
     """Hex BLAKE3 digest of one file's bytes."""
     if size is None:
         size = os.stat(path).st_size
     if size >= MMAP_THRESHOLD:
-        h = blake3.blake3(max_threads=blake3.blake3.AUTO)
+        h = blake3.blake3(max_threads=_max_threads())
         h.update_mmap(os.fspath(path))
         return h.hexdigest()
     with open(path, "rb") as f:

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import blake3
 import pytest
@@ -33,6 +36,34 @@ def test_file_digest_is_blake3_small_and_mmap(tmp_path):
     big.write_bytes(os.urandom(MMAP_THRESHOLD + 123))
     assert hash_file(small) == blake3.blake3(b"abc").hexdigest()
     assert hash_file(big) == blake3.blake3(big.read_bytes()).hexdigest()
+
+
+FORK_AFTER_HASH = """
+import os, sys, time
+from palmcast.engine.hashing import hash_file
+path = sys.argv[1]
+want = hash_file(path)  # starts BLAKE3's global thread pool in this process
+pid = os.fork()
+if pid == 0:
+    os._exit(0 if hash_file(path) == want else 3)
+deadline = time.monotonic() + 20
+while time.monotonic() < deadline:
+    done, status = os.waitpid(pid, os.WNOHANG)
+    if done:
+        sys.exit(os.waitstatus_to_exitcode(status))
+    time.sleep(0.02)
+os.kill(pid, 9)
+sys.exit("the forked child hung hashing")
+"""
+
+
+def test_a_forked_child_hashes_large_files_after_its_parent_did(tmp_path):
+    # a pool worker is forked from a runner that may have hashed large files already
+    big = tmp_path / "b"
+    big.write_bytes(os.urandom(4 * MMAP_THRESHOLD))
+    res = subprocess.run([sys.executable, "-c", FORK_AFTER_HASH, str(big)], capture_output=True, text=True,
+                         timeout=120, env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])})
+    assert res.returncode == 0, res.stderr
 
 
 def test_canonical_json_ignores_key_order():
