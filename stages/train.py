@@ -10,7 +10,7 @@ the training clips), ``model`` (palmcast.forecast.model.ModelConfig fields excep
 token shape) and ``train`` (palmcast.forecast.train.TrainConfig fields except fraction),
 ``device`` (auto | cpu | cuda | cuda:N, `palmcast.runtime.device`) and ``compile`` (torch.compile).
 ``train.select: best_val`` returns the weights of the epoch with the lowest validation loss
-(metric ``selected_epoch``). The per-epoch training state lives in ``ctx.workdir``; a rerun that finds it resumes.
+(metric and ``config.json`` key ``selected_epoch``). The per-epoch training state lives in ``ctx.workdir``; a rerun that finds it resumes.
 The manifest's metrics name the device, GPU, torch and CUDA versions it trained on.
 """
 
@@ -75,12 +75,12 @@ def run(ctx: StageContext) -> None:
         (out / "temperature.json").write_text(json.dumps(tau, indent=2, sort_keys=True) + "\n")
         draw_spread_vs_error(tau, out / "temperature.png")
     save_checkpoint(model, out / "checkpoint.pt")
-    record = {"model": mcfg.__dict__, "train": tcfg.__dict__, "variant": ctx.variant,
+    epoch = selected_epoch(history, tcfg.select)  # the epoch whose weights are saved
+    record = {"model": mcfg.__dict__, "train": tcfg.__dict__, "variant": ctx.variant, "selected_epoch": epoch,
               "train_clips": len(train_ds), "val_clips": len(val_ds), "parameters": model.num_parameters()}
     (out / "config.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
     write_history(history, out / "loss.csv", out / "loss.png")
-    epoch = selected_epoch(history, tcfg.select)
-    last = history[epoch - 1]  # the returned weights' epoch
+    last = history[epoch - 1]  # the saved weights' epoch
     ctx.log_metrics(train_clips=len(train_ds), val_clips=len(val_ds), epochs=len(history), selected_epoch=epoch,
                     temperature=mcfg.temperature, train_loss=round(last["train_loss"], 5),
                     val_loss=round(last.get("val_loss", float("nan")), 5) if "val_loss" in last else None,

@@ -171,9 +171,11 @@ def failure_figure(rows: Sequence[Row], methods: Sequence[str]) -> Figure:
     return fig
 
 
-def loss_figure(curves: Mapping[str, tuple[Sequence[float], Sequence[float]]], ylabel: str = "loss") -> Figure:
+def loss_figure(curves: Mapping[str, tuple[Sequence[float], Sequence[float]]], ylabel: str = "loss",
+                marks: Mapping[str, float] | None = None) -> Figure:
     """Training curves per variant over epochs: train solid, validation dashed, one colour per
-    variant (its method's). ``curves`` keys are ``"<variant> train"`` / ``"<variant> val"``."""
+    variant (its method's). ``curves`` keys are ``"<variant> train"`` / ``"<variant> val"``;
+    ``marks``: variant -> the epoch whose weights were kept, circled on its validation curve."""
     with plt.rc_context(STYLE):
         fig, ax = plt.subplots(figsize=(6.5, 3.4))
         for name, (epochs, vals) in sorted(curves.items()):
@@ -183,6 +185,10 @@ def loss_figure(curves: Mapping[str, tuple[Sequence[float], Sequence[float]]], y
             ax.plot(epochs, vals, color=method_color(variant), linestyle="--" if val else "-",
                     marker="o" if len(epochs) <= 12 else None, markersize=2.5, linewidth=1.3,
                     label=f"{variant} {'validation' if val else 'train'}", gid=f"method:{variant}")
+            if val and marks and variant in marks and marks[variant] in epochs:
+                i = list(epochs).index(marks[variant])
+                ax.plot([epochs[i]], [vals[i]], "o", markersize=6, markerfacecolor="none",
+                        color=method_color(variant), gid=f"kept:{variant}")
         ax.set_xlabel("epoch")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_ylabel(ylabel)

@@ -42,6 +42,23 @@ def read_json(path: Path) -> dict[str, Any]:
         raise ReportError(f"{path}: cannot read JSON ({e})") from None
 
 
+def kept_epochs(models: Mapping[str, Path]) -> dict[str, tuple[int, int, str]]:
+    """variant -> (the epoch whose weights were saved, epochs trained, ``train.select``), from each
+    model's config.json (models trained before ``select`` existed kept their last epoch)."""
+    out: dict[str, tuple[int, int, str]] = {}
+    for v, d in sorted(models.items()):
+        f = d / "config.json"
+        if not f.is_file():
+            continue
+        c = read_json(f)
+        train = c.get("train") if isinstance(c.get("train"), dict) else {}
+        epochs = train.get("epochs")
+        epoch = c.get("selected_epoch", epochs)
+        if isinstance(epoch, int) and isinstance(epochs, int):
+            out[v] = (epoch, epochs, str(train.get("select", "last")))
+    return out
+
+
 def loss_curves(models: Mapping[str, Path]) -> dict[str, tuple[list[float], list[float]]]:
     """``<variant> train`` / ``<variant> val`` -> (epochs, losses) from each model's loss.csv."""
     curves: dict[str, tuple[list[float], list[float]]] = {}
@@ -122,6 +139,7 @@ def collect(inputs: Mapping[str, Path], keys: Mapping[str, str | None], params: 
         metrics=metrics,
         metrics_md=metrics_md,
         losses=loss_curves(variants(inputs, "model")),
+        kept_epochs=kept_epochs(variants(inputs, "model")),
         label_quality=quality,
         calibration=calib,
         stage_keys={name: keys.get(name) or "(external)" for name in inputs if name != "paper"},

@@ -83,6 +83,7 @@ class ReportInputs:
     localisation_md: str | None = None  # the localisation gate's gate.md
     forecasts: Mapping[str, Sequence[Path]] = field(default_factory=dict)  # variant -> evaluate's figures
     losses: Mapping[str, tuple[Sequence[float], Sequence[float]]] = field(default_factory=dict)
+    kept_epochs: Mapping[str, tuple[int, int, str]] = field(default_factory=dict)  # variant -> (epoch, of, select)
     label_quality: Mapping[str, Any] | None = None
     calibration: Mapping[str, Any] | None = None
     stage_keys: Mapping[str, str] = field(default_factory=dict)
@@ -269,7 +270,7 @@ def report_figures(inp: ReportInputs, order: Sequence[str]) -> dict[str, Any]:
     out["door_histogram.png"] = figures.door_histogram_figure(
         openings, inp.door_open_deg, "Unconditioned model, door starts closed")
     if inp.losses:
-        out["loss_curves.png"] = figures.loss_figure(inp.losses)
+        out["loss_curves.png"] = figures.loss_figure(inp.losses, marks={v: e for v, (e, _, _) in inp.kept_epochs.items()})
     if inp.calibration and inp.calibration.get("figures"):
         figs = {k: float(v) for k, v in inp.calibration["figures"].items()}
         lim = {k: float(v) for k, v in (inp.calibration.get("limits") or {}).items()}
@@ -301,6 +302,10 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         "how far each trial opened it in the histogram below (the dashed line is that threshold)."
     )
     training = "![training loss](loss_curves.png)" if inp.losses else "_No loss curves were bound._"
+    if inp.kept_epochs:
+        rule = {"best_val": "the lowest validation loss", "last": "the last epoch"}
+        kept = "; ".join(f"{v} epoch {e} of {n} ({rule.get(sel, sel)})" for v, (e, n, sel) in sorted(inp.kept_epochs.items()))
+        training += f"\n\n_Weights kept (`train.select`; circles in the figure): {kept}._"
     calib_fig = "\n\n![calibration figures](calibration.png)" if (out_dir / "calibration.png").exists() else ""
     criteria = "\n".join(f"- {c}" for c in inp.criteria)
     text = Template(Path(template).read_text(encoding="utf-8")).substitute(

@@ -87,6 +87,13 @@ def test_loss_curves_train_solid_validation_dashed_over_epochs():
     assert len({mcolors.to_hex(ln.get_color()) for ln in ax.get_lines()}) == 4  # 4 variants, 4 colours
 
 
+def test_loss_curves_circle_the_kept_epoch_on_the_validation_curve():
+    ax = loss_figure(LOSSES, marks={"uncond": 1, "goal": 2}).axes[0]
+    kept = {ln.get_gid(): (list(ln.get_xdata()), list(ln.get_ydata())) for ln in ax.get_lines()
+            if (ln.get_gid() or "").startswith("kept:")}
+    assert kept == {"kept:uncond": ([1], [1.8]), "kept:goal": ([2], [1.7])}
+
+
 @pytest.mark.parametrize("threshold", [5.0, 7.5])
 def test_door_bins_split_at_the_threshold_the_text_counts(threshold):
     openings = [0.0, 0.5, 3.0, 6.0, 12.0, 40.0, 88.0, 0.0, 1.0, -0.4]

@@ -65,6 +65,20 @@ def test_report_stage_needs_trials_and_paper(trials_dirs, tmp_path):
         _run({f"trials[{m}]": d for m, d in trials_dirs.items()}, tmp_path / "y")
 
 
+def test_the_report_says_which_epoch_each_model_kept(trials_dirs, tmp_path):
+    inputs = _inputs(trials_dirs, tmp_path)
+    (inputs["model[uncond]"] / "config.json").write_text(json.dumps(
+        {"train": {"epochs": 2, "select": "best_val"}, "selected_epoch": 1}))
+    goal = tmp_path / "model_goal"
+    goal.mkdir()
+    (goal / "loss.csv").write_text("epoch,train_loss,val_loss\n1,2.0,2.1\n2,1.5,1.7\n")
+    (goal / "config.json").write_text(json.dumps({"train": {"epochs": 2}}))  # trained before `select`: its last
+    _run(inputs | {"model[goal]": goal}, tmp_path / "r")
+    text = (tmp_path / "r" / "report.md").read_text()
+    assert ("_Weights kept (`train.select`; circles in the figure): goal epoch 2 of 2 (the last epoch); "
+            "uncond epoch 1 of 2 (the lowest validation loss)._") in text
+
+
 def test_report_takes_keys_and_deploy_params_from_the_engine(trials_dirs, tmp_path):
     # The engine hands the stage its inputs' store keys and upstream params; the stage parses no store path.
     inputs = _inputs(trials_dirs, tmp_path)
