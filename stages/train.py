@@ -57,8 +57,6 @@ def run(ctx: StageContext) -> None:
     mcfg = ModelConfig.from_dict({**model_p, "goal": goal, "token_dim": study.first.shape[2],
                                   "num_tokens": study.first.shape[1], "horizon": study.traj.shape[1]})
     train_ds, val_ds = split_datasets(study, goal, tcfg)
-    if tcfg.select == "best_val" and not len(val_ds):
-        raise TrainError(f"train[{ctx.variant}]: train.select best_val needs validation clips; use last")
     model, history = train_model(mcfg, tcfg, train_ds, val_ds, Path(ctx.workdir) / "train_state.pt", ctx.log.info,
                                  device=device, compile=compile_model,
                                  progress=lambda epochs: ctx.progress(epochs, len(epochs), "epochs"))

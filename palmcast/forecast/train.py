@@ -258,6 +258,8 @@ def train_model(
         raise TrainError("no training clips with valid labels")
     if model_cfg.goal and train_ds.goal is None:
         raise TrainError("goal-conditioned training needs goal tokens (features goal.npy)")
+    if train_cfg.select == "best_val" and (val_ds is None or not len(val_ds)):
+        raise TrainError("train.select: best_val needs validation clips with labels; use last")
     dev = device if isinstance(device, torch.device) else resolve_device(device, "train.device")
     configure(dev)
     workers = loader_workers(dev) if workers is None else int(workers)
@@ -281,7 +283,7 @@ def train_model(
     key = _key(model_cfg, train_cfg, train_ds)
     history: list[dict[str, float]] = []
     start_epoch = 0
-    best: dict[str, Any] | None = None  # select: best_val: the epoch, its validation loss and weights (on the CPU)
+    best: dict[str, Any] | None = None  # select: best_val: the selected epoch and its weights (on the CPU)
     if state_path is not None and state_path.is_file():
         try:
             st = torch.load(state_path, map_location="cpu", weights_only=True)
@@ -323,26 +325,25 @@ def train_model(
         history.append(row)
         if log:
             log(" ".join(f"{k}={v:.4g}" for k, v in row.items()))
-        if train_cfg.select == "best_val" and "val_loss" in row and (best is None or row["val_loss"] < best["val_loss"]):
-            best = {"epoch": epoch + 1, "val_loss": row["val_loss"],
-                    "model": {k: v.detach().to("cpu", copy=True) for k, v in model.state_dict().items()}}
+        if train_cfg.select == "best_val" and selected_epoch(history, "best_val") == epoch + 1:
+            best = {"epoch": epoch + 1, "model": {k: v.detach().to("cpu", copy=True) for k, v in model.state_dict().items()}}
         if state_path is not None:
             _save_state(state_path, {
                 "format": STATE_FORMAT, "key": key, "epoch": epoch + 1, "history": history,
                 "model": model.state_dict(), "optimizer": opt.state_dict(), "best": best,
             })
-    if train_cfg.select == "best_val":
-        if best is None:
-            raise TrainError("train.select: best_val needs validation clips with labels; use last")
+    if best is not None:  # select: best_val (validation clips are checked above)
         model.load_state_dict(best["model"])
         if log:
-            log(f"selected epoch {best['epoch']} of {len(history)} (lowest val_loss {best['val_loss']:.4g})")
+            log(f"selected epoch {best['epoch']} of {len(history)} "
+                f"(lowest val_loss {history[best['epoch'] - 1]['val_loss']:.4g})")
     model.eval()
     return model, history
 
 
 def selected_epoch(history: list[dict[str, float]], select: str) -> int:
-    """The epoch whose weights ``train_model`` returned (1-based): the last, or the first lowest val_loss."""
+    """The epoch whose weights ``train_model`` returns (1-based): the last, or the first with the lowest
+    val_loss. The one rule: ``train_model`` keeps an epoch's weights when this names it."""
     if select == "best_val":
         return min(history, key=lambda r: (r["val_loss"], r["epoch"]))["epoch"]
     return history[-1]["epoch"]
