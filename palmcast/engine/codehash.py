@@ -28,8 +28,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from palmcast.engine.closurecache import ClosureCache, FileSig, file_sig
 from palmcast.engine.errors import CodeAnalysisError
-from palmcast.engine.hashing import digest_bytes, settled
+from palmcast.engine.hashing import RACY_NS, digest_bytes, settled
 from palmcast.engine.jsonio import is_str_map, read_cache, warn, write_cache
 
 CODE_CACHE_VERSION = 2  # 2: ctime_ns added to the stat signature
@@ -138,6 +139,10 @@ class CodeAnalyser:
         self._infos: dict[tuple[str, str], tuple[str, list[str], list[str]]] = {}
         # and what each file's imports lead to: (files to visit, in order; third-party names)
         self._edges: dict[tuple[str, str], tuple[list[tuple[str, str, bool]], set[str]]] = {}
+        # whole closures across commands, and the evidence for them: each file's signature as
+        # stat-ed before it was read, each looked-up directory's before its first lookup
+        self.closures = ClosureCache(root, cache_path.with_name("closures.json") if cache_path else None)
+        self._file_sigs: dict[str, FileSig] = {}
 
     @property
     def cache(self) -> dict[str, list]:
@@ -148,6 +153,7 @@ class CodeAnalyser:
         return self._cache
 
     def save(self) -> None:
+        self.closures.save()
         if not self.dirty or self.cache_path is None:
             return
         write_cache(self.cache_path, {"v": CODE_CACHE_VERSION, "files": self.cache})
@@ -162,6 +168,7 @@ class CodeAnalyser:
     def _read_info(self, rel: str, module: str, is_package: bool) -> tuple[str, list[str], list[str]]:
         full = os.path.join(self.root, rel)
         st = os.stat(full)
+        self._file_sigs[rel] = file_sig(st)
         e = self.cache.get(rel)
         if e is not None and not _valid_code_entry(e):
             warn(self.cache_path or rel, "damaged cache entry discarded; re-analysing")
@@ -183,12 +190,14 @@ class CodeAnalyser:
     def _isfile(self, rel: str) -> bool:
         r = self._files_seen.get(rel)
         if r is None:
+            self.closures.note_lookup(os.path.dirname(rel))  # the evidence for this answer, taken first
             r = self._files_seen[rel] = os.path.isfile(os.path.join(self._root_s, rel))
         return r
 
     def _isdir(self, rel: str) -> bool:
         r = self._dirs_seen.get(rel)
         if r is None:
+            self.closures.note_lookup(os.path.dirname(rel))
             r = self._dirs_seen[rel] = os.path.isdir(os.path.join(self._root_s, rel))
         return r
 
@@ -220,8 +229,15 @@ class CodeAnalyser:
         return result
 
     def closure(self, entry_rel: str, extra_modules: list[str] = ()) -> CodeClosure:
-        """Follow imports from ``entry_rel`` (a path under the root) and ``extra_modules``."""
+        """Follow imports from ``entry_rel`` (a path under the root) and ``extra_modules``
+        (remembered across commands: `palmcast.engine.closurecache`)."""
         out = CodeClosure()
+        ck = self.closures.key(entry_rel, extra_modules)
+        hit = self.closures.get(ck)
+        if hit is not None:
+            out.files, third_party, out.dynamic = hit
+            out.third_party = set(third_party)
+            return out
         entry_path = Path(entry_rel)
         if not (self.root / entry_path).is_file():
             raise CodeAnalysisError(f"{entry_rel}: stage module not found under {self.root}")
@@ -250,6 +266,7 @@ class CodeAnalyser:
                 edges = self._edges[(rel, name)] = (succ, found.third_party)
             todo.extend(edges[0])
             out.third_party |= edges[1]
+        self.closures.put(ck, out.files, self._file_sigs, self.closures.dir_sigs(), out.third_party, out.dynamic, RACY_NS)
         return out
 
     def _follow(self, imp: str, todo: list[tuple[str, str, bool]], out: CodeClosure) -> None:
