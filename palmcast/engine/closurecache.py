@@ -35,24 +35,6 @@ FileSig = tuple[int, int, int, int]  # size, mtime_ns, inode, ctime_ns
 DirSig = tuple[int, int, int] | None  # mtime_ns, ctime_ns, inode; None: absent (or not a directory)
 
 
-def _ints(x: Any, n: int) -> bool:
-    return isinstance(x, list) and len(x) == n and all(type(v) is int for v in x)
-
-
-def _valid_entry(e: Any) -> bool:
-    # {"files": [[rel, digest, size, mtime, ino, ctime]], "dirs": [[rel] | [rel, mtime, ctime, ino]],
-    #  "third_party": [name], "dynamic": [site]}
-    return (isinstance(e, dict)
-            and isinstance(e.get("files"), list) and all(
-                isinstance(f, list) and len(f) == 6 and isinstance(f[0], str) and isinstance(f[1], str)
-                and _ints(f[2:], 4) for f in e["files"])
-            and isinstance(e.get("dirs"), list) and all(
-                isinstance(d, list) and d and isinstance(d[0], str) and (len(d) == 1 or _ints(d[1:], 3))
-                for d in e["dirs"])
-            and all(isinstance(e.get(k), list) and all(isinstance(s, str) for s in e[k])
-                    for k in ("third_party", "dynamic")))
-
-
 def file_sig(st: os.stat_result) -> FileSig:
     return (st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns)
 
@@ -122,19 +104,28 @@ class ClosureCache:
         e = self.entries.get(key)
         if e is None:
             return None
-        if not _valid_entry(e):
+        # {"files": [[rel, digest, size, mtime, ino, ctime]], "dirs": [[rel] | [rel, mtime, ctime, ino]],
+        #  "third_party": [name], "dynamic": [site]}; the shape is checked as it is read
+        try:
+            for d in e["dirs"]:
+                if self.dir_now(d[0]) != (tuple(d[1:]) or None):
+                    return None
+            for rel, digest, *sig in e["files"]:
+                if digest.__class__ is not str:
+                    raise TypeError
+                if self._file_now(rel) != tuple(sig):
+                    return None
+            third_party, dynamic = e["third_party"], e["dynamic"]
+            ok = all(x.__class__ is str for x in third_party) and all(x.__class__ is str for x in dynamic)
+        except (TypeError, ValueError, KeyError, IndexError, AttributeError):
+            ok = False
+        if not ok:
             warn(self.path or "closures", "damaged cache entry discarded; following the imports again")
             del self.entries[key]
             self._dirty = True
             return None
-        for d in e["dirs"]:
-            if self.dir_now(d[0]) != (tuple(d[1:]) or None):
-                return None
-        for rel, _digest, *sig in e["files"]:
-            if self._file_now(rel) != tuple(sig):
-                return None
         self._used.add(key)
-        return {f[0]: f[1] for f in e["files"]}, list(e["third_party"]), list(e["dynamic"])
+        return {f[0]: f[1] for f in e["files"]}, list(third_party), list(dynamic)
 
     def put(self, key: str, files: dict[str, str], file_sigs: dict[str, FileSig],
             dir_sigs: dict[str, DirSig], third_party: set[str], dynamic: list[str], settled_ns: int) -> None:

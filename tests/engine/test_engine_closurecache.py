@@ -122,7 +122,7 @@ def test_a_damaged_cache_is_discarded_with_one_warning(tmp_path, capsys):
     path = root / ".palmcast" / "closures.json"
     data = json.loads(path.read_text())
     (entry,) = data["closures"].values()
-    entry["files"][0] = ["stages/s.py", 3]  # wrong shape
+    entry["files"][0][1] = 3  # a digest that is no string, its file's signature still holding
     path.write_text(json.dumps(data))
     c, hit = command(root)
     assert not hit
