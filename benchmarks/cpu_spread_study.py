@@ -1,7 +1,7 @@
 """The whole study on "another CPU", emulated on this one: where its bytes part, and how far its counts move.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/cpu_spread_study.py [--profile smoke] [-j 2]
-        [--setting no-avx2] [--reference run|committed] [--keep DIR] [--json OUT]
+        [--setting no-avx2|native] [--reference run|committed|DIR] [--keep DIR] [--json OUT]
 
 ``benchmarks/cpu_spread.py`` forces one kernel choice at a time on a few computations. This
 script forces all of them at once on the study itself, from an empty store: each of numpy,
@@ -10,7 +10,11 @@ and FMA would (``--setting no-avx2``, the SIMD level of Sandy and Ivy Bridge; Mu
 such choice and runs its own build as on any x86-64 CPU). The emulated study runs in a clone
 of ``HEAD`` under that environment; the reference is the same clone run natively in the same
 session (``--reference run``, twice the time) or the committed ``reports/<profile>/results.json``
-(``--reference committed``, valid where that report was made on this CPU family).
+(``--reference committed``, valid where that report was made on this CPU family), or a project
+already built from an empty store at the same commit (``--reference DIR``: its latest run of the
+profile; stage by stage as with ``run``). ``--setting native`` is no emulation: it runs the study
+with ``--kernels native``, each library's own choice for this CPU, which on an AVX-512 CPU is
+the AVX-512 kernels that the default cap (``x86-64-v3``) keeps out.
 
 It prints, per stage, whether its outputs are byte-identical to the reference's (the first stage
 that differs is where the kernels start to matter), and per method the success counts of both
@@ -46,7 +50,9 @@ SETTINGS: dict[str, dict[str, str]] = {
         "OPENCV_CPU_DISABLE": "AVX2,FMA3,AVX_VNNI",  # OpenCV's dispatched loops up to AVX
         "LP_NATIVE_VECTOR_WIDTH": "128",  # llvmpipe's 128-bit vectors
     },
+    "native": {},  # no variable: `--kernels native` (ARGS) lets each library choose for this CPU
 }
+ARGS: dict[str, list[str]] = {"no-avx2": [], "native": ["--kernels", "native"]}
 
 
 def clone(dest: Path) -> str:
@@ -56,12 +62,12 @@ def clone(dest: Path) -> str:
                           text=True).stdout.strip()
 
 
-def run_study(project: Path, profile: str, jobs: int, extra_env: dict[str, str]) -> float:
-    """``palmcast run --profile PROFILE -j JOBS`` in ``project`` from an empty store; wall seconds."""
+def run_study(project: Path, profile: str, jobs: int, extra_env: dict[str, str], args: list[str] = ()) -> float:
+    """``palmcast run --profile PROFILE -j JOBS [ARGS]`` in ``project`` from an empty store; wall seconds."""
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), **extra_env)
     env["PYTHONPATH"] = str(project)  # the clone's palmcast, not the editable install's
     t0 = time.monotonic()
-    p = subprocess.run([sys.executable, "-m", "palmcast.engine", "run", "--profile", profile, "-j", str(jobs), "-q"],
+    p = subprocess.run([sys.executable, "-m", "palmcast.engine", "run", "--profile", profile, "-j", str(jobs), "-q", *args],
                        cwd=project, env=env, capture_output=True, text=True)
     if p.returncode != 0:
         tail = "\n".join((p.stdout + p.stderr).strip().splitlines()[-15:])
@@ -129,7 +135,7 @@ def compare_methods(ref: dict, other: dict) -> list[dict]:
 
 def markdown(stage_rows: list[dict], method_rows: list[dict], meta: dict, trial_rows: list[dict] = ()) -> str:
     lines = [f"commit {meta['commit'][:10]}, profile {meta['profile']}, setting {meta['setting']} "
-             f"({', '.join(f'{k}={v}' for k, v in SETTINGS[meta['setting']].items())}), reference: {meta['reference']}; "
+             f"({', '.join([f'{k}={v}' for k, v in SETTINGS[meta['setting']].items()] + ARGS[meta['setting']])}), reference: {meta['reference']}; "
              f"emulated study {meta['emulated_s']:.0f} s"
              + (f", reference study {meta['reference_s']:.0f} s" if meta.get("reference_s") else "")
              + f"; load average {meta['load']:.1f}", ""]
@@ -159,8 +165,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profile", default="smoke")
     ap.add_argument("-j", "--jobs", type=int, default=2)
     ap.add_argument("--setting", default="no-avx2", choices=sorted(SETTINGS))
-    ap.add_argument("--reference", default="run", choices=["run", "committed"],
-                    help="run: the same clone natively in this session; committed: reports/<profile>/results.json")
+    ap.add_argument("--reference", default="run",
+                    help="run: the same clone natively in this session; committed: reports/<profile>/results.json; "
+                         "or the path of a project built from an empty store at the same commit")
     ap.add_argument("--keep", type=Path, default=None, help="build the clones under DIR and keep them")
     ap.add_argument("--json", type=Path, default=None, help="also write the comparison here")
     args = ap.parse_args(argv)
@@ -169,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     emulated = base / "emulated"
     commit = clone(emulated)
     meta = {"commit": commit, "profile": args.profile, "setting": args.setting, "reference": args.reference}
-    meta["emulated_s"] = run_study(emulated, args.profile, args.jobs, SETTINGS[args.setting])
+    meta["emulated_s"] = run_study(emulated, args.profile, args.jobs, SETTINGS[args.setting], ARGS[args.setting])
     other = json.loads((emulated / "reports" / args.profile / "results.json").read_text())
     stage_rows: list[dict] = []
     trial_rows: list[dict] = []
@@ -180,8 +187,15 @@ def main(argv: list[str] | None = None) -> int:
         ref = json.loads((native / "reports" / args.profile / "results.json").read_text())
         stage_rows = compare_stages(stage_outputs(native, args.profile), stage_outputs(emulated, args.profile))
         trial_rows = compare_trials(native, emulated, args.profile)
-    else:
+    elif args.reference == "committed":
         ref = json.loads((ROOT / "reports" / args.profile / "results.json").read_text())
+    else:
+        native = Path(args.reference)
+        if not (native / "reports" / args.profile / "results.json").is_file():
+            raise SystemExit(f"--reference {native}: no reports/{args.profile}/results.json there (build it first)")
+        ref = json.loads((native / "reports" / args.profile / "results.json").read_text())
+        stage_rows = compare_stages(stage_outputs(native, args.profile), stage_outputs(emulated, args.profile))
+        trial_rows = compare_trials(native, emulated, args.profile)
     meta["load"] = os.getloadavg()[0]
     method_rows = compare_methods(ref, other)
     print(markdown(stage_rows, method_rows, meta, trial_rows))

@@ -233,8 +233,10 @@ def bench_hashing(d: Path, big: Path, repeat: int) -> dict[str, float]:
 def bench_study_status(study: Path, repeat: int) -> dict[str, float]:
     """Warm `palmcast status` in an existing project (the study), and a bare interpreter, interleaved."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
-    timed(palmcast_cmd(study, "status"), study, env)  # warm the caches
-    return interleaved(palmcast_cmd(study, "status"), study, env, repeat)
+    # run from REPO: `python -m` puts the working directory first on sys.path, and from the study's
+    # own checkout that would time the study's copy of the engine instead of this one
+    timed(palmcast_cmd(study, "status"), REPO, env)  # warm the caches
+    return interleaved(palmcast_cmd(study, "status"), REPO, env, repeat)
 
 
 def interleaved(cmd: list[str], cwd: Path, env: dict[str, str], repeat: int) -> dict[str, float]:
