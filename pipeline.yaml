@@ -51,6 +51,7 @@ profiles:
       train:
         model: {d_model: 64, n_heads: 4, n_enc_layers: 2, n_dec_layers: 2, dropout: 0.1,
                 latent_dim: 16, cvae_hidden: 128, beta: 0.1, free_bits: 0.0, posterior_future: false,
+                image: true,         # false: a blind ablation that never sees the image (docs/model.md)
                 temperature: auto,   # τ of the prior chosen on validation clips (docs/model.md)
                 recon_weights: [1, 1, 0.3, 0.1, 0.1, 0.1, 0.1, 0.1]}   # docs/model.md, "Settings and why"
         train: {epochs: 80, batch_size: 64, lr: 0.002, weight_decay: 0.01, seed: 0, subset_seed: 0,
@@ -276,6 +277,7 @@ stages:
       goal: {goal: true, fraction: 1.0}
       uncond-30: {goal: false, fraction: 0.3}
       goal-30: {goal: true, fraction: 0.3}
+      blind: {goal: false, fraction: 1.0, model: {image: false}}   # ablation: never sees an image (docs/model.md)
     inputs: {features: features.features, labels: labels.labels}
     outputs: [model]
     types:
@@ -291,6 +293,7 @@ stages:
       model.beta: float >= 0
       model.free_bits: float >= 0
       model.posterior_future: bool
+      model.image: bool
       model.recon_weights: list[float >= 0] len 8
       model.temperature: float > 0 | one of auto
       train.epochs: int >= 1
@@ -309,7 +312,7 @@ stages:
 
   evaluate:
     params: evaluate
-    foreach: [uncond, goal, uncond-30, goal-30]   # the model carries goal/fraction; evaluate needs neither
+    foreach: [uncond, goal, uncond-30, goal-30, blind]   # the model carries goal/fraction; evaluate needs neither
     inputs:
       model: "train[{variant}].model"
       features: features.features
@@ -375,6 +378,7 @@ stages:
       goal-30: {}
       uncond-refined: {execute: {refine: {enabled: true}}}   # ablation: grasp refinement (docs/robot.md)
       goal-refined: {execute: {refine: {enabled: true}}}
+      blind: {}               # ablation: the same model trained without images, on Tables 1 and 2
       scene_flow: {}
       random: {}
       oracle: {}

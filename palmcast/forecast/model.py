@@ -70,6 +70,7 @@ class ModelConfig:
     # carry where the motion is going and samples stay coherent over steps
     posterior_future: bool = False
     goal: bool = False  # goal-conditioned: the encoder also sees f_g
+    image: bool = True  # false: a blind ablation, the tokens' content never reaches the model (only its priors)
     temperature: float = 1.0  # τ: prior samples z ~ N(0, τ² I) (sampling only; palmcast.forecast.temperature)
 
     def __post_init__(self) -> None:
@@ -101,6 +102,8 @@ class ModelConfig:
         self.temperature = float(self.temperature)
         if not isinstance(self.goal, bool):
             raise ModelError(f"ModelConfig.goal={self.goal!r}: must be true or false")
+        if not isinstance(self.image, bool):
+            raise ModelError(f"ModelConfig.image={self.image!r}: must be true or false")
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
@@ -181,6 +184,7 @@ class Encoder(nn.Module):
         self.register_buffer("token_mean", torch.zeros(cfg.token_dim))
         self.register_buffer("token_std", torch.ones(cfg.token_dim))
         self.proj = nn.Linear(cfg.token_dim, cfg.d_model)
+        self.image = cfg.image
         self.pos = nn.Parameter(torch.zeros(cfg.num_tokens, cfg.d_model))  # spatial position
         self.kind = nn.Parameter(torch.zeros(2, cfg.d_model))  # 0: first image, 1: goal image
         self.drop = nn.Dropout(cfg.dropout)
@@ -191,6 +195,8 @@ class Encoder(nn.Module):
         nn.init.normal_(self.kind, std=1.0)
 
     def embed(self, tokens: torch.Tensor, kind: int) -> torch.Tensor:
+        if not self.image:  # blind: every image embeds alike, so the model learns the marginal over clips
+            return (self.pos + self.kind[kind]).expand(tokens.shape[0], -1, -1)  # (B, L, D)
         return self.proj((tokens - self.token_mean) / self.token_std) + self.pos + self.kind[kind]  # (B, L, D)
 
     def forward(self, first: torch.Tensor, goal: torch.Tensor | None) -> torch.Tensor:

@@ -40,6 +40,7 @@ METHOD_COLORS: dict[str, str] = {
     "goal-30": "#8fd19e",
     "uncond-refined": "#134074",  # the grasp-refinement ablations: their variant's colour, darker
     "goal-refined": "#0b5345",
+    "blind": "#a9a9a9",  # the blind ablation: a grey beside random's
     "scene_flow": "#d35400",
     "random": "#7f8c8d",
     "oracle": "#7d3c98",

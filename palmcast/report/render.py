@@ -180,6 +180,14 @@ def summary_lines(inp: ReportInputs) -> list[str]:
                 f"on the same seeds; exact McNemar p = {fmt_p(c.p_value)}: {verdict}; "
                 f"separated intervals in {c.cells_separated}/{c.cells} cells."
             )
+    for m, cells in (("uncond", TABLE1), ("goal", TABLE2)):  # what the image adds: the blind ablation
+        c = paired_comparison(rows, m, "blind", cells)
+        if c.n_pairs:
+            verdict = "it reads the image to its benefit (p < 0.05)" if c.p_value < 0.05 else "no measurable gain from the image"
+            out.append(
+                f"- {m} against the same model trained without images (blind): {c.method_successes}/{c.n_pairs} vs "
+                f"{c.baseline_successes}/{c.n_pairs} on the same seeds; exact McNemar p = {fmt_p(c.p_value)}: {verdict}."
+            )
     return out or ["_No trials in this run._"]
 
 
@@ -259,8 +267,8 @@ def provenance_section(inp: ReportInputs) -> str:
 def report_figures(inp: ReportInputs, order: Sequence[str]) -> dict[str, Any]:
     """Every figure of the report, by file name (matplotlib Figures; `build` saves them)."""
     rows, paper = inp.rows, inp.paper
-    t1_methods = [m for m in ("uncond", "uncond-30", "uncond-refined", "random", "oracle") if m in order]
-    t2_methods = [m for m in ("goal", "goal-30", "goal-refined", "scene_flow", "random", "oracle") if m in order]
+    t1_methods = [m for m in ("uncond", "uncond-30", "uncond-refined", "blind", "random", "oracle") if m in order]
+    t2_methods = [m for m in ("goal", "goal-30", "goal-refined", "blind", "scene_flow", "random", "oracle") if m in order]
     out = {
         "success_table1.png": figures.success_figure(rows, TABLE1, t1_methods, paper["table1"]["rows"], "Table 1"),
         "success_table2.png": figures.success_figure(rows, TABLE2, t2_methods, paper["table2"]["rows"], "Table 2"),

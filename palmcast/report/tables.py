@@ -34,6 +34,7 @@ METHOD_LABELS: dict[str, str] = {
     "goal-30": "Our (less data)",
     "uncond-refined": "Our method, grasp refined from RGB-D (ablation: not in the paper)",
     "goal-refined": "Our method, grasp refined from RGB-D (ablation: not in the paper)",
+    "blind": "Our model trained without images (ablation: not in the paper)",
     "scene_flow": "3D Scene Flow (DIS optical flow + depth; RAFT-3D substitute)",
     "random": "Random baseline (not in the paper)",
     "oracle": "Oracle (upper bound; not in the paper)",
@@ -154,7 +155,7 @@ def table1(rows: Sequence[Row], paper: Mapping[str, Any]) -> Table:
     return success_table(
         rows,
         TABLE1,
-        ("uncond", "uncond-30", "uncond-refined", "random", "oracle"),
+        ("uncond", "uncond-30", "uncond-refined", "blind", "random", "oracle"),
         paper["table1"]["rows"],
         "Table 1 — unconditioned model, success per object",
         ("Success: the object's state changed plausibly (drawer/door/toaster open↔closed, "
@@ -168,7 +169,7 @@ def table2(rows: Sequence[Row], paper: Mapping[str, Any]) -> Table:
     return success_table(
         rows,
         TABLE2,
-        ("goal", "goal-30", "goal-refined", "scene_flow", "random", "oracle"),
+        ("goal", "goal-30", "goal-refined", "blind", "scene_flow", "random", "oracle"),
         paper["table2"]["rows"],
         "Table 2 — goal-conditioned model, success per goal category",
         ("Success: the goal state of the task was reached. Top and bottom drawers aggregated. "
@@ -365,11 +366,13 @@ def paired_comparison(rows: Sequence[Row], method: str, baseline: str, cells: Se
 
 
 # (method, baseline, cells): every learned method against random, and the study's own claims —
-# full data beats less data, the goal model beats scene flow; and the grasp-refinement ablation.
+# full data beats less data, the goal model beats scene flow, reading the image beats never seeing
+# one (the blind ablation); and the grasp-refinement ablation.
 COMPARISONS: tuple[tuple[str, str, tuple[Cell, ...]], ...] = (
     ("uncond", "random", TABLE1), ("uncond-30", "random", TABLE1), ("goal", "random", TABLE2),
     ("goal-30", "random", TABLE2), ("scene_flow", "random", TABLE2), ("oracle", "random", (*TABLE1, *TABLE2)),
     ("uncond", "uncond-30", TABLE1), ("goal", "goal-30", TABLE2), ("goal", "scene_flow", TABLE2),
+    ("uncond", "blind", TABLE1), ("goal", "blind", TABLE2),
     ("uncond-refined", "uncond", TABLE1), ("goal-refined", "goal", TABLE2),
 )
 # Each method against the random baseline on the cells of the table it is scored in (the headline).

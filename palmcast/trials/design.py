@@ -18,7 +18,7 @@ from palmcast.tasks import OBJECTS, TASK_OBJECT, TASKS  # noqa: F401 (part of th
 from palmcast.trials.errors import TrialsError
 
 # Model variants (train[v]) and the baselines.
-MODEL_METHODS: tuple[str, ...] = ("uncond", "goal", "uncond-30", "goal-30")
+MODEL_METHODS: tuple[str, ...] = ("uncond", "goal", "uncond-30", "goal-30", "blind")
 # Ablations: the same policy deployed another way (their params in pipeline.yaml say how), on the
 # same paired seeds as the method they ablate; rows carry the ablation's own name.
 ABLATIONS: dict[str, str] = {"uncond-refined": "uncond", "goal-refined": "goal"}
@@ -98,6 +98,7 @@ DEFAULT_METHOD_SUITES: dict[str, tuple[str, ...]] = {
     "goal": ("table2", "table3_goal"),
     "goal-refined": ("table2",),
     "goal-30": ("table2",),
+    "blind": ("table1", "table2"),  # what Tables 1 and 2 owe to the image: the same model, never shown one
     "scene_flow": ("table2",),
     "random": ("table1", "table2"),
     "oracle": ("table1", "table2"),

@@ -14,7 +14,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 IGNORE = shutil.ignore_patterns(".venv", ".git", "artifacts", "runs", "reports", ".palmcast",
                                 "__pycache__", ".pytest_cache", ".ruff_cache", ".hypothesis")
-MODEL_VARIANTS = ("uncond", "goal", "uncond-30", "goal-30")
+MODEL_VARIANTS = ("uncond", "goal", "uncond-30", "goal-30", "blind")
 
 
 def palmcast(root: Path, *args: str) -> subprocess.CompletedProcess:

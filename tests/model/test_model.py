@@ -22,7 +22,7 @@ def tiny(goal: bool = False) -> ModelConfig:
 
 @pytest.mark.parametrize("bad,match", [
     ({"d_model": 30}, "divisible by n_heads"), ({"horizon": 1}, "horizon"), ({"dropout": 1.5}, "dropout"),
-    ({"beta": -1.0}, "beta"), ({"n_heads": 0}, "n_heads"), ({"goal": "yes"}, "goal"),
+    ({"beta": -1.0}, "beta"), ({"n_heads": 0}, "n_heads"), ({"goal": "yes"}, "goal"), ({"image": 0}, "image"),
 ])
 def test_config_validation_names_field(bad, match):
     with pytest.raises(ModelError, match=match):
@@ -73,6 +73,29 @@ def test_sample_shapes_seeds_and_goal_requirement():
         m.sample(f, None, num_samples=2)
     with pytest.raises(ModelError, match="first tokens"):
         m.sample(np.zeros((5, 12)), np.zeros((5, 12)))
+
+
+@pytest.mark.parametrize("goal", [False, True])
+def test_a_blind_model_never_sees_the_image(goal):
+    """`image: false`: samples and loss are the same whatever the tokens (and whatever the goal's);
+    the same weights with the image on do depend on them."""
+    torch.manual_seed(0)
+    blind = TrajectoryModel(ModelConfig(**{**tiny(goal).__dict__, "image": False}))
+    seeing = TrajectoryModel(tiny(goal))
+    seeing.load_state_dict(blind.state_dict())
+    rng = np.random.default_rng(0)
+    a, b = (rng.normal(size=(4, 12)).astype(np.float16) for _ in range(2))
+    ga, gb = (a, b) if goal else (None, None)
+    assert np.array_equal(blind.sample(a, ga, num_samples=3, seed=1), blind.sample(b, gb, num_samples=3, seed=1))
+    assert not np.array_equal(seeing.sample(a, ga, num_samples=3, seed=1), seeing.sample(b, gb, num_samples=3, seed=1))
+    u, mask = torch.randn(1, 7, 8), torch.ones(1, 7, dtype=torch.bool)
+    fa, fb = torch.as_tensor(a[None], dtype=torch.float32), torch.as_tensor(b[None], dtype=torch.float32)
+    blind.eval()
+    torch.manual_seed(2)
+    la = blind(fa, fa if goal else None, u, mask)["recon"]
+    torch.manual_seed(2)
+    lb = blind(fb, fb if goal else None, u, mask)["recon"]
+    assert torch.equal(la, lb)
 
 
 def test_checkpoint_round_trip_weights_only(tmp_path):

@@ -8,7 +8,8 @@ import pytest
 from palmcast.trials.design import FAILURE_MODES, TABLE3_CONFIGS, plan
 from palmcast.trials.results import TrialResult, write_csv
 
-RATES = {"uncond": 0.5, "uncond-30": 0.2, "goal": 0.4, "goal-30": 0.15, "scene_flow": 0.1, "random": 0.05, "oracle": 0.95}
+RATES = {"uncond": 0.5, "uncond-30": 0.2, "goal": 0.4, "goal-30": 0.15, "blind": 0.45, "scene_flow": 0.1, "random": 0.05,
+         "oracle": 0.95}
 
 
 def make_results(trials_per_cell: int = 20, table3: int = 10, seed: int = 3) -> dict[str, list[TrialResult]]:

@@ -8,6 +8,7 @@ import pytest
 
 from palmcast.report import ReportInputs, build, load_paper
 from palmcast.report.errors import ReportError
+from palmcast.report.render import summary_lines
 from palmcast.report.tables import COLUMN_LABELS, METHOD_LABELS
 from palmcast.trials.design import TABLE1, TABLE2, TABLE3_CONFIGS, TABLE3_GOAL
 from palmcast.trials.results import read_csv
@@ -117,6 +118,24 @@ def test_paired_summary_reports_the_learned_policies(report_text):
     text = report_text
     assert re.search(r"- uncond: \d+/100 vs random \d+/100 on the same seeds; exact McNemar p = \S+: better than random", text)
     assert "Oracle (scripted" in text
+
+
+def test_the_summary_says_what_the_image_adds(trials_dirs, report_text):
+    """Each learned model against the blind ablation on its own table's seeds, pair by pair."""
+    rows = _rows(trials_dirs)
+    text = report_text
+    for m, table, n in (("uncond", "table1", 100), ("goal", "table2", 120)):
+        mine = {r["seed"]: r["success"] == "1" for r in rows if r["method"] == m and r["table"] == table}
+        blind = {r["seed"]: r["success"] == "1" for r in rows if r["method"] == "blind" and r["table"] == table}
+        assert len(mine) == len(blind) == n
+        got = re.search(rf"- {m} against the same model trained without images \(blind\): (\d+)/{n} vs (\d+)/{n} "
+                        r"on the same seeds; exact McNemar p = (\S+): (it reads the image|no measurable gain)", text)
+        assert got, m
+        assert (int(got[1]), int(got[2])) == (sum(mine.values()), sum(blind.values()))
+    # blind scores 0.45 against uncond's 0.5: no measurable gain at 100 pairs; remove blind and the lines go
+    assert "no measurable gain from the image" in text
+    without = ReportInputs("smoke", [r for r in rows if r["method"] != "blind"], load_paper(PAPER), 20)
+    assert not any("trained without images" in line for line in summary_lines(without))
 
 
 def test_report_rejects_unknown_methods(trials_dirs, tmp_path):
