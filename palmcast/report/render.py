@@ -171,23 +171,22 @@ def summary_lines(inp: ReportInputs) -> list[str]:
             f"- Oracle (scripted from the true object geometry, same deploy path): {k}/{n} = "
             f"{fmt_rate(k, n)} overall (target ≥ 90%); weakest cell {worst[1]} at {fmt_rate(*_kn(oracle, worst[1]))}."
         )
-    for m, cells in (("uncond", TABLE1), ("uncond-30", TABLE1), ("goal", TABLE2), ("goal-30", TABLE2), ("scene_flow", TABLE2)):
-        c = paired_comparison(rows, m, "random", cells)
-        if c.n_pairs:
-            verdict = "better than random (p < 0.01)" if c.p_value < 0.01 else "NOT clearly better than random"
-            out.append(
-                f"- {m}: {c.method_successes}/{c.n_pairs} vs random {c.baseline_successes}/{c.n_pairs} "
-                f"on the same seeds; exact McNemar p = {fmt_p(c.p_value)}: {verdict}; "
-                f"separated intervals in {c.cells_separated}/{c.cells} cells."
-            )
-    for m, cells in (("uncond", TABLE1), ("goal", TABLE2)):  # what the image adds: the blind ablation
-        c = paired_comparison(rows, m, "blind", cells)
-        if c.n_pairs:
-            verdict = "it reads the image to its benefit (p < 0.05)" if c.p_value < 0.05 else "no measurable gain from the image"
-            out.append(
-                f"- {m} against the same model trained without images (blind): {c.method_successes}/{c.n_pairs} vs "
-                f"{c.baseline_successes}/{c.n_pairs} on the same seeds; exact McNemar p = {fmt_p(c.p_value)}: {verdict}."
-            )
+    # (method, baseline, cells, alpha, verdict if p < alpha, verdict otherwise): each learned method
+    # against random, then what uncond and goal owe to the image (the blind ablation)
+    claims = [(m, "random", cells, 0.01, "better than random (p < 0.01)", "NOT clearly better than random")
+              for m, cells in (("uncond", TABLE1), ("uncond-30", TABLE1), ("goal", TABLE2), ("goal-30", TABLE2),
+                               ("scene_flow", TABLE2))]
+    claims += [(m, "blind", cells, 0.05, "it reads the image to its benefit (p < 0.05)", "no measurable gain from the image")
+               for m, cells in (("uncond", TABLE1), ("goal", TABLE2))]
+    for m, base, cells, alpha, good, bad in claims:
+        c = paired_comparison(rows, m, base, cells)
+        if not c.n_pairs:
+            continue
+        who = f"{m}" if base == "random" else f"{m} against the same model trained without images (blind)"
+        tail = f"; separated intervals in {c.cells_separated}/{c.cells} cells." if base == "random" else "."
+        out.append(f"- {who}: {c.method_successes}/{c.n_pairs} vs {'random ' if base == 'random' else ''}"
+                   f"{c.baseline_successes}/{c.n_pairs} on the same seeds; exact McNemar p = {fmt_p(c.p_value)}: "
+                   f"{good if c.p_value < alpha else bad}{tail}")
     return out or ["_No trials in this run._"]
 
 
