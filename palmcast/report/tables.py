@@ -370,7 +370,8 @@ def paired_comparison(rows: Sequence[Row], method: str, baseline: str, cells: Se
 # one (the blind ablation); and the grasp-refinement ablation.
 COMPARISONS: tuple[tuple[str, str, tuple[Cell, ...]], ...] = (
     ("uncond", "random", TABLE1), ("uncond-30", "random", TABLE1), ("goal", "random", TABLE2),
-    ("goal-30", "random", TABLE2), ("scene_flow", "random", TABLE2), ("oracle", "random", (*TABLE1, *TABLE2)),
+    ("goal-30", "random", TABLE2), ("scene_flow", "random", TABLE2), ("blind", "random", (*TABLE1, *TABLE2)),
+    ("oracle", "random", (*TABLE1, *TABLE2)),
     ("uncond", "uncond-30", TABLE1), ("goal", "goal-30", TABLE2), ("goal", "scene_flow", TABLE2),
     ("uncond", "blind", TABLE1), ("goal", "blind", TABLE2),
     ("uncond-refined", "uncond", TABLE1), ("goal-refined", "goal", TABLE2),

@@ -1,7 +1,7 @@
 """The report's headline figures as stage metrics equal a recount of the trials rows."""
 
 from palmcast.report.headline import headline_metrics
-from palmcast.report.tables import comparison_table
+from palmcast.report.tables import comparison_table, fmt_p
 from palmcast.trials.design import TABLE1, TABLE2
 from palmcast.trials.results import read_csv
 
@@ -21,3 +21,17 @@ def test_headline_metrics_are_the_paired_comparisons_and_ade(trials_dirs):
     vs_random = table[("goal", "random")]
     assert str(h["goal.successes"]) == vs_random[3] and str(h["goal.random_successes"]) == vs_random[4]
     assert f"{h['goal.cells_separated']}/{h['goal.cells']}" == vs_random[6]
+
+
+def test_headline_metrics_carry_the_blind_ablation(trials_dirs):
+    """blind against random over both tables, and uncond/goal against blind, as in the comparisons table."""
+    rows = [r for m in sorted(trials_dirs) for r in read_csv(trials_dirs[m] / "trials.csv")]
+    h = headline_metrics(rows, {})
+    both = {(c.table, c.name) for c in (*TABLE1, *TABLE2)}
+    blind = [r for r in rows if r["method"] == "blind" and (r["table"], r["cell"]) in both]
+    assert (h["blind.successes"], h["blind.trials"]) == (sum(r["success"] == "1" for r in blind), len(blind))
+    assert h["blind.trials"] == 220
+    table = {(row[0], row[1]): row for row in comparison_table(rows).rows}
+    for m in ("uncond", "goal"):
+        row = table[(m, "blind")]
+        assert str(h[f"{m}.blind_successes"]) == row[4] and fmt_p(h[f"{m}.p_vs_blind"]) == row[5]
