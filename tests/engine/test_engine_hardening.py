@@ -57,6 +57,9 @@ DAMAGED = [  # (what, how to damage it) -> every command still works
     ("statcache-list", lambda r: (r / ".palmcast/statcache.json").write_text("[]")),
     ("codecache", lambda r: (r / ".palmcast/codecache.json").write_text('{"v": 2, "files": []}')),
     ("codecache-entry", lambda r: (r / ".palmcast/codecache.json").write_text('{"v": 2, "files": {"stages/gen.py": 5}}')),
+    ("closures", lambda r: (r / ".palmcast/closures.json").write_text('{"v": 1, "closures": []}')),
+    ("closures-entry", lambda r: (r / ".palmcast/closures.json").write_text(
+        '{"v": 1, "closures": {"stages/gen.py\\u0000": {"files": [[1, 2]], "dirs": 3}}}')),
     ("spec-cache", lambda r: [p.write_text('{"v": 1, "data": [], "lines": {}}') for p in (r / ".palmcast/spec").glob("*.json")]),
     ("packages", lambda r: (r / ".palmcast/packages.json").write_text('{"v": 2, "maps": [{"stamp": {}, "python": 3, "map": {}}]}')),
     ("latest", lambda r: (r / "artifacts/latest/smoke.json").write_text('{"gen": []}')),
