@@ -10,7 +10,8 @@ content); hashing MB/s on the 200 MiB file and on 10,000 small files; warm
 status over a 10,000-file input; engine overhead per stage; and, interleaved with the
 no-op and status commands, a bare interpreter (``python -c pass``, and ``python -I -S -c
 pass`` without site or .pth files) as the baseline those are judged against (issue 19:
-no-op and status within 30 ms of ``python -c pass``). ``--study DIR`` also times a warm
+no-op and status within 30 ms of ``python -c pass``), and the standard-library modules every
+command imports (``STDLIB_IMPORTS``), the floor under both. ``--study DIR`` also times a warm
 ``palmcast status`` in DIR (the study itself; target 0.1 s). The summary prints every issue-19
 figure (no-op, status, 10,000-file status, study status, re-hash rate, overhead per stage) with
 its median wall and CPU seconds (user + sys), its difference from and ratio to ``python -c pass``
@@ -36,6 +37,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 STAGES = 7
+# what every palmcast command imports before it does anything of its own (argparse, json, pathlib and
+# typing import re, enum and functools): a floor no status or no-op run can go below
+STDLIB_IMPORTS = "import typing, re, argparse, json, pathlib, marshal, array, fcntl, blake3"
 
 # One stage's work, the same for all three tools: read (at most 1 MiB of) the input,
 # write 1 MiB derived from it and from the parameter (SHAKE-256 as a deterministic XOF).
@@ -141,7 +145,8 @@ def bench_palmcast(d: Path, big: Path, repeat: int) -> dict[str, float]:
     r["first run"] = median(first, repeat)
     bare: list[float] = []
     nosite: list[float] = []
-    cpu: dict[str, list[float]] = {"bare": [], "nosite": [], "no-op rerun": [], "status": []}
+    stdlib: list[float] = []
+    cpu: dict[str, list[float]] = {"bare": [], "nosite": [], "stdlib": [], "no-op rerun": [], "status": []}
 
     def with_baseline(name: str, cmd: list[str]) -> Callable[[int], float]:
         def one(i: int) -> float:  # interleaved, so load changes hit both alike
@@ -149,6 +154,8 @@ def bench_palmcast(d: Path, big: Path, repeat: int) -> dict[str, float]:
             cpu["bare"].append(LAST_CPU[0])
             nosite.append(timed([sys.executable, "-I", "-S", "-c", "pass"], d, env))
             cpu["nosite"].append(LAST_CPU[0])
+            stdlib.append(timed([sys.executable, "-c", STDLIB_IMPORTS], d, env))
+            cpu["stdlib"].append(LAST_CPU[0])
             dt = timed(cmd, d, env)
             cpu[name].append(LAST_CPU[0])
             return dt
@@ -158,6 +165,7 @@ def bench_palmcast(d: Path, big: Path, repeat: int) -> dict[str, float]:
     r["status"] = median(with_baseline("status", palmcast_cmd(d, "status")), repeat)
     r["_bare"] = statistics.median(bare)
     r["_nosite"] = statistics.median(nosite)
+    r["_stdlib"] = statistics.median(stdlib)
     for k, v in cpu.items():
         r[f"_cpu {k}"] = statistics.median(v)
 
@@ -412,6 +420,10 @@ def summary(pc: dict[str, float], hashing: dict[str, float], many: dict[str, flo
     print(f"{'bare python -c pass':<36}{bare:>9.3f}{bare_cpu:>9.3f}{'':>11}{'1.0x':>8}{'':>15}  (the baseline)")
     print(f"{'python -I -S -c pass':<36}{pc['_nosite']:>9.3f}{pc['_cpu nosite']:>9.3f}{(pc['_nosite'] - bare) * 1000:>11.1f}"
           f"{pc['_nosite'] / bare:>7.1f}x{(pc['_cpu nosite'] - bare_cpu) * 1000:>15.1f}  (no site, no .pth files)")
+    label = "python -c 'import <CLI stdlib>'"
+    print(f"{label:<36}{pc['_stdlib']:>9.3f}{pc['_cpu stdlib']:>9.3f}{(pc['_stdlib'] - bare) * 1000:>11.1f}"
+          f"{pc['_stdlib'] / bare:>7.1f}x{(pc['_cpu stdlib'] - bare_cpu) * 1000:>15.1f}"
+          f"  (the floor under status: {STDLIB_IMPORTS.removeprefix('import ')})")
     rate = hashing["hash 200 MiB file (GB/s)"]
     print(f"{'re-hash 200 MiB, in process':<36}{rate:>8.2f} GB/s{'':>28}  >= 5 GB/s: {'met' if rate >= 5 else 'MISSED'}")
     print(f"{'re-hash 200 MiB, status after touch':<36}"
