@@ -58,7 +58,9 @@ class ClosureCache:
         self._entries: dict[str, Any] | None = None
         self._used: set[str] = set()
         self._dirty = False
-        self._file_sigs: dict[str, FileSig | None] = {}  # this command's stats, shared by all closures
+        # this command's signatures, shared by all closures: a file's as stat-ed before it was read
+        # (note_read), else when a remembered closure was checked; a directory's before its first lookup
+        self._file_sigs: dict[str, FileSig | None] = {}
         self._dir_sigs: dict[str, DirSig] = {}
 
     @staticmethod
@@ -81,6 +83,10 @@ class ClosureCache:
                 self._file_sigs[rel] = None
         return self._file_sigs[rel]
 
+    def note_read(self, rel: str, st: os.stat_result) -> None:
+        """The signature of a file as stat-ed just before its source was read (the evidence ``put`` keeps)."""
+        self._file_sigs[rel] = file_sig(st)
+
     def dir_now(self, rel: str) -> DirSig:
         if rel not in self._dir_sigs:
             self._dir_sigs[rel] = dir_sig(os.path.join(self.root, rel) if rel else self.root)
@@ -93,11 +99,6 @@ class ClosureCache:
         d = rel_dir
         while self.dir_now(d) is None and d:
             d = os.path.dirname(d)
-
-    def dir_sigs(self) -> dict[str, DirSig]:
-        """The signatures of every existing directory this command looked in so far (a superset of
-        what one closure consulted: more evidence than needed only costs a ``stat`` each)."""
-        return {d: s for d, s in self._dir_sigs.items() if s is not None}
 
     def get(self, key: str) -> tuple[dict[str, str], list[str], list[str]] | None:
         """(files → digest, third-party names, dynamic sites) if every signature still holds."""
@@ -127,14 +128,17 @@ class ClosureCache:
         self._used.add(key)
         return {f[0]: f[1] for f in e["files"]}, list(third_party), list(dynamic)
 
-    def put(self, key: str, files: dict[str, str], file_sigs: dict[str, FileSig],
-            dir_sigs: dict[str, DirSig], third_party: set[str], dynamic: list[str], settled_ns: int) -> None:
-        """Remember a closure just followed. ``file_sigs``/``dir_sigs``: taken before each file was
-        read and before each directory's first lookup. Nothing is kept if any signature changed
-        within the last ``settled_ns`` (a later change in the same timestamp tick could go unseen)."""
+    def put(self, key: str, files: dict[str, str], third_party: set[str], dynamic: list[str], settled_ns: int) -> None:
+        """Remember a closure just followed, with its files' signatures (``note_read``) and those of
+        every existing directory this command looked in so far (a superset of what this closure
+        consulted: more evidence than needed only costs a ``stat`` each). Nothing is kept if any
+        signature changed within the last ``settled_ns`` (a later change in the same timestamp tick
+        could go unseen)."""
         import time
 
         now = time.time_ns()
+        file_sigs = self._file_sigs
+        dir_sigs = {d: s for d, s in self._dir_sigs.items() if s is not None}
         fresh = [file_sigs.get(rel) for rel in files]
         if any(s is None or now - max(s[1], s[3]) <= settled_ns for s in fresh):
             return

@@ -28,7 +28,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from palmcast.engine.closurecache import ClosureCache, FileSig, file_sig
+from palmcast.engine.closurecache import ClosureCache
 from palmcast.engine.errors import CodeAnalysisError
 from palmcast.engine.hashing import RACY_NS, digest_bytes, settled
 from palmcast.engine.jsonio import is_str_map, read_cache, warn, write_cache
@@ -142,7 +142,6 @@ class CodeAnalyser:
         # whole closures across commands, and the evidence for them: each file's signature as
         # stat-ed before it was read, each looked-up directory's before its first lookup
         self.closures = ClosureCache(root, cache_path.with_name("closures.json") if cache_path else None)
-        self._file_sigs: dict[str, FileSig] = {}
 
     @property
     def cache(self) -> dict[str, list]:
@@ -168,7 +167,7 @@ class CodeAnalyser:
     def _read_info(self, rel: str, module: str, is_package: bool) -> tuple[str, list[str], list[str]]:
         full = os.path.join(self.root, rel)
         st = os.stat(full)
-        self._file_sigs[rel] = file_sig(st)
+        self.closures.note_read(rel, st)
         e = self.cache.get(rel)
         if e is not None and not _valid_code_entry(e):
             warn(self.cache_path or rel, "damaged cache entry discarded; re-analysing")
@@ -266,7 +265,7 @@ class CodeAnalyser:
                 edges = self._edges[(rel, name)] = (succ, found.third_party)
             todo.extend(edges[0])
             out.third_party |= edges[1]
-        self.closures.put(ck, out.files, self._file_sigs, self.closures.dir_sigs(), out.third_party, out.dynamic, RACY_NS)
+        self.closures.put(ck, out.files, out.third_party, out.dynamic, RACY_NS)
         return out
 
     def _follow(self, imp: str, todo: list[tuple[str, str, bool]], out: CodeClosure) -> None:

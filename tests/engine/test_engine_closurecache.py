@@ -35,7 +35,7 @@ def project(tmp_path):
     return root
 
 
-def command(root, counter=None):
+def command(root):
     """A closure as a new command computes it, and whether it came from the closure cache."""
     a = CodeAnalyser(root, root / ".palmcast" / "codecache.json")
     followed = []
