@@ -180,19 +180,17 @@ def main(argv: list[str] | None = None) -> int:
     other = json.loads((emulated / "reports" / args.profile / "results.json").read_text())
     stage_rows: list[dict] = []
     trial_rows: list[dict] = []
-    if args.reference == "run":
-        native = base / "native"
-        clone(native)
-        meta["reference_s"] = run_study(native, args.profile, args.jobs, {})
-        ref = json.loads((native / "reports" / args.profile / "results.json").read_text())
-        stage_rows = compare_stages(stage_outputs(native, args.profile), stage_outputs(emulated, args.profile))
-        trial_rows = compare_trials(native, emulated, args.profile)
-    elif args.reference == "committed":
+    if args.reference == "committed":
         ref = json.loads((ROOT / "reports" / args.profile / "results.json").read_text())
-    else:
-        native = Path(args.reference)
-        if not (native / "reports" / args.profile / "results.json").is_file():
-            raise SystemExit(f"--reference {native}: no reports/{args.profile}/results.json there (build it first)")
+    else:  # a project to compare stage by stage: built here natively (run), or given
+        if args.reference == "run":
+            native = base / "native"
+            clone(native)
+            meta["reference_s"] = run_study(native, args.profile, args.jobs, {})
+        else:
+            native = Path(args.reference)
+            if not (native / "reports" / args.profile / "results.json").is_file():
+                raise SystemExit(f"--reference {native}: no reports/{args.profile}/results.json there (build it first)")
         ref = json.loads((native / "reports" / args.profile / "results.json").read_text())
         stage_rows = compare_stages(stage_outputs(native, args.profile), stage_outputs(emulated, args.profile))
         trial_rows = compare_trials(native, emulated, args.profile)

@@ -27,6 +27,8 @@ from palmcast.report.sections import (
     recordings_section,
 )
 from palmcast.report.tables import (
+    TABLE1_METHODS,
+    TABLE2_METHODS,
     Row,
     Table,
     action_table,
@@ -266,8 +268,8 @@ def provenance_section(inp: ReportInputs) -> str:
 def report_figures(inp: ReportInputs, order: Sequence[str]) -> dict[str, Any]:
     """Every figure of the report, by file name (matplotlib Figures; `build` saves them)."""
     rows, paper = inp.rows, inp.paper
-    t1_methods = [m for m in ("uncond", "uncond-30", "uncond-refined", "blind", "random", "oracle") if m in order]
-    t2_methods = [m for m in ("goal", "goal-30", "goal-refined", "blind", "scene_flow", "random", "oracle") if m in order]
+    t1_methods = [m for m in TABLE1_METHODS if m in order]
+    t2_methods = [m for m in TABLE2_METHODS if m in order]
     out = {
         "success_table1.png": figures.success_figure(rows, TABLE1, t1_methods, paper["table1"]["rows"], "Table 1"),
         "success_table2.png": figures.success_figure(rows, TABLE2, t2_methods, paper["table2"]["rows"], "Table 2"),

@@ -150,12 +150,18 @@ def success_table(
     return Table(title, header, tuple(body), tuple(notes))
 
 
+# The rows of Tables 1 and 2, in order (the tables and their figures): the paper's methods, the
+# ablations, the baselines.
+TABLE1_METHODS = ("uncond", "uncond-30", "uncond-refined", "blind", "random", "oracle")
+TABLE2_METHODS = ("goal", "goal-30", "goal-refined", "blind", "scene_flow", "random", "oracle")
+
+
 def table1(rows: Sequence[Row], paper: Mapping[str, Any]) -> Table:
     """Table 1: the unconditional model per object (plus random and oracle rows)."""
     return success_table(
         rows,
         TABLE1,
-        ("uncond", "uncond-30", "uncond-refined", "blind", "random", "oracle"),
+        TABLE1_METHODS,
         paper["table1"]["rows"],
         "Table 1 — unconditioned model, success per object",
         ("Success: the object's state changed plausibly (drawer/door/toaster open↔closed, "
@@ -169,7 +175,7 @@ def table2(rows: Sequence[Row], paper: Mapping[str, Any]) -> Table:
     return success_table(
         rows,
         TABLE2,
-        ("goal", "goal-30", "goal-refined", "blind", "scene_flow", "random", "oracle"),
+        TABLE2_METHODS,
         paper["table2"]["rows"],
         "Table 2 — goal-conditioned model, success per goal category",
         ("Success: the goal state of the task was reached. Top and bottom drawers aggregated. "
