@@ -4,9 +4,12 @@ It knows nothing of the study: it never imports the study modules, torch,
 mujoco or cv2.
 """
 
-from typing import TYPE_CHECKING, Any
+from __future__ import annotations
 
+TYPE_CHECKING = False  # typing.TYPE_CHECKING without importing typing (fastpath.py imports nothing it need not)
 if TYPE_CHECKING:
+    from typing import Any
+
     from palmcast.engine.context import Shard, StageContext
 
 __all__ = ["Shard", "StageContext"]

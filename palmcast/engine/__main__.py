@@ -1,5 +1,5 @@
 """``python -m palmcast.engine`` is the ``palmcast`` command."""
 
-from palmcast.engine.cli import main
+from palmcast.engine.fastpath import main
 
 main()

@@ -197,16 +197,22 @@ def cmd_status(args: argparse.Namespace) -> int:
     keyed = project.keymaker.keys(plan, names)
     report = explain_all(plan, keyed, project.store)
     project.save_caches()
+    lines = []
     if args.json:
-        print(json.dumps({"profile": plan.profile, "stages": report}, indent=1))
-        return 0
-    for n, r in report.items():
-        if r["state"] == "up-to-date":
-            print(f"up to date  {n}")
-        else:
-            print(f"stale       {n}  ({summary(r['causes'])})")
-            if args.explain:
-                print("\n".join(chain(report, plan, n, depth=2)))
+        lines.append(json.dumps({"profile": plan.profile, "stages": report}, indent=1))
+    else:
+        for n, r in report.items():
+            if r["state"] == "up-to-date":
+                lines.append(f"up to date  {n}")
+            else:
+                lines.append(f"stale       {n}  ({summary(r['causes'])})")
+                if args.explain:
+                    lines.append("\n".join(chain(report, plan, n, depth=2)))
+    out = "".join(line + "\n" for line in lines)
+    sys.stdout.write(out)
+    from palmcast.engine import evidence
+
+    evidence.offer(project.root, out)  # the next identical status may be answered from a stamp (fastpath.py)
     return 0
 
 

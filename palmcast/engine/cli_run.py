@@ -133,9 +133,7 @@ def _run_plan(args: argparse.Namespace, project: Project, plan: Plan) -> tuple[d
             print(json.dumps({"profile": plan.profile, "name": plan.name, "stages": runner.actions}, indent=1))
         return None, 0
     rep: Any = runner.rep
-    for n, a in runner.actions.items():
-        if a["action"] == "reused":
-            rep.reused(n, a["reason"])
+    _say_reused(rep, runner.actions)
     if runner.units and stream.isatty() and not args.quiet:
         from palmcast.engine.reporter import RichReporter
 
@@ -144,7 +142,46 @@ def _run_plan(args: argparse.Namespace, project: Project, plan: Plan) -> tuple[d
         status = runner.execute()
     finally:
         rep.close()
-    return _conclude(args, project, runner, status, started, t0)
+    record, code = _conclude(args, project, runner, status, started, t0)
+    if code == 0 and not runner.units and not args.json and args.executor != "ray":
+        _offer_noop(args, project, runner, record)
+    return record, code
+
+
+def _say_reused(rep: Any, actions: dict[str, dict[str, Any]]) -> None:
+    for n, a in actions.items():
+        if a["action"] == "reused":
+            rep.reused(n, a["reason"])
+
+
+def _ok_line(record: dict[str, Any], plan: Plan, record_path: str, duration: str) -> str:
+    built = sum(1 for a in record["stages"].values() if a["action"] == "built")
+    reused = sum(1 for a in record["stages"].values() if a["action"] == "reused")
+    named = f"; published as '{plan.name}'" if plan.name else ""
+    return f"ok: {built} built, {reused} reused in {duration} s (record {record_path}{named})"
+
+
+def _offer_noop(args: argparse.Namespace, project: Project, runner: Any, record: dict[str, Any]) -> None:
+    """A no-op run's answer, for the next identical command to replay (fastpath.py): its record and
+    its lines as printed above, with stand-ins for the run's id, times and duration."""
+    import io
+
+    from palmcast.engine import evidence, fastpath
+    from palmcast.engine.reporter import PlainReporter
+    from palmcast.engine.runner import record_text
+
+    if record["status"] != "ok" or any(a["action"] != "reused" for a in record["stages"].values()):
+        return
+    stand_in = {**record, "id": fastpath.RUN_ID, "started": fastpath.STARTED, "ended": fastpath.ENDED,
+                "duration_s": fastpath.DURATION}
+    out = io.StringIO()
+    rep = PlainReporter(out, args.quiet)
+    rep.clock = lambda: fastpath.HMS  # type: ignore[method-assign]
+    _say_reused(rep, runner.actions)
+    rep.table(stand_in)
+    runs = project.root / "runs"
+    rep.line(_ok_line(stand_in, runner.plan, project.rel(runs / f"{fastpath.RUN_ID}.json"), fastpath.DURATION_2F))
+    evidence.offer(project.root, out.getvalue(), record_text(stand_in), str(runs))
 
 
 def _conclude(args: argparse.Namespace, project: Project, runner: Any, status: str, started: str, t0: float,
@@ -158,12 +195,9 @@ def _conclude(args: argparse.Namespace, project: Project, runner: Any, status: s
     project.save_caches()
     if args.json and print_json:
         print(json.dumps(record, indent=1, sort_keys=True))
-    built = sum(1 for a in record["stages"].values() if a["action"] == "built")
-    reused = sum(1 for a in record["stages"].values() if a["action"] == "reused")
     rep.table(record)
     if record["status"] == "ok":
-        named = f"; published as '{plan.name}'" if plan.name else ""
-        rep.line(f"ok: {built} built, {reused} reused in {record['duration_s']:.2f} s (record {project.rel(path)}{named})")
+        rep.line(_ok_line(record, plan, project.rel(path), f"{record['duration_s']:.2f}"))
     for n, a in record["stages"].items():
         if a["action"] == "failed":
             unit = next((u for u in runner.units.values() if u.instance == n and u.status == "failed"), None)

@@ -68,10 +68,14 @@ class PlainReporter:
 
     # ------------------------------------------------------------ lines
 
+    def clock(self) -> str:
+        """The time each line starts with (a no-op run's stamp records its lines with a stand-in)."""
+        return time.strftime("%H:%M:%S")
+
     def line(self, text: str) -> None:
         if not self.quiet:
             with self._lock:
-                print(f"{time.strftime('%H:%M:%S')} {text}", file=self.out, flush=True)
+                print(f"{self.clock()} {text}", file=self.out, flush=True)
 
     def reused(self, name: str, reason: str) -> None:
         self.line(f"reused   {name}  ({reason})")

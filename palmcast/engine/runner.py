@@ -317,5 +317,10 @@ def write_record(project: Project, record: dict[str, Any]) -> Path:
     p = d / f"{record['id']}.json"
     from palmcast.engine.jsonio import write_atomic
 
-    write_atomic(p, json.dumps(record, indent=1, sort_keys=True))
+    write_atomic(p, record_text(record))
     return p
+
+
+def record_text(record: dict[str, Any]) -> str:
+    """A run record as its file holds it."""
+    return json.dumps(record, indent=1, sort_keys=True)

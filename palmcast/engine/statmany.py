@@ -29,6 +29,7 @@ PARALLEL_MIN_FILES = 4000  # below this a fork (1–2 ms) and the pipe cost more
 MAX_WORKERS = 4
 
 Batch = list[tuple[str, tuple[str, ...]]]  # (directory, names of files in it)
+observe = None  # set by evidence.py while a command is recorded: told every batch signed here
 
 
 def sig_bytes(full: str, names: tuple[str, ...]) -> bytes:
@@ -111,6 +112,8 @@ def _shares(batch: Batch, n: int) -> tuple[list[Batch], list[int]]:
 def many(batch: Batch) -> list[bytes | None]:
     """``sig_bytes`` of each (directory, names) of ``batch``, in order; None where a file or the
     directory could not be ``stat``-ed (the caller then looks again, one by one)."""
+    if observe is not None:
+        observe(batch)
     n = workers_for(sum(len(names) for _, names in batch))
     if n <= 1:
         return _serial(batch)
