@@ -12,7 +12,10 @@ no-op and status commands, a bare interpreter (``python -c pass``, and ``python 
 pass`` without site or .pth files) as the baseline those are judged against (issue 19:
 no-op and status within 30 ms of ``python -c pass``), and the standard-library modules every
 command imports (``STDLIB_IMPORTS``), the floor under both. ``--study DIR`` also times a warm
-``palmcast status`` in DIR (the study itself; target 0.1 s). The summary prints every issue-19
+``palmcast status`` in DIR (the study itself; target 0.1 s). The no-op and status figures are what a
+user gets: the second identical command on is answered from its stamp (``palmcast/engine/fastpath.py``);
+the same two commands with ``PALMCAST_FASTPATH=0`` (the whole engine) are timed beside them, and the
+re-hash rate after a touch and the overhead per stage are taken against those. The summary prints every issue-19
 figure (no-op, status, 10,000-file status, study status, re-hash rate, overhead per stage) with
 its median wall and CPU seconds (user + sys), its difference from and ratio to ``python -c pass``
 run alternately with it, and its target, met or MISSED; the load average at start and end. When ``dvc`` and
@@ -146,9 +149,11 @@ def bench_palmcast(d: Path, big: Path, repeat: int) -> dict[str, float]:
     bare: list[float] = []
     nosite: list[float] = []
     stdlib: list[float] = []
-    cpu: dict[str, list[float]] = {"bare": [], "nosite": [], "stdlib": [], "no-op rerun": [], "status": []}
+    cpu: dict[str, list[float]] = {"bare": [], "nosite": [], "stdlib": [], "no-op rerun": [], "status": [],
+                                   "no-op rerun, full engine": [], "status, full engine": []}
+    full = dict(env, PALMCAST_FASTPATH="0")  # every command through the whole engine, no stamp
 
-    def with_baseline(name: str, cmd: list[str]) -> Callable[[int], float]:
+    def with_baseline(name: str, cmd: list[str], cmd_env: dict[str, str] = env) -> Callable[[int], float]:
         def one(i: int) -> float:  # interleaved, so load changes hit both alike
             bare.append(timed([sys.executable, "-c", "pass"], d, env))
             cpu["bare"].append(LAST_CPU[0])
@@ -156,13 +161,15 @@ def bench_palmcast(d: Path, big: Path, repeat: int) -> dict[str, float]:
             cpu["nosite"].append(LAST_CPU[0])
             stdlib.append(timed([sys.executable, "-c", STDLIB_IMPORTS], d, env))
             cpu["stdlib"].append(LAST_CPU[0])
-            dt = timed(cmd, d, env)
+            dt = timed(cmd, d, cmd_env)
             cpu[name].append(LAST_CPU[0])
             return dt
         return one
 
     r["no-op rerun"] = median(with_baseline("no-op rerun", palmcast_cmd(d, "run", "-q")), repeat)
     r["status"] = median(with_baseline("status", palmcast_cmd(d, "status")), repeat)
+    r["no-op rerun, full engine"] = median(with_baseline("no-op rerun, full engine", palmcast_cmd(d, "run", "-q"), full), repeat)
+    r["status, full engine"] = median(with_baseline("status, full engine", palmcast_cmd(d, "status"), full), repeat)
     r["_bare"] = statistics.median(bare)
     r["_nosite"] = statistics.median(nosite)
     r["_stdlib"] = statistics.median(stdlib)
@@ -213,7 +220,7 @@ def bench_palmcast(d: Path, big: Path, repeat: int) -> dict[str, float]:
             json.loads((d / "artifacts" / s["key"][:2] / s["key"] / "manifest.json").read_text())["duration_s"]
             for s in rec["stages"].values()
         )
-        noop = timed(palmcast_cmd(d, "run", "-q"), d, env)
+        noop = timed(palmcast_cmd(d, "run", "-q"), d, full)  # the engine's own no-op, as the rebuild ran it
         return (wall - stage_time - noop) / STAGES
 
     r["_overhead_per_stage"] = median(overhead, repeat)
@@ -398,14 +405,19 @@ def summary(pc: dict[str, float], hashing: dict[str, float], many: dict[str, flo
             big_mib: int) -> None:
     """Each issue-19 figure against its target and against ``python -c pass`` of the same run."""
     bare, bare_cpu = pc["_bare"], pc["_cpu bare"]
-    extra = pc["status after touch (200 MiB)"] - pc["status"]
-    extra_cpu = pc["_cpu status after touch"] - pc["_cpu status"]
+    # the touch sends status through the whole engine: the re-hash is what it adds to that
+    extra = pc["status after touch (200 MiB)"] - pc["status, full engine"]
+    extra_cpu = pc["_cpu status after touch"] - pc["_cpu status, full engine"]
     rehash = big_mib * (1 << 20) / extra / 1e9 if extra > 0 else 0.0
     rows = [  # (figure, wall s, CPU s, bare wall, bare CPU, target text, met)
         ("no-op rerun", pc["no-op rerun"], pc["_cpu no-op rerun"], bare, bare_cpu,
          "<= python -c pass + 30 ms", pc["no-op rerun"] - bare <= 0.030),
         ("status", pc["status"], pc["_cpu status"], bare, bare_cpu,
          "<= python -c pass + 30 ms", pc["status"] - bare <= 0.030),
+        ("no-op rerun, full engine", pc["no-op rerun, full engine"], pc["_cpu no-op rerun, full engine"], bare, bare_cpu,
+         "(PALMCAST_FASTPATH=0: no target)", True),
+        ("status, full engine", pc["status, full engine"], pc["_cpu status, full engine"], bare, bare_cpu,
+         "(PALMCAST_FASTPATH=0: no target)", True),
         ("warm status, 10,000-file input", many["wall"], many["cpu"], many["bare"], many["bare cpu"],
          "<= 0.1 s", many["wall"] <= 0.1),
     ]
@@ -415,8 +427,8 @@ def summary(pc: dict[str, float], hashing: dict[str, float], many: dict[str, flo
     print()
     print(f"{'figure (median)':<36}{'wall s':>9}{'CPU s':>9}{'- bare ms':>11}{'/ bare':>8}{'CPU - bare ms':>15}  target")
     for name, wall, cpu, b, bc, target, ok in rows:
-        print(f"{name:<36}{wall:>9.3f}{cpu:>9.3f}{(wall - b) * 1000:>11.1f}{wall / b:>7.1f}x{(cpu - bc) * 1000:>15.1f}  "
-              f"{target}: {'met' if ok else 'MISSED'}")
+        verdict = target if target.startswith("(") else f"{target}: {'met' if ok else 'MISSED'}"
+        print(f"{name:<36}{wall:>9.3f}{cpu:>9.3f}{(wall - b) * 1000:>11.1f}{wall / b:>7.1f}x{(cpu - bc) * 1000:>15.1f}  {verdict}")
     print(f"{'bare python -c pass':<36}{bare:>9.3f}{bare_cpu:>9.3f}{'':>11}{'1.0x':>8}{'':>15}  (the baseline)")
     print(f"{'python -I -S -c pass':<36}{pc['_nosite']:>9.3f}{pc['_cpu nosite']:>9.3f}{(pc['_nosite'] - bare) * 1000:>11.1f}"
           f"{pc['_nosite'] / bare:>7.1f}x{(pc['_cpu nosite'] - bare_cpu) * 1000:>15.1f}  (no site, no .pth files)")
@@ -473,9 +485,9 @@ def main() -> None:
     scen = [k for k in results["palmcast"] if not k.startswith("_")]
     print()
     print(f"{'scenario (median s)':<32}" + "".join(f"{t:>12}" for t in tools) + "".join(f"{t + '/palmcast':>20}" for t in tools[1:]))
-    for s in scen:
-        row = f"{s:<32}" + "".join(f"{results[t][s]:>12.3f}" for t in tools)
-        row += "".join(f"{results[t][s] / results['palmcast'][s]:>19.1f}x" for t in tools[1:])
+    for s in scen:  # the full-engine rows are palmcast's alone
+        row = f"{s:<32}" + "".join(f"{results[t][s]:>12.3f}" if s in results[t] else f"{'-':>12}" for t in tools)
+        row += "".join(f"{results[t][s] / results['palmcast'][s]:>19.1f}x" if s in results[t] else f"{'-':>20}" for t in tools[1:])
         print(row)
     print()
     for k, v in hashing.items():
