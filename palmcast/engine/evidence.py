@@ -28,6 +28,10 @@ from palmcast.engine import fastpath, statmany
 from palmcast.engine.hashing import RACY_NS
 
 MAX_STAMPS = 64  # per project; the oldest go first
+# Beyond this many paths a stamp saves nothing: at 4-5 us a stat, 20,000 cost more than the
+# 20-40 ms of imports it skips, and recording and loading it cost more still (the EPIC
+# rehearsal's 145,000 files: 10 MB, answered no faster than the engine)
+MAX_PATHS = 20_000
 _WRITE_FLAGS = os.O_WRONLY | os.O_RDWR | os.O_CREAT | os.O_TRUNC | os.O_APPEND
 # audit events that change paths: (positions of the paths, positions of their dir_fd arguments)
 _MODIFY = {"os.rename": ((0, 1), (2, 3)), "os.remove": ((0,), (1,)), "os.rmdir": ((0,), (1,)), "os.mkdir": ((0,), (2,)),
@@ -213,6 +217,8 @@ def _stamp(r: _Recorder) -> dict[str, Any] | str:
     from array import array
 
     assert r.offered is not None
+    if (n := len(r.seen) + sum(len(names) for _, names in r.batches)) > MAX_PATHS:
+        return f"it looked at {n:,} paths (beyond {MAX_PATHS:,}, their stats cost more than the imports a stamp saves)"
     batch = [(d, tuple(sorted(names - {"__pycache__"}))) for d, names in sorted(_by_directory(r, r.offered["root"]).items())]
     present: list[tuple[str, tuple[str, ...], bytes]] = []
     absent: list[str] = []

@@ -30,6 +30,7 @@ MAX_WORKERS = 4
 
 Batch = list[tuple[str, tuple[str, ...]]]  # (directory, names of files in it)
 observe = None  # set by evidence.py while a command is recorded: told every batch signed here
+_stat = os.stat  # the real one: evidence.py wraps os.stat while recording, and is told of batches instead
 
 
 def sig_bytes(full: str, names: tuple[str, ...]) -> bytes:
@@ -37,7 +38,7 @@ def sig_bytes(full: str, names: tuple[str, ...]) -> bytes:
     (symlinks followed); raises OSError if one is missing, OverflowError for a value beyond int64."""
     flat: list[int] = []
     ext = flat.extend
-    st = os.stat
+    st = _stat
     fd = os.open(full, os.O_RDONLY | os.O_DIRECTORY)
     try:
         for n in names:  # relative to the open directory: the kernel resolves one name, not the whole path

@@ -242,3 +242,12 @@ def test_an_answer_from_the_stamp_imports_none_of_the_engines_start_up(proj: Pat
     imported = {line.split("|")[-1].strip() for line in p.stderr.splitlines() if line.startswith("import time:")}
     assert "palmcast.engine.fastpath" in imported
     assert not imported & {"argparse", "json", "pathlib", "typing", "re", "enum", "blake3", "yaml", "palmcast.engine.cli"}
+
+
+def test_no_stamp_is_kept_where_stats_not_imports_are_the_cost(tmp_path: Path) -> None:
+    from palmcast.engine import evidence
+
+    r = evidence._Recorder(["status"])
+    r.offered = {"root": str(tmp_path), "stdout": "", "record": None, "runs": None}
+    r.batches = [(str(tmp_path), tuple(f"f{i}" for i in range(evidence.MAX_PATHS + 1)))]
+    assert "beyond 20,000" in evidence._stamp(r)
