@@ -164,8 +164,10 @@ def answer(argv: list[str]) -> tuple[int | None, str]:
     if why is not None:
         return None, why
     try:
+        if not isinstance(stamp["stdout"], str) or stamp["code"].__class__ is not int:
+            return None, "the stamp is damaged"
         out = replay_run(stamp) if kind == "run" else stamp["stdout"]
-        code = int(stamp["code"])
+        code = stamp["code"]
     except (OSError, KeyError, TypeError, ValueError, AttributeError):
         return None, "the stamp could not be replayed"  # e.g. runs/ removed: the full command says what is wrong
     sys.stdout.write(out)
@@ -183,6 +185,11 @@ def main() -> None:
         except BrokenPipeError:  # `palmcast status | head`, as cli.entry handles it
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
             sys.exit(0)
+        except KeyboardInterrupt:
+            print("palmcast: interrupted", file=sys.stderr)
+            sys.exit(130)
+        except Exception as e:  # noqa: BLE001 - a stamp only saves time: in any doubt the engine answers
+            code, why = None, f"the stamp could not be used ({type(e).__name__}: {e})"
         if mode == "why":
             print(f"palmcast: fast path: {why}", file=sys.stderr)
         if code is not None:
