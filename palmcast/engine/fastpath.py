@@ -124,6 +124,7 @@ def unchanged(stamp: dict) -> str | None:
 
 def replay_run(stamp: dict) -> str:
     """Write the no-op run's record under this run's id and times; returns the lines to print."""
+    from palmcast.engine.atomic import write_atomic
     from palmcast.engine.clock import utc_iso_ms, utc_stamp_us
 
     t0, ns0 = _started
@@ -131,18 +132,7 @@ def replay_run(stamp: dict) -> str:
     duration = round(time.monotonic() - t0, 4)
     record = (stamp["record"].replace(RUN_ID, rid).replace(STARTED, utc_iso_ms(ns0)).replace(ENDED, utc_iso_ms())
               .replace(f'"{DURATION}"', repr(duration)))
-    path = os.path.join(stamp["runs"], f"{rid}.json")
-    tmp = f"{path}.{os.getpid()}.tmp"  # as jsonio.write_atomic: a temporary file and one rename
-    try:
-        with open(tmp, "w") as f:
-            f.write(record)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    write_atomic(os.path.join(stamp["runs"], f"{rid}.json"), record)
     return stamp["stdout"].replace(HMS, time.strftime("%H:%M:%S")).replace(RUN_ID, rid).replace(DURATION_2F, f"{duration:.2f}")
 
 

@@ -17,6 +17,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+# write_atomic is imported from here too: every record and cache is written through it
+from palmcast.engine.atomic import write_atomic
+
 _warned: set[str] = set()
 
 
@@ -86,23 +89,6 @@ def _read_decoded(path: Path | None, valid: Callable[[Any], bool], raw_of: Calla
         warn(path, "damaged cache discarded; rebuilding it")
         return None
     return data
-
-
-def write_atomic(path: Path, text: str | bytes) -> None:
-    """Write ``text`` to ``path`` through a temporary file and one rename; on failure
-    remove the temporary file and re-raise (the old file, if any, is untouched)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb" if isinstance(text, bytes) else "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def write_cache(path: Path | None, obj: Any) -> bool:
