@@ -15,7 +15,8 @@ command imports (``STDLIB_IMPORTS``), the floor under both. ``--study DIR`` also
 ``palmcast status`` in DIR (the study itself; target 0.1 s). The no-op and status figures are what a
 user gets: the second identical command on is answered from its stamp (``palmcast/engine/fastpath.py``);
 the same two commands with ``PALMCAST_FASTPATH=0`` (the whole engine) are timed beside them, and the
-re-hash rate after a touch and the overhead per stage are taken against those. The summary prints every issue-19
+re-hash rate (a status after a touch minus the status just before it, both through the whole
+engine, the median of those pairs) and the overhead per stage are taken against those. The summary prints every issue-19
 figure (no-op, status, 10,000-file status, study status, re-hash rate, overhead per stage) with
 its median wall and CPU seconds (user + sys), its difference from and ratio to ``python -c pass``
 run alternately with it, and its target, met or MISSED; the load average at start and end. When ``dvc`` and
@@ -193,20 +194,28 @@ def bench_palmcast(d: Path, big: Path, repeat: int) -> dict[str, float]:
 
     r["code change (last stage)"] = median(code, repeat)
 
-    def touch(i: int) -> float:
+    def touch(i: int, cmd_env: dict[str, str] = env) -> float:
         os.utime(d / "data" / "big.bin")
         time.sleep(0.15)  # past the stat cache's racy window, as in real use
-        return timed(palmcast_cmd(d, "status"), d, env)
+        return timed(palmcast_cmd(d, "status"), d, cmd_env)
 
-    touch_cpu: list[float] = []
+    extra_wall: list[float] = []
+    extra_cpu: list[float] = []
 
-    def touch_timed(i: int) -> float:
-        dt = touch(i)
-        touch_cpu.append(LAST_CPU[0])
+    def touch_full(i: int) -> float:
+        # the re-hash: a status after a touch minus the status just before it, both through the
+        # whole engine, in pairs (two medians taken minutes apart differ by more than the hash takes)
+        before = timed(palmcast_cmd(d, "status"), d, full)
+        cpu_before = LAST_CPU[0]
+        dt = touch(i, full)
+        extra_wall.append(dt - before)
+        extra_cpu.append(LAST_CPU[0] - cpu_before)
         return dt
 
-    r["status after touch (200 MiB)"] = median(touch_timed, repeat)
-    r["_cpu status after touch"] = statistics.median(touch_cpu)
+    r["status after touch (200 MiB)"] = median(touch, repeat)
+    r["_status after touch, full engine"] = median(touch_full, repeat)
+    r["_rehash extra wall"] = statistics.median(extra_wall)
+    r["_rehash extra cpu"] = statistics.median(extra_cpu)
 
     # Engine overhead per stage: a run that rebuilds all 7 stages with warm caches (spec,
     # code, packages, stat cache kept; artifacts removed), minus the stage functions' own
@@ -405,9 +414,7 @@ def summary(pc: dict[str, float], hashing: dict[str, float], many: dict[str, flo
             big_mib: int) -> None:
     """Each issue-19 figure against its target and against ``python -c pass`` of the same run."""
     bare, bare_cpu = pc["_bare"], pc["_cpu bare"]
-    # the touch sends status through the whole engine: the re-hash is what it adds to that
-    extra = pc["status after touch (200 MiB)"] - pc["status, full engine"]
-    extra_cpu = pc["_cpu status after touch"] - pc["_cpu status, full engine"]
+    extra, extra_cpu = pc["_rehash extra wall"], pc["_rehash extra cpu"]  # paired: see bench_palmcast
     rehash = big_mib * (1 << 20) / extra / 1e9 if extra > 0 else 0.0
     rows = [  # (figure, wall s, CPU s, bare wall, bare CPU, target text, met)
         ("no-op rerun", pc["no-op rerun"], pc["_cpu no-op rerun"], bare, bare_cpu,
