@@ -100,6 +100,22 @@ class CheckedArtifacts:
         self.passed.add(key)
         return True
 
+    def previous(self, key: str) -> dict[str, tuple[int, int]]:
+        """``rel path -> (inode, ctime_ns)`` of each file of ``key`` as its last passing check saw it
+        ({} without a valid entry): a file whose size and mtime still match the manifest but whose
+        inode or ctime changed since was written (or replaced) with its mtime put back, and is hashed."""
+        e = self.table.get(key)
+        if e is None or not _valid(e):
+            return {}
+        out: dict[str, tuple[int, int]] = {}
+        for (d, names), sig in zip(e[0], e[1], strict=True):
+            q = array("q", sig)
+            if len(q) != 4 * len(names):
+                return {}
+            for i, n in enumerate(names):
+                out[f"{d}/{n}" if d else n] = (q[4 * i + 2], q[4 * i + 3])
+        return out
+
     def metrics(self, key: str) -> dict[str, Any] | None:
         """The manifest's metrics of a key that passed here by its signatures (else None)."""
         return self.table[key][2] if key in self.passed else None

@@ -146,11 +146,13 @@ class Store:
         """Why the complete artifact ``key`` may not be reused, from what is cheap to check:
         its manifest's shape, and each output file's size and mtime against the manifest. A
         file whose mtime alone differs (a store copied without ``-p``) is hashed and compared
-        (``digest(path, stat)``, e.g. the stat cache's, else a plain hash). None when it passes
-        (``verify`` re-hashes every byte). An artifact that passed before and whose files are all
-        unchanged since passes at once (``checked``)."""
+        (``digest(path, stat)``, e.g. the stat cache's, else a plain hash), and so is one whose
+        inode or ctime changed since the artifact last passed (written in place with its mtime
+        put back). None when it passes (``verify`` re-hashes every byte). An artifact that passed
+        before and whose files are all unchanged since passes at once (``checked``)."""
         if self.checked.passes(self._base_s, key):
             return None
+        before = self.checked.previous(key)
         base = self.path(key)
         base_s = os.fspath(base)
         try:  # before it is read: a change after this shows as another signature next time
@@ -174,7 +176,8 @@ class Store:
                     return f"{p}: missing"
                 if st.st_size != size:
                     return f"{p}: size differs from the manifest"
-                if mtimes.get(rel) not in (None, st.st_mtime_ns):
+                if mtimes.get(rel) not in (None, st.st_mtime_ns) or before.get(rel, (st.st_ino, st.st_ctime_ns)) != (
+                        st.st_ino, st.st_ctime_ns):
                     from palmcast.engine.hashing import hash_file
 
                     if (digest(p, st) if digest else hash_file(p, st.st_size)) != want:

@@ -195,3 +195,28 @@ def test_a_change_while_the_check_runs_is_not_vouched_for(proj, monkeypatch):
     again.checked.racy_ns = 0
     assert again.damage(key) is None
     assert reads == [key]
+
+
+def test_an_output_rewritten_in_place_with_its_mtime_put_back_is_hashed(proj):
+    key, st = _passed(proj, "mid")
+    out = st.path(key) / "out"
+    before = out.stat()
+    os.chmod(out, 0o644)
+    out.write_text(out.read_text()[::-1])  # same size
+    os.utime(out, ns=(before.st_atime_ns, before.st_mtime_ns))  # the mtime the manifest holds
+    os.chmod(out, 0o444)
+    got = _store(proj).damage(key)
+    assert got is not None and "content differs from the manifest" in got, got
+
+
+def test_a_chmod_alone_is_hashed_once_and_passes(proj, monkeypatch):
+    key, st = _passed(proj, "leaf")
+    out = st.path(key) / "out"
+    os.chmod(out, 0o644)
+    os.chmod(out, 0o444)  # the ctime moved, the bytes did not
+    _settle()
+    st2 = _store(proj)
+    assert st2.damage(key) is None
+    st2.save()
+    _no_manifest_reads(monkeypatch)
+    assert _store(proj).damage(key) is None  # remembered with the new signature

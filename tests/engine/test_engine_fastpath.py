@@ -103,6 +103,7 @@ CHANGES = {
         lambda r: _mtime_kept(r / "stages" / "leaf.py", (r / "stages" / "leaf.py").read_text() + "\nX = 2\n"), "leaf"),
     "a helper two imports deep": (lambda r: _mtime_kept(r / "lib" / "deep.py", "def suffix():\n    return '-deep2'\n"), "mid"),
     "an artifact's output rewritten": (None, "leaf"),
+    "an artifact's output rewritten, its mtime restored": (None, "leaf"),
     "an artifact removed (as gc does)": (None, "leaf"),
 }
 
@@ -117,9 +118,10 @@ def _artifact(root: Path, stage: str) -> Path:
 def test_any_change_the_engine_would_see_sends_the_command_to_the_engine(proj: Path, change: str) -> None:
     before = stamped(proj)
     edit, stale = CHANGES[change]
-    if change.startswith("an artifact's output"):  # (with its mtime kept only verify finds it: size and mtime are what a reuse checks)
+    if change.startswith("an artifact's output"):
         out = _artifact(proj, stale) / "out"
-        out.write_text(out.read_text()[::-1])
+        os.chmod(out, 0o644)
+        (_mtime_kept if change.endswith("restored") else lambda p, t: p.write_text(t))(out, out.read_text()[::-1])
     elif change.startswith("an artifact removed"):
         shutil.rmtree(_artifact(proj, stale))
     else:
