@@ -322,17 +322,12 @@ COMMANDS = {"run": cmd_run, "status": cmd_status, "dag": cmd_dag, "show": cmd_sh
 
 
 def _command(argv: list[str]) -> str | None:
-    """The command word of ``argv`` if it is one (so only its subparser is built), else None."""
-    i = 0
-    while i < len(argv):
-        t = argv[i]
-        if t == "-C":
-            i += 2
-        elif t.startswith("-C"):
-            i += 1
-        else:
-            return t if t in COMMANDS else None  # an option first (--help), a typo: the whole parser
-    return None
+    """The command word of ``argv`` if it is one (so only its subparser is built), else None
+    (an option first, ``--help``, a typo: the whole parser)."""
+    from palmcast.engine.fastpath import split_argv
+
+    word = split_argv(argv)[0]
+    return word if word in COMMANDS else None
 
 
 def entry(argv: list[str] | None = None) -> int:

@@ -46,9 +46,8 @@ _real_stat, _real_lstat = os.stat, os.lstat
 
 
 class _Recorder:
-    def __init__(self, argv: list[str]) -> None:
-        self.key = fastpath.key_text(argv)
-        self.kind = fastpath.command_of(argv)[0]
+    def __init__(self, kind: str, key: str) -> None:
+        self.kind, self.key = kind, key  # as fastpath.main took them, before the engine ran
         self.cwd = os.getcwd()
         self.t0 = time.time_ns()
         self.seen: set[str] = set()
@@ -127,19 +126,17 @@ def _note_batch(batch: list[tuple[str, tuple[str, ...]]]) -> None:
         _rec.batches.extend(batch)
 
 
-def start(argv: list[str]) -> bool:
-    """Note what this process looks at from now on, for a status or run command; whether it does."""
+def start(kind: str, key: str) -> None:
+    """Note what this process looks at from now on, for the status or run command ``kind`` whose
+    ``fastpath.key_text`` is ``key``."""
     global _rec, _hooked
-    if fastpath.command_of(argv)[0] is None:
-        return False
-    _rec = _Recorder(argv)
+    _rec = _Recorder(kind, key)
     if not _hooked:
         sys.addaudithook(_hook)  # cannot be removed: it does nothing while no command is recorded
         _hooked = True
     os.stat, os.lstat = _noting(_real_stat), _noting(_real_lstat)
     statmany.observe = _note_batch
     sys.stderr = _Watched(sys.stderr, _rec)
-    return True
 
 
 def offer(root: os.PathLike[str] | str, stdout: str, record: str | None = None, runs: str | None = None) -> None:
@@ -159,10 +156,10 @@ def finish(code: int) -> str:
     if r is None:
         return "nothing was recorded"
     sys.stderr = r.stderr
-    why = ("it exited with {code}" if code != 0 else "its answer is not one to replay" if r.offered is None
+    why = (f"it exited with {code}" if code != 0 else "its answer is not one to replay" if r.offered is None
            else r.refused or ("it changed directory" if os.getcwd() != r.cwd else None))
     if why:
-        return f"no stamp kept: {why}".format(code=code)
+        return f"no stamp kept: {why}"
     try:
         stamp = _stamp(r)
     except (OSError, OverflowError, ValueError) as e:
@@ -208,6 +205,8 @@ def _by_directory(r: _Recorder, root: str) -> dict[str, set[str]]:
         d = up
     for o in own:
         dirs.get(os.path.dirname(o), set()).discard(os.path.basename(o))
+    for names in dirs.values():
+        names.discard("__pycache__")
     return {d: names for d, names in dirs.items() if names and not (d + os.sep).startswith(_SYSTEM)
             and "__pycache__" not in d and not any(d == o or d.startswith(o + os.sep) for o in own)}
 
@@ -219,7 +218,7 @@ def _stamp(r: _Recorder) -> dict[str, Any] | str:
     assert r.offered is not None
     if (n := len(r.seen) + sum(len(names) for _, names in r.batches)) > MAX_PATHS:
         return f"it looked at {n:,} paths (beyond {MAX_PATHS:,}, their stats cost more than the imports a stamp saves)"
-    batch = [(d, tuple(sorted(names - {"__pycache__"}))) for d, names in sorted(_by_directory(r, r.offered["root"]).items())]
+    batch = [(d, tuple(sorted(names))) for d, names in sorted(_by_directory(r, r.offered["root"]).items())]
     present: list[tuple[str, tuple[str, ...], bytes]] = []
     absent: list[str] = []
     newest = r.t0 - RACY_NS
@@ -247,12 +246,11 @@ def _stamp(r: _Recorder) -> dict[str, Any] | str:
 def _save(r: _Recorder, stamp: dict[str, Any]) -> bool:
     from pathlib import Path
 
-    from palmcast.engine.jsonio import write_atomic
+    from palmcast.engine.atomic import write_atomic
 
-    path = Path(fastpath.stamp_path(stamp["root"], r.kind or "", r.key))
+    path = Path(fastpath.stamp_path(stamp["root"], r.kind, r.key))
     try:  # silent on failure: the command has said all it had to, and a stamp only saves time
-        path.parent.mkdir(parents=True, exist_ok=True)
-        olds = sorted(path.parent.glob("*.bin"), key=lambda p: p.stat().st_mtime_ns)
+        olds = sorted(path.parent.glob("*.bin"), key=lambda p: p.stat().st_mtime_ns)  # none before the first
         for old in olds[:max(0, len(olds) - MAX_STAMPS + 1)]:
             old.unlink(missing_ok=True)
         write_atomic(path, marshal.dumps(stamp))

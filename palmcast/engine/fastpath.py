@@ -41,8 +41,9 @@ HMS = "@@palmcast-fast:hh:mm:ss@@"
 _started = (time.monotonic(), time.time_ns())  # this command's start, for a replayed run's record
 
 
-def command_of(argv: list[str]) -> tuple[str | None, str]:
-    """(the command word if it is one this door answers, the ``-C`` directory or ".")."""
+def split_argv(argv: list[str]) -> tuple[str | None, str]:
+    """(the first word that is not ``-C DIR``, or None; the ``-C`` directory or "."): the command
+    word where the command line has one (``cli`` builds only that command's parser from it)."""
     i, root = 0, "."
     while i < len(argv):
         t = argv[i]
@@ -55,8 +56,14 @@ def command_of(argv: list[str]) -> tuple[str | None, str]:
             root = t[2:]
             i += 1
         else:
-            return (t if t in KINDS else None), root
+            return t, root
     return None, root
+
+
+def command_of(argv: list[str]) -> tuple[str | None, str]:
+    """(the command word if it is one this door answers, the ``-C`` directory or ".")."""
+    word, root = split_argv(argv)
+    return (word if word in KINDS else None), root
 
 
 def key_text(argv: list[str]) -> str:
@@ -136,15 +143,13 @@ def replay_run(stamp: dict) -> str:
     return stamp["stdout"].replace(HMS, time.strftime("%H:%M:%S")).replace(RUN_ID, rid).replace(DURATION_2F, f"{duration:.2f}")
 
 
-def answer(argv: list[str]) -> tuple[int | None, str]:
+def answer(kind: str | None, start: str, key: str) -> tuple[int | None, str]:
     """(the exit code if a stamp answered the command, else None; why, in a few words)."""
-    kind, start = command_of(argv)
     if kind is None:
         return None, "not a status or run command"
     root = find_root(start)
     if root is None:
         return None, "no project"
-    key = key_text(argv)
     stamp = load(stamp_path(root, kind, key))
     if stamp is None:
         return None, "no stamp for this command"
@@ -169,9 +174,11 @@ def main() -> None:
     """Entry point of the ``palmcast`` console script and ``python -m palmcast.engine``."""
     argv = sys.argv[1:]
     mode = os.environ.get("PALMCAST_FASTPATH", "1")
+    kind, start = command_of(argv)
+    key = key_text(argv) if kind is not None and mode != "0" else ""  # before the engine sets anything
     if mode != "0":
         try:
-            code, why = answer(argv)
+            code, why = answer(kind, start, key)
         except BrokenPipeError:  # `palmcast status | head`, as cli.entry handles it
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
             sys.exit(0)
@@ -187,7 +194,9 @@ def main() -> None:
     from palmcast.engine import evidence
     from palmcast.engine.cli import entry
 
-    recording = mode != "0" and evidence.start(argv)
+    recording = kind is not None and mode != "0"
+    if recording:
+        evidence.start(kind, key)
     code = entry()
     if recording:
         kept = evidence.finish(code)

@@ -226,7 +226,7 @@ def test_the_roots_own_signature_is_vouched_for_and_its_ancestors_are_not(tmp_pa
 
     root = tmp_path / "a" / "proj"
     root.mkdir(parents=True)
-    r = evidence._Recorder(["status"])
+    r = evidence._Recorder("status", "")
     r.seen = {str(root), str(tmp_path / "a"), str(root / "pipeline.yaml"), str(root / ".palmcast" / "x"), str(root / "runs")}
     r.written = {str(root / "out.txt")}
     r.seen.add(str(root / "out.txt"))
@@ -249,7 +249,7 @@ def test_an_answer_from_the_stamp_imports_none_of_the_engines_start_up(proj: Pat
 def test_no_stamp_is_kept_where_stats_not_imports_are_the_cost(tmp_path: Path) -> None:
     from palmcast.engine import evidence
 
-    r = evidence._Recorder(["status"])
+    r = evidence._Recorder("status", "")
     r.offered = {"root": str(tmp_path), "stdout": "", "record": None, "runs": None}
     r.batches = [(str(tmp_path), tuple(f"f{i}" for i in range(evidence.MAX_PATHS + 1)))]
     assert "beyond 20,000" in evidence._stamp(r)
