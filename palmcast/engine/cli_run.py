@@ -143,8 +143,7 @@ def _run_plan(args: argparse.Namespace, project: Project, plan: Plan) -> tuple[d
     finally:
         rep.close()
     record, code = _conclude(args, project, runner, status, started, t0)
-    if code == 0 and not runner.units and not args.json and args.executor != "ray":
-        _offer_noop(args, project, runner, record)
+    _offer_noop(args, project, runner, record)
     return record, code
 
 
@@ -164,14 +163,15 @@ def _ok_line(record: dict[str, Any], plan: Plan, record_path: str, duration: str
 def _offer_noop(args: argparse.Namespace, project: Project, runner: Any, record: dict[str, Any]) -> None:
     """A no-op run's answer, for the next identical command to replay (fastpath.py): its record and
     its lines as printed above, with stand-ins for the run's id, times and duration."""
+    if (record["status"] != "ok" or runner.units or args.json or args.executor == "ray"
+            or any(a["action"] != "reused" for a in record["stages"].values())):
+        return  # only a local, plain run that reused everything is answered by a stamp
     import io
 
     from palmcast.engine import evidence, fastpath
     from palmcast.engine.reporter import PlainReporter
     from palmcast.engine.runner import record_text
 
-    if record["status"] != "ok" or any(a["action"] != "reused" for a in record["stages"].values()):
-        return
     stand_in = {**record, "id": fastpath.RUN_ID, "started": fastpath.STARTED, "ended": fastpath.ENDED,
                 "duration_s": fastpath.DURATION}
     out = io.StringIO()

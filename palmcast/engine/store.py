@@ -176,8 +176,8 @@ class Store:
                     return f"{p}: missing"
                 if st.st_size != size:
                     return f"{p}: size differs from the manifest"
-                if mtimes.get(rel) not in (None, st.st_mtime_ns) or before.get(rel, (st.st_ino, st.st_ctime_ns)) != (
-                        st.st_ino, st.st_ctime_ns):
+                since = before.get(rel)  # (inode, ctime) at its last pass: another means it was written or replaced
+                if mtimes.get(rel) not in (None, st.st_mtime_ns) or since not in (None, (st.st_ino, st.st_ctime_ns)):
                     from palmcast.engine.hashing import hash_file
 
                     if (digest(p, st) if digest else hash_file(p, st.st_size)) != want:
