@@ -202,18 +202,14 @@ def bench_palmcast(d: Path, big: Path, repeat: int) -> dict[str, float]:
     extra_wall: list[float] = []
     extra_cpu: list[float] = []
 
-    def touch_full(i: int) -> float:
+    r["status after touch (200 MiB)"] = median(touch, repeat)
+    for i in range(repeat):
         # the re-hash: a status after a touch minus the status just before it, both through the
         # whole engine, in pairs (two medians taken minutes apart differ by more than the hash takes)
         before = timed(palmcast_cmd(d, "status"), d, full)
         cpu_before = LAST_CPU[0]
-        dt = touch(i, full)
-        extra_wall.append(dt - before)
+        extra_wall.append(touch(i, full) - before)
         extra_cpu.append(LAST_CPU[0] - cpu_before)
-        return dt
-
-    r["status after touch (200 MiB)"] = median(touch, repeat)
-    r["_status after touch, full engine"] = median(touch_full, repeat)
     r["_rehash extra wall"] = statistics.median(extra_wall)
     r["_rehash extra cpu"] = statistics.median(extra_cpu)
 
@@ -223,13 +219,13 @@ def bench_palmcast(d: Path, big: Path, repeat: int) -> dict[str, float]:
     def overhead(i: int) -> float:
         for sub in ("artifacts", "runs"):
             shutil.rmtree(d / sub, ignore_errors=True)
-        wall = timed(palmcast_cmd(d, "run", "-q"), d, env)
+        wall = timed(palmcast_cmd(d, "run", "-q"), d, full)
         rec = json.loads(sorted((d / "runs").glob("*.json"))[-1].read_text())
         stage_time = sum(
             json.loads((d / "artifacts" / s["key"][:2] / s["key"] / "manifest.json").read_text())["duration_s"]
             for s in rec["stages"].values()
         )
-        noop = timed(palmcast_cmd(d, "run", "-q"), d, full)  # the engine's own no-op, as the rebuild ran it
+        noop = timed(palmcast_cmd(d, "run", "-q"), d, full)  # both through the whole engine: its own overhead
         return (wall - stage_time - noop) / STAGES
 
     r["_overhead_per_stage"] = median(overhead, repeat)
