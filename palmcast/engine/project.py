@@ -7,22 +7,23 @@ from pathlib import Path
 from typing import Any
 
 from palmcast.engine.errors import UsageError
+from palmcast.engine.fastpath import SPEC_FILE
+from palmcast.engine.fastpath import find_root as walk_up
 from palmcast.engine.keys import KeyMaker
 from palmcast.engine.resolve import resolve
 from palmcast.engine.spec import Plan, Spec, load_spec, suggest
 from palmcast.engine.store import Store
 
-SPEC_FILE = "pipeline.yaml"
-
 
 def find_root(start: Path) -> Path:
-    """The nearest directory from ``start`` upwards that holds pipeline.yaml (as git finds .git)."""
+    """The nearest directory from ``start`` upwards that holds pipeline.yaml (as git finds .git);
+    the walk is the front door's, so both find the same root."""
     start = start.resolve()
     if not start.is_dir():
         raise UsageError(f"-C {start}: not a directory")
-    for d in (start, *start.parents):
-        if (d / SPEC_FILE).is_file():
-            return d
+    root = walk_up(os.fspath(start))
+    if root is not None:
+        return Path(root)
     raise UsageError(f"{start / SPEC_FILE}: no {SPEC_FILE} here or in any directory above; run inside a palmcast project or pass -C DIR")
 
 
