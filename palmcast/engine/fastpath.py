@@ -15,8 +15,8 @@ lines. Anything else, or any doubt, and the full command runs as if there were n
 
 ``PALMCAST_FASTPATH=0`` turns this off; ``PALMCAST_FASTPATH=why`` says on stderr, in one line,
 whether the stamp answered and if not why. Only ``os``, ``sys``, ``marshal`` and ``time`` are
-imported here (all already loaded or built in), plus ``statmany`` and ``clock`` when a stamp is
-checked.
+imported here (all already loaded or built in), plus ``statmany`` when a stamp is
+checked and ``clock`` and ``atomic`` when a run is replayed.
 """
 
 from __future__ import annotations
