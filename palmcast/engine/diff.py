@@ -6,7 +6,9 @@ expressions against the profile (``train.train.epochs=2,train.model.beta=0.05``:
 the profile's plan with those overrides, as the store holds it). Metrics are
 compared only for stages whose keys differ (the same key is the same artifact);
 a success-rate pair ``X.successes``/``X.trials`` is shown with its Wilson 95%
-interval and whether the two intervals overlap.
+interval and whether the two intervals overlap. Where both sides also record
+``X.outcomes`` (each trial's 0/1) under the same ``X.scenes`` digest, they ran the same
+scenes, and the pair is tested trial by trial (exact two-sided McNemar).
 """
 
 from __future__ import annotations
@@ -35,6 +37,35 @@ def wilson(k: int, n: int) -> tuple[float, float]:
     centre = (p + z2 / (2 * n)) / denom
     half = Z95 / denom * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
     return (0.0 if k == 0 else max(0.0, centre - half)), (1.0 if k == n else min(1.0, centre + half))
+
+
+def mcnemar_two_sided(a_only: int, b_only: int) -> float:
+    """Exact two-sided McNemar p: 2·P(X ≤ min) for X ~ Binomial(a_only + b_only, 1/2), at most 1."""
+    d = a_only + b_only
+    if d == 0:
+        return 1.0
+    tail = sum(math.comb(d, i) for i in range(min(a_only, b_only) + 1))
+    return min(1.0, 2 * tail / 2**d)
+
+
+def paired(ma: dict[str, Any], mb: dict[str, Any], cell: str) -> dict[str, Any] | None:
+    """``{a_only, b_only, p}`` for a rate both sides ran on the same scenes, else None."""
+    pre = f"{cell}." if cell else ""
+    oa, ob = ma.get(pre + "outcomes"), mb.get(pre + "outcomes")
+    sa, sb = ma.get(pre + "scenes"), mb.get(pre + "scenes")
+    if not (isinstance(oa, str) and isinstance(ob, str) and sa is not None and sa == sb and len(oa) == len(ob)):
+        return None
+    a_only = sum(x == "1" and y != "1" for x, y in zip(oa, ob, strict=True))
+    b_only = sum(y == "1" and x != "1" for x, y in zip(oa, ob, strict=True))
+    return {"a_only": a_only, "b_only": b_only, "p": mcnemar_two_sided(a_only, b_only)}
+
+
+def _trial_record(metrics: dict[str, Any], name: str) -> bool:
+    """``X.outcomes`` / ``X.scenes`` beside a success rate: shown through the rate, not as metrics."""
+    for suffix in ("outcomes", "scenes"):
+        if name.endswith(suffix) and is_rate(metrics, name[: -len(suffix)] + "successes"):
+            return True
+    return False
 
 
 def _leaves(d: Any, prefix: str = "") -> dict[str, Any]:
@@ -88,9 +119,10 @@ def compare(a: dict[str, Any], b: dict[str, Any], everything: bool = False) -> d
             continue
         ma, mb = sa.get("metrics", {}), sb.get("metrics", {})
         ra, rb = rates(ma), rates(mb)
-        paired = {m for mm in (ma, mb) for m in mm if is_rate(mm, m) or (m.endswith("trials") and is_rate(mm, m[:-6] + "successes"))}
+        shown = {m for mm in (ma, mb) for m in mm if is_rate(mm, m) or _trial_record(mm, m)
+                 or (m.endswith("trials") and is_rate(mm, m[:-6] + "successes"))}
         for m in sorted(set(ma) | set(mb)):
-            if m in paired:
+            if m in shown:
                 continue
             va, vb = ma.get(m), mb.get(m)
             if va == vb and not everything:
@@ -104,7 +136,7 @@ def compare(a: dict[str, Any], b: dict[str, Any], everything: bool = False) -> d
             ia, ib = (wilson(*ka) if ka else None), (wilson(*kb) if kb else None)
             overlap = None if ia is None or ib is None else not (ia[0] > ib[1] or ib[0] > ia[1])
             cells.append({"stage": stage, "cell": cell or "all", "a": list(ka) if ka else None, "b": list(kb) if kb else None,
-                          "a_interval": ia, "b_interval": ib, "overlap": overlap})
+                          "a_interval": ia, "b_interval": ib, "overlap": overlap, "paired": paired(ma, mb, cell)})
     return {"a": a["label"], "b": b["label"], "params": params, "metrics": metrics, "rates": cells}
 
 
@@ -114,6 +146,10 @@ def _v(v: Any) -> str:
 
 def _rate(kn: list[int] | None, iv: tuple[float, float] | None) -> str:
     return "–" if kn is None or iv is None else f"{kn[0]}/{kn[1]} [{iv[0]:.2f}, {iv[1]:.2f}]"
+
+
+def _paired(t: dict[str, Any] | None) -> str:
+    return "–" if t is None else f"{t['a_only']} / {t['b_only']}, p = {t['p']:.2g}"
 
 
 def markdown(d: dict[str, Any]) -> str:
@@ -132,9 +168,12 @@ def markdown(d: dict[str, Any]) -> str:
         out.append("No metric differs.")
     out += ["", "## Success rates (Wilson 95% intervals)", ""]
     if d["rates"]:
-        out += ["| stage | cell | A | B | overlap |", "|---|---|---|---|---|"]
+        out += ["Same scenes: trials where only A / only B succeeded, and the exact two-sided McNemar p "
+                "(– where the two did not run the same scenes).", "",
+                "| stage | cell | A | B | overlap | same scenes: A only / B only, p |", "|---|---|---|---|---|---|"]
         out += [f"| {c['stage']} | {c['cell']} | {_rate(c['a'], c['a_interval'])} | {_rate(c['b'], c['b_interval'])} | "
-                f"{'–' if c['overlap'] is None else ('yes' if c['overlap'] else 'NO')} |" for c in d["rates"]]
+                f"{'–' if c['overlap'] is None else ('yes' if c['overlap'] else 'NO')} | {_paired(c.get('paired'))} |"
+                for c in d["rates"]]
     else:
         out.append("No success rate differs.")
     return "\n".join(out)

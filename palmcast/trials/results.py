@@ -8,6 +8,7 @@ so the same trials always give the same bytes. Timings never enter the table.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 from collections.abc import Iterable, Mapping
@@ -138,22 +139,33 @@ def merge_csvs(paths: Iterable[Path], out: Path) -> int:
     return len(rows)
 
 
-def cell_metrics(rows: Iterable[Mapping[str, str]]) -> dict[str, int]:
+def cell_metrics(rows: Iterable[Mapping[str, str]]) -> dict[str, int | str]:
     """Stage metrics of a results table: successes and trials per cell, per table and in total.
 
     Keys ``<table>.<cell>.successes`` / ``<table>.<cell>.trials``, ``<table>.successes`` /
     ``<table>.trials`` and ``successes`` / ``trials``: the engine reads every such pair
-    as a success rate k/n (``palmcast runs``, ``palmcast diff``).
+    as a success rate k/n (``palmcast runs``, ``palmcast diff``). Beside each pair,
+    ``….outcomes`` holds every trial's success as ``0``/``1`` in table order and ``….scenes``
+    a digest of which scenes those were (table, cell, index, seed, task): two runs whose
+    digests agree ran the same scenes, and ``palmcast diff`` tests them pair by pair.
     """
-    out: dict[str, int] = {}
+    counts: dict[str, list[int]] = {}
+    scenes: dict[str, Any] = {}
 
-    def add(prefix: str, ok: bool) -> None:
-        out[prefix + "successes"] = out.get(prefix + "successes", 0) + int(ok)
-        out[prefix + "trials"] = out.get(prefix + "trials", 0) + 1
+    def add(prefix: str, ok: bool, scene: str) -> None:
+        counts.setdefault(prefix, []).append(int(ok))
+        scenes.setdefault(prefix, hashlib.blake2b(digest_size=8)).update(scene.encode() + b"\n")
 
     for r in sorted(rows, key=_sort_key):
         ok = r["success"] == "1"
-        add(f"{r['table']}.{r['cell']}.", ok)
-        add(f"{r['table']}.", ok)
-        add("", ok)
+        scene = "/".join((r["table"], r["cell"], r["index"], r["seed"], r["task"]))
+        add(f"{r['table']}.{r['cell']}.", ok, scene)
+        add(f"{r['table']}.", ok, scene)
+        add("", ok, scene)
+    out: dict[str, int | str] = {}
+    for prefix, oks in counts.items():
+        out[prefix + "successes"] = sum(oks)
+        out[prefix + "trials"] = len(oks)
+        out[prefix + "outcomes"] = "".join(map(str, oks))
+        out[prefix + "scenes"] = scenes[prefix].hexdigest()
     return out

@@ -98,9 +98,49 @@ def test_diff_shows_exactly_the_changed_parameter_with_deltas_and_intervals(exp)
         assert (rate["stage"], rate["cell"], rate["a"], rate["b"], rate["overlap"]) == ("leaf", "cell", [1, 10], [9, 10], False)
         assert 0.0 < rate["a_interval"][0] < rate["a_interval"][1] < rate["b_interval"][0]
     code, out, _ = cli(exp, "diff", "smoke", "smoke+k=9")
-    assert "| leaf.k | 1 | 9 |" in out and "| leaf | cell | 1/10 [0.02, 0.40] | 9/10 [0.60, 0.98] | NO |" in out
+    assert "| leaf.k | 1 | 9 |" in out and "| leaf | cell | 1/10 [0.02, 0.40] | 9/10 [0.60, 0.98] | NO | – |" in out
     code, _, err = cli(exp, "diff", "smoke", "nothing-like-this")
     assert code == 2 and "no run id, run name, profile" in err
+
+
+PAIRED_LEAF = """
+def run(ctx):
+    k = ctx.params["k"]
+    ctx.outputs["out"].write_text(str(k))
+    outcomes = "1" * k + "0" * (10 - k) if ctx.params["seed"] == 0 else "0" * (10 - k) + "1" * k
+    ctx.log_metrics(**{"cell.successes": k, "cell.trials": 10, "cell.outcomes": outcomes,
+                       "cell.scenes": "s%d" % (ctx.params["seed"] // 2)})
+"""
+
+
+def test_diff_tests_two_runs_pair_by_pair_when_they_ran_the_same_scenes(exp):
+    write(exp, "stages/leaf.py", PAIRED_LEAF)
+    run(exp, "--set", "leaf.k=1")
+    run(exp, "--set", "leaf.k=9")
+    run(exp, "--set", "leaf.k=9", "--set", "leaf.seed=1")  # the same scenes (digest s0), other trials succeed
+    run(exp, "--set", "leaf.k=9", "--set", "leaf.seed=2")  # other scenes (digest s1)
+    cases = {"leaf.k=9": (0, 8, 2 / 2**8), "leaf.k=9,leaf.seed=1": (1, 9, 22 / 2**10)}
+    for right, (a_only, b_only, p) in cases.items():
+        code, out, err = cli(exp, "diff", "leaf.k=1", right, "--json")
+        assert code == 0, err
+        (rate,) = json.loads(out)["rates"]
+        assert rate["paired"]["a_only"] == a_only and rate["paired"]["b_only"] == b_only
+        assert rate["paired"]["p"] == pytest.approx(p)
+        assert not json.loads(out)["metrics"]  # outcomes and scenes are shown through the rate, not as metrics
+    code, out, _ = cli(exp, "diff", "leaf.k=1", "leaf.k=9,leaf.seed=2", "--json")
+    assert json.loads(out)["rates"][0]["paired"] is None
+    code, out, _ = cli(exp, "diff", "leaf.k=1", "leaf.k=9")
+    assert "| leaf | cell | 1/10 [0.02, 0.40] | 9/10 [0.60, 0.98] | NO | 0 / 8, p = 0.0078 |" in out
+
+
+def test_the_exact_mcnemar_p_matches_the_trials_library():
+    from palmcast.engine.diff import mcnemar_two_sided
+    from palmcast.trials.stats import mcnemar_exact
+
+    for a_only, b_only in ((0, 0), (0, 8), (15, 6), (25, 6), (3, 3), (40, 12)):
+        a = [True] * a_only + [False] * b_only + [True, False]
+        b = [False] * a_only + [True] * b_only + [True, False]
+        assert mcnemar_two_sided(a_only, b_only) == pytest.approx(mcnemar_exact(a, b).p_value, rel=1e-9)
 
 
 def test_gc_after_a_named_run_keeps_what_either_plan_needs(exp):
