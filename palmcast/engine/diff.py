@@ -40,7 +40,10 @@ def wilson(k: int, n: int) -> tuple[float, float]:
 
 
 def mcnemar_two_sided(a_only: int, b_only: int) -> float:
-    """Exact two-sided McNemar p: 2·P(X ≤ min) for X ~ Binomial(a_only + b_only, 1/2), at most 1."""
+    """Exact two-sided McNemar p: 2·P(X ≤ min) for X ~ Binomial(a_only + b_only, 1/2), at most 1.
+
+    The study's ``palmcast.trials.stats.mcnemar_exact`` is its twin; the engine may not import the
+    study, so a test holds the two equal."""
     d = a_only + b_only
     if d == 0:
         return 1.0
@@ -60,12 +63,11 @@ def paired(ma: dict[str, Any], mb: dict[str, Any], cell: str) -> dict[str, Any] 
     return {"a_only": a_only, "b_only": b_only, "p": mcnemar_two_sided(a_only, b_only)}
 
 
-def _trial_record(metrics: dict[str, Any], name: str) -> bool:
-    """``X.outcomes`` / ``X.scenes`` beside a success rate: shown through the rate, not as metrics."""
-    for suffix in ("outcomes", "scenes"):
-        if name.endswith(suffix) and is_rate(metrics, name[: -len(suffix)] + "successes"):
-            return True
-    return False
+def _part_of_rate(metrics: dict[str, Any], name: str) -> bool:
+    """``X.successes``, ``X.trials``, ``X.outcomes`` or ``X.scenes`` of a success rate: shown
+    through the rate, not as metrics."""
+    return any(name.endswith(suffix) and is_rate(metrics, name[: -len(suffix)] + "successes")
+               for suffix in ("successes", "trials", "outcomes", "scenes"))
 
 
 def _leaves(d: Any, prefix: str = "") -> dict[str, Any]:
@@ -119,8 +121,7 @@ def compare(a: dict[str, Any], b: dict[str, Any], everything: bool = False) -> d
             continue
         ma, mb = sa.get("metrics", {}), sb.get("metrics", {})
         ra, rb = rates(ma), rates(mb)
-        shown = {m for mm in (ma, mb) for m in mm if is_rate(mm, m) or _trial_record(mm, m)
-                 or (m.endswith("trials") and is_rate(mm, m[:-6] + "successes"))}
+        shown = {m for mm in (ma, mb) for m in mm if _part_of_rate(mm, m)}
         for m in sorted(set(ma) | set(mb)):
             if m in shown:
                 continue
