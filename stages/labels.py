@@ -4,7 +4,8 @@ Inputs: ``clips`` (clip stage output), ``hands`` (FrankMocap root:
 ``<video_id>/mocap/<frame>_prediction_result.pkl``), optional ``truth`` (smoke
 world ground truth; adds label errors to quality.json). Output ``labels``:
 ``trajectories.npy`` float32 (N, T, 8), ``valid.npy`` bool (N, T) (True where the
-hand was detected, False where interpolated), ``hand_boxes.npy`` float32 (N, T, 2, 8)
+hand was detected, False where interpolated), ``hand_joints.npy`` float32 (N, T, 2, 21, 2) (each hand's 21 joints, x/W, y/H),
+``hand_boxes.npy`` float32 (N, T, 2, 8)
 (each frame's right and left hand: FrankMocap crop box [x, y, w, h], wrist [x, y] and
 middle knuckle [x, y], normalised by the image size, NaN where not detected), ``clips.csv``, ``quality.json``, ``rejections.csv``. Params: see ``palmcast.hands.LabelConfig``.
 """
@@ -50,6 +51,7 @@ def run(ctx: StageContext) -> None:
     np.save(out / "trajectories.npy", trajectories)
     np.save(out / "valid.npy", valid)
     np.save(out / "hand_boxes.npy", np.stack(labels.boxes).astype(np.float32))  # (N, T, 2, 8)
+    np.save(out / "hand_joints.npy", np.stack(labels.joints).astype(np.float32))  # (N, T, 2, 21, 2)
     _write_csv(out / "clips.csv", list(labels.rows[0]), labels.rows)
     rejected = sorted(({"reason": r.reason or "", "clip_id": r.clip_id, "video_id": r.video_id, "detail": r.detail}
                        for r in labels.rejections), key=lambda r: (r["video_id"], r["clip_id"]))

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -20,11 +21,15 @@ import numpy as np
 
 from palmcast.data.clips import frame_paths
 from palmcast.features.errors import FeaturesError
-from palmcast.features.extract import Backbone, encode_loaded, read_rgb
+from palmcast.features.extract import WORLD_ARCH, Backbone, BackboneConfig, encode_loaded, read_rgb
 from palmcast.features.goal_alignment import align_goal
 from palmcast.features.hand_removal import remove_hands
 
-STAGE_PARAMS = ("shards", "remove_hands", "hand_pad", "align_goal", "device", "bf16")  # the rest is BackboneConfig
+STAGE_PARAMS = ("shards", "remove_hands", "hand_pad", "hand_mask", "align_goal", "device", "bf16", "backbone")
+# (the rest is BackboneConfig)
+HAND_MASKS = ("joints", "box")
+BACKBONES = ("world", "imagenet")
+WORLD_CHECKPOINT = "backbone.pt"  # the pretrain stage's checkpoint, copied beside backbone.json
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:
@@ -66,27 +71,64 @@ def hand_boxes(labels_dir: Path, n: int) -> np.ndarray:
     return boxes
 
 
+def hand_joints(labels_dir: Path, boxes: np.ndarray) -> np.ndarray:
+    """labels' (N, T, 2, 21, 2) hand joints, checked against the hand boxes' shape."""
+    path = labels_dir / "hand_joints.npy"
+    if not path.is_file():
+        raise FeaturesError(f"{path}: missing; features.hand_mask: joints needs the labels stage's hand joints "
+                            "(rerun labels, or set features.hand_mask: box)")
+    joints = np.load(path, allow_pickle=False)
+    if joints.shape != (*boxes.shape[:3], 21, 2):
+        raise FeaturesError(f"{path}: shape {joints.shape}, expected {(*boxes.shape[:3], 21, 2)}")
+    return joints
+
+
+def backbone_config(params: dict[str, Any], checkpoint_dir: str | Path | None, out: Path) -> BackboneConfig:
+    """The BackboneConfig of ``features.backbone``: world copies the pretrain stage's checkpoint into ``out``."""
+    kind = params.get("backbone", "imagenet")
+    if kind not in BACKBONES:
+        raise FeaturesError(f"features.backbone={kind!r}: valid: {', '.join(BACKBONES)}")
+    cfg = {k: v for k, v in params.items() if k not in STAGE_PARAMS}
+    if kind == "imagenet":
+        if checkpoint_dir is not None:
+            raise FeaturesError("features.backbone=imagenet: the input 'backbone' must be null (it is the world backbone's)")
+        return BackboneConfig.from_dict(cfg)
+    if checkpoint_dir is None:
+        raise FeaturesError("features.backbone=world: needs the input 'backbone' (pretrain.backbone)")
+    src = Path(checkpoint_dir) / WORLD_CHECKPOINT
+    if not src.is_file():
+        raise FeaturesError(f"{src}: missing; the pretrain stage writes it")
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src, out / WORLD_CHECKPOINT)
+    return BackboneConfig.from_dict({**cfg, "arch": WORLD_ARCH, "weights": str(out / WORLD_CHECKPOINT)})
+
+
 def encode_clips(backbone: Backbone, frames: list[list[Path]], rows: list[int], hands: np.ndarray | None,
                  pad: float, align: bool, progress: Callable[..., Iterable[Any]],
-                 mirrored: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+                 mirrored: np.ndarray | None = None,
+                 joints: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """(first, goal) tokens (n, L, C) of ``rows``, and per row whether its goal was aligned (``align`` only).
-    ``mirrored`` (N,) bool: clips whose frames are mirrored first (see :func:`mirrored_rows`).
+    ``mirrored`` (N,) bool: clips whose frames are mirrored first (see :func:`mirrored_rows`);
+    ``joints`` (N, T, 2, 21, 2): mask the hands tightly around their joints (else their padded boxes).
 
     Frames are loaded by `encode_loaded`'s threads: each call writes only its own row.
     """
     aligned = np.zeros(len(rows), bool)  # per row of ``rows``
     flip = np.zeros(len(frames), bool) if mirrored is None else np.asarray(mirrored, bool)
 
+    def clean(img: np.ndarray, i: int, t: int) -> np.ndarray:
+        return remove_hands(img, hands[i, t], pad, joints=None if joints is None else joints[i, t])
+
     def image(i: int, t: int) -> np.ndarray:
         img = clip_image(frames[i][t], bool(flip[i]))
-        return img if hands is None else remove_hands(img, hands[i, t], pad)
+        return img if hands is None else clean(img, i, t)
 
     def goal_image(j: int) -> np.ndarray:
         i = rows[j]
         if not align:
             return image(i, -1)
         loaded = [clip_image(p, bool(flip[i])) for p in frames[i]]
-        last = loaded[-1] if hands is None else remove_hands(loaded[-1], hands[i, -1], pad)
+        last = loaded[-1] if hands is None else clean(loaded[-1], i, len(loaded) - 1)
         warped, aligned[j] = align_goal(loaded, None if hands is None else hands[i], pad, last)
         return warped
 
@@ -103,8 +145,10 @@ def alignment_metrics(flags: np.ndarray | None) -> dict[str, int]:
 
 
 def write_features(out: Path, ids: list[str], first: np.ndarray, goal: np.ndarray, backbone: dict,
-                   aligned: np.ndarray | None) -> None:
+                   aligned: np.ndarray | None, checkpoint: Path | None = None) -> None:
     out.mkdir(parents=True, exist_ok=True)
+    if checkpoint is not None and checkpoint.parent != out:
+        shutil.copyfile(checkpoint, out / WORLD_CHECKPOINT)
     np.save(out / "first.npy", first.astype(np.float16))
     np.save(out / "goal.npy", goal.astype(np.float16))
     if aligned is not None:
@@ -128,6 +172,7 @@ def merge_features(parts: list[Path], out: Path) -> dict[str, Any]:
     if all((p / "goal_aligned.npy").is_file() for p in parts):
         flags = np.concatenate([np.load(p / "goal_aligned.npy") for p in parts])[order]
     backbone = json.loads((parts[0] / "backbone.json").read_text())
-    write_features(out, ids, first, goal, backbone, flags)
+    checkpoint = parts[0] / WORLD_CHECKPOINT
+    write_features(out, ids, first, goal, backbone, flags, checkpoint if checkpoint.is_file() else None)
     return {"clips": len(ids), "tokens": int(first.shape[1]), "channels": int(first.shape[2]),
             "pretrained": bool(backbone.get("pretrained")), **alignment_metrics(flags)}

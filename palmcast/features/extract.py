@@ -38,13 +38,15 @@ from palmcast.config import strict_from_dict
 from palmcast.features.backbones import ARCHS, build_backbone, load_weights
 from palmcast.features.errors import FeaturesError
 from palmcast.features.weights import resolve_weights
+from palmcast.features.world_net import WorldNet
 from palmcast.runtime.device import fits_in_memory, resolve_device
 
+WORLD_ARCH = "world_mobilenet_v2"  # pretrained on this world's renders (palmcast.pretrain): weights are a file
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 # convolutions, BatchNorm and ReLU(6) only: under bf16 autocast their tokens stay close to float32's
 # (tests/model/test_device.py measures it with the CPU's bf16 autocast)
-BF16_ARCHS = ("resnet18", "resnet50", "mobilenet_v2")
+BF16_ARCHS = ("resnet18", "resnet50", "mobilenet_v2", "world_mobilenet_v2")
 FITS = ("pad", "crop")
 
 
@@ -65,8 +67,11 @@ class BackboneConfig:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.arch not in ARCHS:
-            raise FeaturesError(f"backbone arch {self.arch!r} unknown; valid: {', '.join(ARCHS)}")
+        if self.arch not in (*ARCHS, WORLD_ARCH):
+            raise FeaturesError(f"backbone arch {self.arch!r} unknown; valid: {', '.join((*ARCHS, WORLD_ARCH))}")
+        if self.arch == WORLD_ARCH and self.weights in ("packaged", "none", None):
+            raise FeaturesError(f"backbone arch {WORLD_ARCH}: weights must be its pretrain checkpoint file, "
+                                f"not {self.weights!r} (features.backbone: world with the pretrain stage's input)")
         size = tuple(int(v) for v in self.input_size)
         if len(size) != 2 or min(size) < 32:
             raise FeaturesError(f"input_size {self.input_size!r} invalid; give [H, W], each >= 32")
@@ -111,6 +116,9 @@ class Backbone:
         cfg = asdict(self.config)
         cfg["input_size"] = list(self.config.input_size)
         cfg["weights_sha256"] = self.weights_sha256
+        world = self.config.arch == WORLD_ARCH
+        if world:  # the checkpoint travels beside backbone.json (load_backbone resolves it there)
+            cfg["weights"] = Path(str(self.config.weights)).name
         return {
             "config": cfg,
             "pretrained": self.pretrained,
@@ -120,7 +128,8 @@ class Backbone:
             "num_tokens": num_tokens,
             "grid": self.token_grid(),
             "dtype": "float16",
-            "note": "ImageNet-pretrained features" if self.pretrained
+            "note": "pretrained on this world's renders (stage pretrain), frozen" if world
+            else "ImageNet-pretrained features" if self.pretrained
             else "features are NOT pretrained: fixed-seed random initialisation",
         }
 
@@ -140,6 +149,9 @@ def load_backbone(cfg: BackboneConfig | dict[str, Any] | str | Path, device: str
         except (OSError, json.JSONDecodeError) as exc:
             raise FeaturesError(f"{path}: cannot read backbone.json ({exc})") from exc
         cfg = record["config"] if "config" in record else record
+        weights = cfg.get("weights")
+        if isinstance(weights, str) and weights not in ("packaged", "none") and not Path(weights).is_absolute():
+            cfg = {**cfg, "weights": str(path.parent / weights)}  # a checkpoint kept beside its backbone.json
     if isinstance(cfg, dict):
         cfg = BackboneConfig.from_dict(cfg)
     path, digest = resolve_weights(cfg.weights)
@@ -148,7 +160,7 @@ def load_backbone(cfg: BackboneConfig | dict[str, Any] | str | Path, device: str
             f"{path}: SHA-256 {str(digest)[:16]}... differs from the recorded {cfg.weights_sha256[:16]}...; "
             "these are not the weights the features were made with"
         )
-    model = build_backbone(cfg.arch, seed=cfg.seed)
+    model = WorldNet() if cfg.arch == WORLD_ARCH else build_backbone(cfg.arch, seed=cfg.seed)
     if path is not None:
         load_weights(model, path)
     model.eval().requires_grad_(False)

@@ -116,6 +116,7 @@ class ClipLabel:
     # (T, 2, 8): each frame's right and left hand box, wrist and knuckle (see hand_boxes); NaN: not detected
     boxes: np.ndarray | None = None
     still_pairs: int = 0  # frame pairs without a homography, taken as a still camera
+    joints: np.ndarray | None = None  # (T, 2, 21, 2): each hand's 21 joints (see hand_joints); NaN: not detected
 
 
 @dataclass
@@ -126,6 +127,7 @@ class LabelSet:
     trajectories: list[np.ndarray] = field(default_factory=list)  # each (T, 8)
     detected: list[np.ndarray] = field(default_factory=list)  # each (T,)
     boxes: list[np.ndarray] = field(default_factory=list)  # each (T, 2, 8), see hand_boxes
+    joints: list[np.ndarray] = field(default_factory=list)  # each (T, 2, 21, 2), see hand_joints
     rejections: list[ClipLabel] = field(default_factory=list)
     naming: dict[str, str | None] = field(default_factory=dict)  # video_id -> naming
     missing_pickles: int = 0
@@ -258,14 +260,15 @@ def label_clip(row: dict[str, str], hands_root: Path, clips_dir: Path, naming: s
         else:
             continue
         known[t] = True
-    boxes = hand_boxes(frames, size)
+    boxes, joints = hand_boxes(frames, size), hand_joints(frames, size)
     if hand == "left":  # LabelConfig allows a left hand only with mirror_left
         poses[known] = mirror_pose(poses[known])
         boxes = mirror_boxes(boxes)
+        joints = np.stack([1.0 - joints[..., 0], joints[..., 1]], -1)
     track = build_track(poses, known, cfg.trajectory())
     track = replace(track, detected=detected)
     return ClipLabel(cid, vid, track, hand, naming, track.reason, track.detail, missing,
-                     int((known & ~detected).sum()), boxes, len(causes))
+                     int((known & ~detected).sum()), boxes, len(causes), joints)
 
 
 def mirror_boxes(boxes: np.ndarray) -> np.ndarray:
@@ -294,6 +297,19 @@ def hand_boxes(frames: list[FrameHands], size: tuple[int, int]) -> np.ndarray:
     return out
 
 
+def hand_joints(frames: list[FrameHands], size: tuple[int, int]) -> np.ndarray:
+    """(T, 2, 21, 2) per frame, right then left hand: FrankMocap's 21 joints in the image
+    (``pred_joints_img``), normalised by the image size (NaN where not detected). The features
+    stage masks the hand tightly around them instead of its padded crop box."""
+    out = np.full((len(frames), 2, 21, 2), np.nan)
+    norm = np.array([size[0], size[1]], float)
+    for t, f in enumerate(frames):
+        for k, obs in enumerate((f.right, f.left)):
+            if obs is not None:
+                out[t, k] = obs.joints_img[:, :2] / norm
+    return out
+
+
 def label_clips(rows: list[dict[str, str]], hands_root: Path, clips_dir: Path, cfg: LabelConfig,
                 progress: Callable[[Iterable, int, str], Iterable] | None = None) -> LabelSet:
     """Label every clip in index order; the kept rows keep their order."""
@@ -319,6 +335,7 @@ def label_clips(rows: list[dict[str, str]], hands_root: Path, clips_dir: Path, c
         out.trajectories.append(lab.track.poses)
         out.detected.append(lab.track.detected)
         out.boxes.append(lab.boxes)
+        out.joints.append(lab.joints)
     return out
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,7 @@ from palmcast.deploy.execute import ExecuteParams, ExecutionResult, execute_traj
 from palmcast.deploy.ik import PandaIK
 from palmcast.deploy.inverse_projection import CameraCalibration
 from palmcast.imaging.captions import with_caption
+from palmcast.pretrain.labels import geom_tables, segment
 from palmcast.trials.design import TrialSpec, plan
 from palmcast.trials.errors import TrialsError
 from palmcast.trials.movie import FrameRecorder
@@ -144,8 +146,9 @@ def _spatula_qadr(scene: RobotScene) -> int | None:
     return int(scene.model.jnt_qposadr[jid])
 
 
-def render_initial(scene: RobotScene) -> tuple[np.ndarray, np.ndarray]:
-    """RGB-D of the initial state with the robot stowed (and a held spatula hidden); restores the state."""
+@contextmanager
+def _stowed(scene: RobotScene) -> Iterator[None]:
+    """The initial state with the robot stowed (and a held spatula hidden); restores the state after."""
     d = scene.data
     qpos, qvel, ctrl = d.qpos.copy(), d.qvel.copy(), d.ctrl.copy()
     scene.set_robot(np.asarray(STOW_Q), FINGER_OPEN)
@@ -153,10 +156,25 @@ def render_initial(scene: RobotScene) -> tuple[np.ndarray, np.ndarray]:
     if adr is not None:
         d.qpos[adr + 2] = -0.5  # under the table, out of view (as in the goal render)
     mujoco.mj_forward(scene.model, d)
-    out = scene.render_rgbd()
-    d.qpos[:], d.qvel[:], d.ctrl[:] = qpos, qvel, ctrl
-    mujoco.mj_forward(scene.model, d)
-    return out
+    try:
+        yield
+    finally:
+        d.qpos[:], d.qvel[:], d.ctrl[:] = qpos, qvel, ctrl
+        mujoco.mj_forward(scene.model, d)
+
+
+def render_initial(scene: RobotScene) -> tuple[np.ndarray, np.ndarray]:
+    """RGB-D of the initial state with the robot stowed (and a held spatula hidden); restores the state."""
+    with _stowed(scene):
+        return scene.render_rgbd()
+
+
+def initial_parts(scene: RobotScene) -> tuple[np.ndarray, np.ndarray]:
+    """(kind, part) maps (H, W) uint8 of the image `render_initial` renders (`palmcast.pretrain.labels`)."""
+    with _stowed(scene):
+        r = scene.renderer()
+        r.update_scene(scene.data, camera="robot_camera")
+        return segment(r, geom_tables(scene.model))
 
 
 def observe(scene: RobotScene, spec: TrialSpec, calib: CameraCalibration, needs_goal: bool) -> Observation:

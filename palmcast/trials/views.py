@@ -9,8 +9,10 @@ records the oracle's grasp (its row 1: the contact) as the reference.
 
 Output directory: ``views.csv`` (one row per view: view, table, cell, task, seed,
 ``contact_x``/``contact_y`` in x/W, y/H, ``contact_r{x,y,z}`` the contact palm
-rotation as a camera-frame rotation vector, ``image``, ``goal_image``) and the
-PNGs under ``images/``. Nothing here reads a model; `palmcast.forecast.robot_view`
+rotation as a camera-frame rotation vector, ``image``, ``goal_image``, ``parts``) and the
+PNGs under ``images/``; ``parts`` names each view's part map (a PNG of `palmcast.pretrain.labels`
+part ids, from MuJoCo's segmentation render: labels for scoring the pretrained backbone on the
+robot's views, never for training). Nothing here reads a model; `palmcast.forecast.robot_view`
 scores forecasts on it.
 """
 
@@ -29,11 +31,11 @@ from palmcast.config import check_keys
 from palmcast.trials.design import TrialSpec, plan
 from palmcast.trials.errors import TrialsError
 from palmcast.trials.oracle import oracle_trajectory
-from palmcast.trials.runner import render_initial
+from palmcast.trials.runner import initial_parts, render_initial
 from palmcast.world.robot import RobotScene, SceneParams
 
 VIEW_COLUMNS = ("view", "table", "cell", "task", "seed", "contact_x", "contact_y",
-                "contact_rx", "contact_ry", "contact_rz", "image", "goal_image")
+                "contact_rx", "contact_ry", "contact_rz", "image", "goal_image", "parts")
 
 
 @dataclass(frozen=True)
@@ -77,6 +79,9 @@ def render_views(cfg: ViewsConfig, out: Path,
     for i, (spec, scene, rgb, h) in enumerate(contact_views(cfg.views_per_cell, cfg.seed, cfg.scene, progress)):
         name = f"{i:04d}_{spec.cell.table}_{spec.cell.name}_{spec.index}"
         _write_png(out / "images" / f"{name}.png", rgb)
+        _, parts = initial_parts(scene)
+        if not cv2.imwrite(str(out / "images" / f"{name}_parts.png"), parts):
+            raise TrialsError(f"{out / 'images'}: cannot write the part map of view {name}")
         goal = ""
         if spec.uses_goal:
             goal_rgb, _ = scene.render_goal_rgbd()
@@ -84,12 +89,13 @@ def render_views(cfg: ViewsConfig, out: Path,
             _write_png(out / goal, goal_rgb)
         x, y, rx, ry, rz = (float(v) for v in (h[0, 0], h[0, 1], h[0, 5], h[0, 6], h[0, 7]))
         rows.append([i, spec.cell.table, spec.cell.name, spec.task, spec.seed,
-                     *(f"{v:.6f}" for v in (x, y, rx, ry, rz)), f"images/{name}.png", goal])
+                     *(f"{v:.6f}" for v in (x, y, rx, ry, rz)), f"images/{name}.png", goal,
+                     f"images/{name}_parts.png"])
     with (out / "views.csv").open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(VIEW_COLUMNS)
         w.writerows(rows)
-    return {"views": len(rows), "goal_views": sum(1 for r in rows if r[-1])}
+    return {"views": len(rows), "goal_views": sum(1 for r in rows if r[-2])}
 
 
 def _write_png(path: Path, rgb: np.ndarray) -> None:

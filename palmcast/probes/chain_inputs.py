@@ -1,0 +1,69 @@
+"""What the localisation chain reads: the human first frames as the features stage hands them over,
+and the robot's trial views, each with its part maps, cell centres and labelled contact."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from palmcast.features import load_backbone
+from palmcast.features.clip_tokens import (
+    clip_frames,
+    clip_image,
+    hand_boxes,
+    hand_joints,
+    mirrored_rows,
+    read_csv,
+)
+from palmcast.features.hand_removal import remove_hands
+from palmcast.probes.chain import HANDLE_KINDS, HANDLE_NOUNS, cell_centres, part_maps
+from palmcast.tasks import TASK_OBJECT
+
+
+def first_frames(clips: Path, labels: Path, features: dict[str, Any]) -> list[np.ndarray]:
+    """Each labelled clip's o_1 as the features stage encodes it (mirrored, hands removed as its params say)."""
+    ids, frames = clip_frames(clips, labels)
+    flip = mirrored_rows(labels)
+    boxes = hand_boxes(labels, len(ids)) if features.get("remove_hands", False) else None
+    joints = hand_joints(labels, boxes) if boxes is not None and features.get("hand_mask", "box") == "joints" else None
+    pad = float(features.get("hand_pad", 0.25))
+    out = []
+    for i in range(len(ids)):
+        img = clip_image(frames[i][0], bool(flip[i]))
+        if boxes is not None:
+            img = remove_hands(img, boxes[i, 0], pad, joints=None if joints is None else joints[i, 0])
+        out.append(img)
+    return out
+
+
+def human_side(clips: Path, labels: Path, features_dir: Path, features: dict[str, Any], row: int) -> dict[str, np.ndarray]:
+    backbone = load_backbone(features_dir / "backbone.json")
+    rows = read_csv(labels / "clips.csv")
+    traj, valid = np.load(labels / "trajectories.npy"), np.load(labels / "valid.npy")
+    keep = valid[:, row - 1] & np.isfinite(traj[:, row - 1, :2]).all(1)
+    images = first_frames(clips, labels, features)
+    idx = np.flatnonzero(keep)
+    maps = part_maps(backbone, [images[i] for i in idx])
+    canvas = tuple(backbone.config.input_size)
+    centres = np.stack([cell_centres(canvas, maps.shape[2:], (int(rows[i]["width"]), int(rows[i]["height"])))
+                        for i in idx])
+    return {"maps": maps, "centres": centres, "contacts": traj[idx, row - 1, :2].astype(np.float64),
+            "handle": np.array([rows[i]["noun"] in HANDLE_NOUNS for i in idx]),
+            "train": np.array([rows[i]["split"] == "train" for i in idx])}
+
+
+def robot_side(views: Path, features_dir: Path) -> dict[str, np.ndarray]:
+    backbone = load_backbone(features_dir / "backbone.json")
+    with (views / "views.csv").open(newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    images = [cv2.cvtColor(cv2.imread(str(views / r["image"])), cv2.COLOR_BGR2RGB) for r in rows]
+    maps = part_maps(backbone, images)
+    canvas = tuple(backbone.config.input_size)
+    centres = np.stack([cell_centres(canvas, maps.shape[2:], (im.shape[1], im.shape[0])) for im in images])
+    return {"maps": maps, "centres": centres,
+            "contacts": np.array([[float(r["contact_x"]), float(r["contact_y"])] for r in rows]),
+            "handle": np.array([TASK_OBJECT[r["task"]] in HANDLE_KINDS for r in rows])}
