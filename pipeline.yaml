@@ -57,7 +57,7 @@ profiles:
                 temperature: auto,   # τ of the prior chosen on validation clips (docs/model.md)
                 recon_weights: [1, 1, 0.3, 0.1, 0.1, 0.1, 0.1, 0.1]}   # docs/model.md, "Settings and why"
         train: {epochs: 80, batch_size: 64, lr: 0.002, weight_decay: 0.01, seed: 0, subset_seed: 0,
-                select: best_val}   # the epoch with the lowest validation loss (docs/model.md)
+                select: best_start}   # the epoch with the lowest validation start error (docs/model.md)
         device: auto          # as features.device; on CUDA bf16 autocast, TF32, DataLoader workers
         compile: false        # torch.compile the model (CUDA: faster steps after a minute of compiling)
       evaluate: {num_samples: 20, seed: 0, figures: 4, device: auto, contact_row: 3}
@@ -144,6 +144,8 @@ profiles:
       report: {profile: smoke}
     inputs:
       features.backbone: pretrain.backbone
+      report.pretrain: pretrain.backbone
+      report.chain: chain.chain
       clip.epic: synthesize.epic
       clip.annotations: synthesize.annotations
       labels.hands: synthesize.hands
@@ -167,6 +169,7 @@ profiles:
       report: {profile: smoke-imagenet}
     inputs:
       features.backbone: null
+      report.chain: null        # no part maps in the ImageNet features
 
   # A reduced smoke study for the end-to-end test (tests/e2e): same code, fewer clips and trials.
   tiny:
@@ -354,13 +357,15 @@ stages:
       model.image: bool
       model.recon_weights: list[float >= 0] len 8
       model.temperature: float > 0 | one of auto
+      model.tokens: one of all, maps
+      model.pointer: bool
       train.epochs: int >= 1
       train.batch_size: int >= 1
       train.lr: float > 0
       train.weight_decay: float >= 0
       train.seed: int >= 0
       train.subset_seed: int >= 0
-      train.select: one of last, best_val
+      train.select: one of last, best_val, best_start
       train.warmup_frac: float in [0, 1)
       train.threads: int >= 1
       train.min_lr_frac: float in [0, 1]
@@ -492,6 +497,8 @@ stages:
       recordings: "recordings[*].recordings"
       label_preview: label_preview.preview
       localisation: localisation.gate
+      pretrain: null            # the world backbone's card and the localisation chain, where a profile has them
+      chain: null
       paper: data/paper_results.yaml
     deps: [palmcast/report/template.md]
     outputs: [report]

@@ -36,6 +36,24 @@ from palmcast.forecast.train import (
 )
 from palmcast.runtime.device import device_record, resolve_device
 
+TOKENS = ("all", "maps")
+
+
+def token_selection(model_p: dict, features: Path) -> dict:
+    """``model.tokens``: all channels, or only the world backbone's part/kind maps (backbone.json's map_channels)."""
+    model_p = dict(model_p)
+    tokens = model_p.pop("tokens", "all")
+    if tokens not in TOKENS:
+        raise TrainError(f"train.model.tokens={tokens!r}: valid: {', '.join(TOKENS)}")
+    if tokens == "maps":
+        maps = json.loads((features / "backbone.json").read_text()).get("map_channels")
+        if not maps:
+            raise TrainError("train.model.tokens=maps: the features have no part maps (features.backbone: world)")
+        model_p["token_channels"] = list(maps)
+    if model_p.get("pointer"):
+        model_p["token_grid"] = list(json.loads((features / "backbone.json").read_text())["grid"])
+    return model_p
+
 
 def run(ctx: StageContext) -> None:
     p = dict(ctx.params)
@@ -53,6 +71,7 @@ def run(ctx: StageContext) -> None:
     if auto_tau:
         model_p.pop("temperature")
     study = load_study(Path(ctx.inputs["features"]), Path(ctx.inputs["labels"]))
+    model_p = token_selection(model_p, Path(ctx.inputs["features"]))
     tcfg = TrainConfig.from_dict({**train_p, "fraction": fraction})
     mcfg = ModelConfig.from_dict({**model_p, "goal": goal, "token_dim": study.first.shape[2],
                                   "num_tokens": study.first.shape[1], "horizon": study.traj.shape[1]})

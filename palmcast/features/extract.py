@@ -39,6 +39,7 @@ from palmcast.features.backbones import ARCHS, build_backbone, load_weights
 from palmcast.features.errors import FeaturesError
 from palmcast.features.weights import resolve_weights
 from palmcast.features.world_net import WorldNet
+from palmcast.features.world_net import map_width as len_maps
 from palmcast.runtime.device import fits_in_memory, resolve_device
 
 WORLD_ARCH = "world_mobilenet_v2"  # pretrained on this world's renders (palmcast.pretrain): weights are a file
@@ -128,6 +129,7 @@ class Backbone:
             "num_tokens": num_tokens,
             "grid": self.token_grid(),
             "dtype": "float16",
+            **({"map_channels": [self.model.out_channels - len_maps(), self.model.out_channels]} if world else {}),
             "note": "pretrained on this world's renders (stage pretrain), frozen" if world
             else "ImageNet-pretrained features" if self.pretrained
             else "features are NOT pretrained: fixed-seed random initialisation",

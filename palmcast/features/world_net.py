@@ -63,6 +63,11 @@ class WorldNet(nn.Module):
         return kinds, parts, depth
 
 
+def map_width() -> int:
+    """How many of a world token's channels are pooled probabilities (its last ones: parts, then kinds)."""
+    return NUM_PARTS + NUM_KINDS
+
+
 def part_channels() -> slice:
     """Where a world token's part probabilities sit among its channels."""
     return slice(TRUNK_CHANNELS, TRUNK_CHANNELS + NUM_PARTS)

@@ -72,6 +72,13 @@ class ModelConfig:
     goal: bool = False  # goal-conditioned: the encoder also sees f_g
     image: bool = True  # false: a blind ablation, the tokens' content never reaches the model (only its priors)
     temperature: float = 1.0  # τ: prior samples z ~ N(0, τ² I) (sampling only; palmcast.forecast.temperature)
+    # [start, stop): the token channels the encoder reads (None: all). The world backbone's part and kind
+    # probabilities alone (train.model.tokens: maps) are a low-capacity cue that the robot's views show too
+    token_channels: list[int] | None = None
+    # a pointing head for the start: h_1's (x, y) = the CVAE's step-1 output plus a soft-argmax over the
+    # first image's token cells (a linear score per token), in the canvas's (x, y); needs token_grid (rows, cols)
+    pointer: bool = False
+    token_grid: list[int] | None = None
 
     def __post_init__(self) -> None:
         positive = ("token_dim", "num_tokens", "horizon", "pose_dim", "d_model", "n_heads",
@@ -104,6 +111,24 @@ class ModelConfig:
             raise ModelError(f"ModelConfig.goal={self.goal!r}: must be true or false")
         if not isinstance(self.image, bool):
             raise ModelError(f"ModelConfig.image={self.image!r}: must be true or false")
+        if self.token_channels is not None:
+            c = list(self.token_channels)
+            if len(c) != 2 or not all(isinstance(v, int) for v in c) or not 0 <= c[0] < c[1] <= self.token_dim:
+                raise ModelError(f"ModelConfig.token_channels={self.token_channels!r}: must be [start, stop) "
+                                 f"within the {self.token_dim} token channels")
+            self.token_channels = c
+        if self.pointer:
+            g = list(self.token_grid or [])
+            if len(g) != 2 or g[0] * g[1] != self.num_tokens:
+                raise ModelError(f"ModelConfig.token_grid={self.token_grid!r}: the pointer needs the token grid "
+                                 f"[rows, cols] of the {self.num_tokens} tokens")
+            if not self.image:
+                raise ModelError("ModelConfig.pointer: a blind model (image: false) cannot point at the image")
+            self.token_grid = g
+
+    def channels(self) -> slice:
+        """The token channels the encoder reads."""
+        return slice(*self.token_channels) if self.token_channels is not None else slice(0, self.token_dim)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
@@ -181,9 +206,11 @@ class Encoder(nn.Module):
         super().__init__()
         # per-channel standardisation of the frozen features, fitted on training tokens
         # (a LayerNorm over channels would erase each token's magnitude, i.e. where things are)
-        self.register_buffer("token_mean", torch.zeros(cfg.token_dim))
-        self.register_buffer("token_std", torch.ones(cfg.token_dim))
-        self.proj = nn.Linear(cfg.token_dim, cfg.d_model)
+        self.sel = cfg.channels()
+        width = self.sel.stop - self.sel.start
+        self.register_buffer("token_mean", torch.zeros(width))
+        self.register_buffer("token_std", torch.ones(width))
+        self.proj = nn.Linear(width, cfg.d_model)
         self.image = cfg.image
         self.pos = nn.Parameter(torch.zeros(cfg.num_tokens, cfg.d_model))  # spatial position
         self.kind = nn.Parameter(torch.zeros(2, cfg.d_model))  # 0: first image, 1: goal image
@@ -197,7 +224,8 @@ class Encoder(nn.Module):
     def embed(self, tokens: torch.Tensor, kind: int) -> torch.Tensor:
         if not self.image:  # blind: every image embeds alike, so the model learns the marginal over clips
             return (self.pos + self.kind[kind]).expand(tokens.shape[0], -1, -1)  # (B, L, D)
-        return self.proj((tokens - self.token_mean) / self.token_std) + self.pos + self.kind[kind]  # (B, L, D)
+        x = tokens[..., self.sel]
+        return self.proj((x - self.token_mean) / self.token_std) + self.pos + self.kind[kind]  # (B, L, D)
 
     def forward(self, first: torch.Tensor, goal: torch.Tensor | None) -> torch.Tensor:
         x = self.embed(first, 0)  # (B, L, D)
@@ -276,6 +304,13 @@ class TrajectoryModel(nn.Module):
         self.encoder = Encoder(cfg)
         self.decoder = Decoder(cfg)
         self.head = CVAEHead(cfg)
+        if cfg.pointer:
+            rows, cols = cfg.token_grid  # type: ignore[misc]
+            yy, xx = torch.meshgrid((torch.arange(rows) + 0.5) / rows, (torch.arange(cols) + 0.5) / cols, indexing="ij")
+            self.register_buffer("cell_xy", torch.stack([xx.flatten(), yy.flatten()], 1))  # (L, 2) canvas x, y
+            self.point = nn.Linear(cfg.channels().stop - cfg.channels().start, 1)
+            nn.init.zeros_(self.point.weight)  # starts as the mean cell: the CVAE's residual carries it at first
+            nn.init.zeros_(self.point.bias)
         P = cfg.pose_dim
         # standardisation of u_1 = h_1 and of u_t = a_t (t >= 2), set from training data
         self.register_buffer("start_mean", torch.zeros(P))
@@ -285,7 +320,8 @@ class TrajectoryModel(nn.Module):
 
     def set_normalizer(self, h1: np.ndarray, deltas: np.ndarray, mask: np.ndarray, tokens: np.ndarray) -> None:
         """Fit the standardisations on training data: h1 (N, P), deltas (N, T-1, P), mask (N, T), tokens (N, L, C)."""
-        flat = np.asarray(tokens, np.float64).reshape(-1, tokens.shape[-1])  # (N*L, C)
+        sel = self.cfg.channels()
+        flat = np.asarray(tokens[..., sel], np.float64).reshape(-1, sel.stop - sel.start)  # (N*L, C')
         self.encoder.token_mean.copy_(torch.as_tensor(flat.mean(0), dtype=torch.float32))
         self.encoder.token_std.copy_(torch.as_tensor(np.maximum(flat.std(0), 1e-3), dtype=torch.float32))
         s = _log_scale(np.asarray(h1, np.float64)[mask[:, 0]])
@@ -309,6 +345,18 @@ class TrajectoryModel(nn.Module):
         h1 = u[:, 0] * self.start_std + self.start_mean
         h1 = torch.cat([h1[:, :2], h1[:, 2:3].exp(), h1[:, 3:]], dim=1)  # log s -> s > 0
         return h1, u[:, 1:] * self.delta_std + self.delta_mean
+
+    def pointer_start(self, first: torch.Tensor) -> torch.Tensor:
+        """(B, P) standardised offset of u_1 from the pointing head ((x, y) only; zeros without a pointer)."""
+        out = torch.zeros(first.shape[0], self.cfg.pose_dim, device=first.device, dtype=first.dtype)
+        if not self.cfg.pointer:
+            return out
+        enc = self.encoder
+        x = (first[..., enc.sel] - enc.token_mean) / enc.token_std  # (B, L, C')
+        w = self.point(x)[..., 0].softmax(-1)  # (B, L)
+        xy = w @ self.cell_xy  # (B, 2)
+        out[:, :2] = (xy - self.start_mean[:2]) / self.start_std[:2]
+        return out
 
     def _check_tokens(self, first: torch.Tensor, goal: torch.Tensor | None) -> None:
         want = (self.cfg.num_tokens, self.cfg.token_dim)
@@ -340,6 +388,8 @@ class TrajectoryModel(nn.Module):
         mu, logvar = self.head.posterior(zd, self.posterior_input(u))  # (B, T, Z) each
         z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)  # reparameterisation
         u_hat = self.head.decode(z, zd)  # (B, T, P)
+        if self.cfg.pointer:
+            u_hat = torch.cat([u_hat[:, :1] + self.pointer_start(first)[:, None], u_hat[:, 1:]], dim=1)
         m = mask.float()
         err = (u_hat - u) ** 2  # (B, T, P)
         if self.cfg.recon_weights is not None:
@@ -387,11 +437,13 @@ class TrajectoryModel(nn.Module):
             fs = f[s : s + chunk].to(dev)
             gs = g[s : s + chunk].to(dev) if (g is not None and self.cfg.goal) else None
             ze = self.encoder(fs, gs).repeat_interleave(K, dim=0)  # (n*K, S, D)
+            ptr = self.pointer_start(fs).repeat_interleave(K, dim=0)  # (n*K, P): zeros without a pointer
             u = torch.zeros(ze.shape[0], 0, P, device=dev)
             for _t in range(T):
                 zd = self.decoder(u, ze)[:, -1]  # (n*K, D): z^d_t
                 z = (tau * torch.randn(ze.shape[0], self.cfg.latent_dim, generator=gen)).to(dev)  # prior N(0, τ² I)
-                u = torch.cat([u, self.head.decode(z, zd)[:, None]], dim=1)  # (n*K, t+1, P)
+                step = self.head.decode(z, zd) + (ptr if _t == 0 else 0.0)
+                u = torch.cat([u, step[:, None]], dim=1)  # (n*K, t+1, P)
             parts.append(u)
         h1, deltas = self.unstandardise(torch.cat(parts, 0))
         self.train(was_training)

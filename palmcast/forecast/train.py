@@ -43,7 +43,8 @@ from palmcast.geometry.deltas import to_deltas
 from palmcast.runtime.device import configure, fits_in_memory, loader_workers, resolve_device
 
 STATE_FORMAT = "palmcast.train_state/2"
-SELECT = ("last", "best_val")
+SELECT = ("last", "best_val", "best_start")
+START_SAMPLES = 4  # prior samples per validation clip for select: best_start
 
 
 class TrainError(PalmcastError, ValueError):
@@ -63,7 +64,9 @@ class TrainConfig:
     fraction: float = 1.0  # of the training clips, a seeded subset (the paper's 30% variants)
     subset_seed: int = 0  # the same subset for every variant with the same fraction
     threads: int = 1
-    select: str = "last"  # the weights returned: the last epoch's, or best_val (lowest validation loss)
+    # the weights returned: the last epoch's, best_val (lowest validation loss) or best_start (lowest
+    # validation start error: what a trial needs first, docs/model.md "Model selection")
+    select: str = "last"
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "threads"):
@@ -219,6 +222,17 @@ def evaluate_loss(model: TrajectoryModel, ds: Dataset, batch_size: int, seed: in
     return {k: v / max(1, len(ds)) for k, v in totals.items()}
 
 
+def start_error(model: TrajectoryModel, ds: Dataset, seed: int) -> float:
+    """Mean image distance of sampled starts h_1 (``START_SAMPLES`` prior draws per clip at the model's
+    temperature) from the labelled ones, over the clips whose h_1 is labelled: the forecast's first link."""
+    keep = ds.mask[:, 0]
+    if not keep.any():
+        return float("inf")
+    goal = ds.goal[keep] if (ds.goal is not None and model.cfg.goal) else None
+    traj = model.sample_batch(ds.first[keep], goal, START_SAMPLES, seed)  # (n, K, T, 8); restores train mode
+    return float(np.linalg.norm(traj[:, :, 0, :2] - ds.h1[keep, None, :2], axis=-1).mean())
+
+
 def _key(model_cfg: ModelConfig, train_cfg: TrainConfig, ds: Dataset) -> str:
     """What a saved training state must match to be resumed."""
     h = hashlib.sha256(json.dumps([asdict(model_cfg), asdict(train_cfg)], sort_keys=True).encode())
@@ -258,8 +272,8 @@ def train_model(
         raise TrainError("no training clips with valid labels")
     if model_cfg.goal and train_ds.goal is None:
         raise TrainError("goal-conditioned training needs goal tokens (features goal.npy)")
-    if train_cfg.select == "best_val" and (val_ds is None or not len(val_ds)):
-        raise TrainError("train.select: best_val needs validation clips with labels; use last")
+    if train_cfg.select != "last" and (val_ds is None or not len(val_ds)):
+        raise TrainError(f"train.select: {train_cfg.select} needs validation clips with labels; use last")
     dev = device if isinstance(device, torch.device) else resolve_device(device, "train.device")
     configure(dev)
     workers = loader_workers(dev) if workers is None else int(workers)
@@ -322,30 +336,35 @@ def train_model(
             row = {"epoch": epoch + 1, "lr": lr, **{f"train_{k}": v / steps_per_epoch for k, v in sums.items()}}
             if val_ds is not None and len(val_ds):
                 row.update({f"val_{k}": v for k, v in evaluate_loss(model, val_ds, bs, train_cfg.seed).items()})
+                if train_cfg.select == "best_start":
+                    row["val_start"] = start_error(model, val_ds, train_cfg.seed)
         history.append(row)
         if log:
             log(" ".join(f"{k}={v:.4g}" for k, v in row.items()))
-        if train_cfg.select == "best_val" and selected_epoch(history, "best_val") == epoch + 1:
+        if train_cfg.select != "last" and selected_epoch(history, train_cfg.select) == epoch + 1:
             best = {"epoch": epoch + 1, "model": {k: v.detach().to("cpu", copy=True) for k, v in model.state_dict().items()}}
         if state_path is not None:
             _save_state(state_path, {
                 "format": STATE_FORMAT, "key": key, "epoch": epoch + 1, "history": history,
                 "model": model.state_dict(), "optimizer": opt.state_dict(), "best": best,
             })
-    if best is not None:  # select: best_val (validation clips are checked above)
+    if best is not None:  # select: best_val or best_start (validation clips are checked above)
         model.load_state_dict(best["model"])
         if log:
+            figure = "val_start" if train_cfg.select == "best_start" else "val_loss"
             log(f"selected epoch {best['epoch']} of {len(history)} "
-                f"(lowest val_loss {history[best['epoch'] - 1]['val_loss']:.4g})")
+                f"(lowest {figure} {history[best['epoch'] - 1][figure]:.4g})")
     model.eval()
     return model, history
 
 
 def selected_epoch(history: list[dict[str, float]], select: str) -> int:
     """The epoch whose weights ``train_model`` returns (1-based): the last, or the first with the lowest
-    val_loss. The one rule: ``train_model`` keeps an epoch's weights when this names it."""
-    if select == "best_val":
-        return min(history, key=lambda r: (r["val_loss"], r["epoch"]))["epoch"]
+    val_loss (best_val) or val_start (best_start). The one rule: ``train_model`` keeps an epoch's weights
+    when this names it."""
+    if select in ("best_val", "best_start"):
+        figure = "val_loss" if select == "best_val" else "val_start"
+        return min(history, key=lambda r: (r[figure], r["epoch"]))["epoch"]
     return history[-1]["epoch"]
 
 

@@ -152,6 +152,7 @@ def collect(inputs: Mapping[str, Path], keys: Mapping[str, str | None], params: 
         recordings=recordings(variants(inputs, "recordings")),
         label_sheets=sorted(Path(inputs["label_preview"]).glob("labels_*.png")) if "label_preview" in inputs else (),
         localisation_md=gate_markdown(inputs),
+        backbone_inputs={k: Path(inputs[k]) for k in ("pretrain", "chain") if k in inputs},
         forecasts={v: sorted((d / "trajectories").glob("*.png")) for v, d in metrics_dirs.items()
                    if (d / "trajectories").is_dir()},
     )

@@ -17,6 +17,7 @@ from typing import Any
 import yaml
 
 from palmcast.report import figures
+from palmcast.report.backbone import backbone_section
 from palmcast.report.errors import ReportError
 from palmcast.report.results import write_results
 from palmcast.report.sections import (
@@ -83,6 +84,7 @@ class ReportInputs:
     recordings: Mapping[str, Sequence[Mapping[str, Any]]] = field(default_factory=dict)  # method -> index.json rows + "path"
     label_sheets: Sequence[Path] = ()  # label_preview's contact sheets
     localisation_md: str | None = None  # the localisation gate's gate.md
+    backbone_inputs: Mapping[str, Path] = field(default_factory=dict)  # pretrain, chain (palmcast.report.backbone)
     forecasts: Mapping[str, Sequence[Path]] = field(default_factory=dict)  # variant -> evaluate's figures
     losses: Mapping[str, tuple[Sequence[float], Sequence[float]]] = field(default_factory=dict)
     kept_epochs: Mapping[str, tuple[int, int, str]] = field(default_factory=dict)  # variant -> (epoch, of, select)
@@ -339,6 +341,7 @@ def build(inp: ReportInputs, out_dir: Path, template: Path = TEMPLATE_PATH) -> P
         forecasts=forecasts_section(inp.forecasts, out_dir, inp.examples_per_method),
         quality=label_quality_section(inp.label_quality, out_dir) + label_sheets_section(inp.label_sheets, out_dir),
         calibration=calibration_section(inp.calibration, out_dir) + calib_fig,
+        backbone=backbone_section(inp.backbone_inputs, out_dir),
         training=training,
         differences="\n".join(f"- {d}" for d in (*DIFFERENCES, *deploy_difference(inp.execute)))
         + _gaps_text(paper_gaps(rows, paper)),
