@@ -8,7 +8,13 @@ import torch
 from synthetic import CHANNELS, GRID, make_split
 
 from palmcast.forecast.model import ModelConfig, ModelError, TrajectoryModel
-from palmcast.forecast.train import TrainConfig, make_dataset, selected_epoch, start_error, train_model
+from palmcast.forecast.train import (
+    TrainConfig,
+    make_dataset,
+    selected_epoch,
+    start_error,
+    train_model,
+)
 
 
 def _cfg(**kw) -> ModelConfig:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from palmcast.pretrain.labels import BODY, HANDLE, PARTS
 from palmcast.probes.chain import PartReadout, cell_centres, cell_features, chain, handle_hits
 from palmcast.probes.chain_report import markdown
-from palmcast.pretrain.labels import BODY, HANDLE, PARTS
 
 
 def test_cell_centres_follow_the_letterbox() -> None:

@@ -9,7 +9,15 @@ import numpy as np
 import pytest
 
 from palmcast.pretrain import corpus as corpus_mod
-from palmcast.pretrain.corpus import CORPUS_TAG, MIN_SEED, CorpusError, CorpusParams, fit_sample, render_scene, scene_rng
+from palmcast.pretrain.corpus import (
+    CORPUS_TAG,
+    MIN_SEED,
+    CorpusError,
+    CorpusParams,
+    fit_sample,
+    render_scene,
+    scene_rng,
+)
 from palmcast.pretrain.labels import BODY, HANDLE, IGNORE, KINDS, KNOB, LID, SURFACE, geom_part
 
 ROOT = Path(__file__).resolve().parents[2]
