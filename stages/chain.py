@@ -15,7 +15,7 @@ from pathlib import Path
 from palmcast.engine import StageContext
 from palmcast.probes.chain import chain
 from palmcast.probes.chain_inputs import human_side, robot_side
-from palmcast.probes.chain_report import markdown
+from palmcast.report.chain import markdown
 from palmcast.runtime.threads import pin_threads
 
 

@@ -12,7 +12,7 @@ pixel from MuJoCo's segmentation render, and metric depth from the same pass as 
 Never a robot scene, never the Panda: only the kitchen builder is imported. Seeds: scene ``i``
 draws from ``default_rng([seed, i, CORPUS_TAG])``; ``seed`` must lie at or above ``MIN_SEED``,
 far from every seed `synthesize` (``[seed, index, 17 | 29]``) and the trials use
-(tests/pretrain/test_corpus.py checks both).
+(tests/pretrain/test_labels_and_corpus.py checks both).
 
 Images are fitted into the backbone's input canvas exactly as the features stage fits frames
 (`palmcast.features.extract.fit_image`, ``pad``); label padding is ``IGNORE``.

@@ -7,7 +7,7 @@ import shutil
 from collections.abc import Mapping
 from pathlib import Path
 
-from palmcast.probes.chain_report import markdown as chain_markdown
+from palmcast.report.chain import markdown as chain_markdown
 
 
 def backbone_section(inputs: Mapping[str, Path], out_dir: Path) -> str:

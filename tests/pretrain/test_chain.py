@@ -6,7 +6,7 @@ import numpy as np
 
 from palmcast.pretrain.labels import BODY, HANDLE, PARTS
 from palmcast.probes.chain import PartReadout, cell_centres, cell_features, chain, handle_hits
-from palmcast.probes.chain_report import markdown
+from palmcast.report.chain import markdown
 
 
 def test_cell_centres_follow_the_letterbox() -> None:
