@@ -53,6 +53,7 @@ def run(ctx: StageContext) -> None:
     if ctx.shard is not None:
         rows = ctx.shard.take(rows)
     out = Path(ctx.outputs["features"])
+    out.mkdir(parents=True, exist_ok=True)
     cfg = backbone_config(ctx.params, ctx.inputs.get("backbone"), out)
     backbone = load_backbone(cfg, device, bf16)
     mask = ctx.params.get("hand_mask", "box")

@@ -24,10 +24,11 @@ def test_first_run_builds_every_stage_and_publishes_the_report(study: tuple[Path
     assert first["status"] == "ok"
     stages = set(first["stages"])
     assert {"synthesize", "clip", "labels", "features", "calibrate", "report"} <= stages
+    assert {"corpus", "pretrain", "chain"} <= stages  # the world backbone and its localisation chain
     assert {f"train[{v}]" for v in MODEL_VARIANTS} <= stages
     assert built(first) == stages  # an empty store: everything is built
     report = (root / "reports" / "tiny" / "report.md").read_text()
-    for heading in ("Table 1", "Table 2", "Table 3"):
+    for heading in ("Table 1", "Table 2", "Table 3", "The world backbone", "The localisation chain"):
         assert heading in report
     assert list((root / "reports" / "tiny").glob("forecast_*.png"))  # evaluate drew samples over frames
     proc = palmcast(root, "verify")

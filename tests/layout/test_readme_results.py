@@ -1,7 +1,8 @@
 """The README's results table quotes the committed sweeps: each learned method's mean and range.
 
-Rebuilding a sweep without updating the README (or the reverse) fails here. The main world's rows
-come before the ablation's marker row, the ablation's after it.
+Rebuilding a sweep without updating the README (or the reverse) fails here. The table has three
+blocks: the main result (`sim`), then after a marker row the study before the world backbone
+(`smoke` at commit 40f51ed), then after another the viewpoint ablation.
 """
 
 import json
@@ -10,15 +11,17 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
+BEFORE = "*before the world backbone"
 MARKER = "*ablation: human videos that never see the robot's viewpoints*"
 # README row label -> the method whose rate it quotes
 ROWS = {"unconditional": "uncond", "goal-conditioned": "goal"}
 MAIN_ONLY = {"unconditional, 30% of the data": "uncond-30", "goal-conditioned, 30% of the data": "goal-30"}
 
 
-def _table_rows() -> tuple[dict[str, str], dict[str, str]]:
-    """(main world's rows, ablation's rows): first cell -> the whole row."""
+def _table_rows() -> tuple[dict[str, str], dict[str, str], dict[str, str]]:
+    """(main rows, the former study's rows, the ablation's rows): first cell -> the whole row."""
     main: dict[str, str] = {}
+    former: dict[str, str] = {}
     ablation: dict[str, str] = {}
     target = None
     for line in (ROOT / "README.md").read_text().splitlines():
@@ -26,11 +29,13 @@ def _table_rows() -> tuple[dict[str, str], dict[str, str]]:
             target = main
         elif target is not None and not line.startswith("|"):
             break
+        elif target is not None and line.startswith(f"| {BEFORE}"):
+            target = former
         elif target is not None and line.startswith(f"| {MARKER}"):
             target = ablation
         elif target is not None:
             target.setdefault(line.split("|")[1].strip(), line)
-    return main, ablation
+    return main, former, ablation
 
 
 def _quoted(sweep: str, method: str) -> str:
@@ -41,8 +46,9 @@ def _quoted(sweep: str, method: str) -> str:
 
 
 @pytest.mark.parametrize(("sweep", "rows", "methods"), [
-    ("smoke-sweep", 0, {**ROWS, **MAIN_ONLY}),
-    ("smoke-ego-locked-sweep", 1, ROWS),
+    ("sim-sweep", 0, {**ROWS, **MAIN_ONLY}),
+    ("smoke-sweep", 1, {**ROWS, **MAIN_ONLY}),
+    ("smoke-ego-locked-sweep", 2, ROWS),
 ])
 def test_readme_quotes_each_sweep(sweep, rows, methods):
     table = _table_rows()[rows]

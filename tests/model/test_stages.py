@@ -188,3 +188,20 @@ def test_train_and_evaluate_stages(tmp_path, tiny_study):
                                 "metrics", variant="goal"))
     with pytest.raises(ValueError, match="unknown params"):
         train_stage.run(_ctx(tmp_path, "model2", {**params, "lr": 1}, ins, "model"))
+
+
+def test_world_features_shards_merge_byte_identical_and_carry_the_checkpoint(tmp_path, tiny_study):
+    from palmcast.features.world_net import WorldNet
+    from palmcast.pretrain.fit import save
+
+    clips, labels = tiny_study
+    save(WorldNet(), tmp_path / "pretrain" / "backbone.pt")
+    ins = {"clips": clips, "labels": labels, "backbone": tmp_path / "pretrain"}
+    params = {"backbone": "world", "input_size": [64, 64], "batch_size": 8, "shards": 2}
+    features_stage.run(_ctx(tmp_path, "features", params, ins, "features"))
+    _sharded_features(tmp_path, params, ins)
+    whole, merged = tmp_path / "features", tmp_path / "m" / "features"
+    for f in ("first.npy", "goal.npy", "index.csv", "backbone.json", "backbone.pt"):
+        assert (merged / f).read_bytes() == (whole / f).read_bytes(), f
+    bj = json.loads((merged / "backbone.json").read_text())
+    assert bj["config"]["arch"] == "world_mobilenet_v2" and bj["map_channels"] == [96, 109]
