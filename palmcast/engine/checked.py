@@ -30,7 +30,7 @@ from typing import Any
 
 from palmcast.engine import statmany
 
-MAGIC, VERSION = "palmcast-checked", 2  # 2: the manifest's metrics kept beside the signatures
+MAGIC, VERSION = "palmcast-checked", 3  # 2: the manifest's metrics kept beside the signatures; 3: each directory (".")
 Groups = list[tuple[str, tuple[str, ...]]]  # (directory relative to the artifact, file names)
 
 
@@ -142,10 +142,11 @@ class CheckedArtifacts:
 
     def save(self, store_base: str) -> None:
         """Write the table back if it changed, without the keys no longer in the store."""
+        from palmcast.engine.framed import frame
         from palmcast.engine.jsonio import write_cache_bytes
 
         if not self._dirty or self.path is None:
             return
         table = {k: v for k, v in self.table.items() if os.path.isdir(f"{store_base}/{k[:2]}/{k}")}
-        write_cache_bytes(self.path, marshal.dumps((MAGIC, VERSION, table)))
+        write_cache_bytes(self.path, frame(marshal.dumps((MAGIC, VERSION, table))))
         self._dirty = False

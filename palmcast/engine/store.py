@@ -143,18 +143,18 @@ class Store:
         return m
 
     def damage(self, key: str, digest: Any = None) -> str | None:
-        """Why the complete artifact ``key`` may not be reused, from what is cheap to check:
-        its manifest's shape, and each output file's size and mtime against the manifest. A
-        file whose mtime alone differs (a store copied without ``-p``) is hashed and compared
-        (``digest(path, stat)``, e.g. the stat cache's, else a plain hash), and so is one whose
-        inode or ctime changed since the artifact last passed (written in place with its mtime
-        put back). None when it passes (``verify`` re-hashes every byte). An artifact that passed
-        before and whose files are all unchanged since passes at once (``checked``)."""
+        """Why the complete artifact ``key`` may not be reused (None: it may): its manifest's
+        shape, and every file and directory against the manifest (``vouch.check``: type, size,
+        the digest of each file no earlier passing check vouches for, no name the manifest does
+        not list). An artifact that passed before and whose files and directories are all
+        unchanged since passes at once (``checked``). ``digest(path, stat)``: e.g. the stat
+        cache's, else a plain hash. ``verify`` re-hashes every byte whatever was checked."""
         if self.checked.passes(self._base_s, key):
             return None
+        from palmcast.engine.vouch import check
+
         before = self.checked.previous(key)
-        base = self.path(key)
-        base_s = os.fspath(base)
+        base_s = os.fspath(self.path(key))
         try:  # before it is read: a change after this shows as another signature next time
             mst = os.stat(f"{base_s}/manifest.json")
         except OSError:
@@ -163,29 +163,10 @@ class Store:
             m = self.manifest(key)
         except StoreError as e:
             return str(e).split("; ")[0]
-        mtimes = m.get("mtimes") if isinstance(m.get("mtimes"), dict) else {}
         seen: dict[str, tuple[list[str], list[int]]] = {}  # dir -> (names, their signatures as checked)
-        for name, o in m["outputs"].items():
-            files = {name: (o["size"], o["digest"])} if o["type"] == "file" else {
-                f"{name}/{rel}": (v[0], v[1]) for rel, v in o["files"].items()}
-            for rel, (size, want) in files.items():
-                p = f"{base_s}/{rel}"  # rel is a relative POSIX path (the manifest's shape was checked)
-                try:
-                    st = os.stat(p)
-                except OSError:
-                    return f"{p}: missing"
-                if st.st_size != size:
-                    return f"{p}: size differs from the manifest"
-                since = before.get(rel)  # (inode, ctime) at its last pass: another means it was written or replaced
-                if mtimes.get(rel) not in (None, st.st_mtime_ns) or since not in (None, (st.st_ino, st.st_ctime_ns)):
-                    from palmcast.engine.hashing import hash_file
-
-                    if (digest(p, st) if digest else hash_file(p, st.st_size)) != want:
-                        return f"{p}: content differs from the manifest"
-                d, _, n = rel.rpartition("/")
-                names, sigs = seen.get(d) or seen.setdefault(d, ([], []))
-                names.append(n)
-                sigs.extend((st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns))
+        problem = check(base_s, m, before, digest, seen)
+        if problem is not None:
+            return problem
         if mst is not None:  # remembered with the signatures this check saw, not later ones
             names, sigs = seen.setdefault("", ([], []))
             names.insert(0, "manifest.json")
