@@ -253,7 +253,9 @@ def _save(r: _Recorder, stamp: dict[str, Any]) -> bool:
         olds = sorted(path.parent.glob("*.bin"), key=lambda p: p.stat().st_mtime_ns)  # none before the first
         for old in olds[:max(0, len(olds) - MAX_STAMPS + 1)]:
             old.unlink(missing_ok=True)
-        write_atomic(path, marshal.dumps(stamp))
+        from palmcast.engine.framed import frame
+
+        write_atomic(path, frame(marshal.dumps(stamp)))
     except OSError:
         return False
     return True

@@ -96,9 +96,12 @@ def stamp_path(root: str, kind: str, key: str) -> str:
 
 
 def load(path: str) -> dict | None:
+    from palmcast.engine.framed import unframe
+
     try:
         with open(path, "rb") as f:
-            stamp = marshal.loads(f.read())
+            payload = unframe(f.read())  # a damaged stamp is never decoded (framed.py)
+        stamp = marshal.loads(payload) if payload is not None else None
     except (OSError, EOFError, ValueError, TypeError):
         return None
     return stamp if isinstance(stamp, dict) and stamp.get("format") == FORMAT else None

@@ -50,7 +50,22 @@ def read_marshal_cache(path: Path | None, valid: Callable[[Any], bool]) -> Any |
     rename, never in place, so a mapped file stays whole."""
     import marshal
 
-    return _read_decoded(path, valid, _mapped, marshal.loads, (ValueError, EOFError, TypeError))
+    from palmcast.engine.framed import unframe
+
+    def decode(raw: Any) -> Any:
+        view = memoryview(raw)
+        payload = None
+        try:
+            payload = unframe(view)  # a damaged file is never decoded: marshal trusts the counts it reads
+            if payload is None:
+                raise ValueError("not a whole frame")
+            return marshal.loads(payload)
+        finally:  # before the mapping is closed: it cannot close while a view of it is alive
+            if payload is not None:
+                payload.release()
+            view.release()
+
+    return _read_decoded(path, valid, _mapped, decode, (ValueError, EOFError, TypeError))
 
 
 def _mapped(path: Path) -> Any:

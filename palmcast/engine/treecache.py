@@ -44,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from palmcast.engine import statmany
+from palmcast.engine.framed import frame, unframe
 
 TREE_CACHE_MAGIC = "palmcast-tree"
 TREE_CACHE_VERSION = 1
@@ -225,7 +226,7 @@ class TreeDigests:
         for root, table in self._dirty.items():
             path = self.file_for(root)
             if path is not None:
-                write_cache_bytes(path, marshal.dumps((TREE_CACHE_MAGIC, TREE_CACHE_VERSION, root, table)))
+                write_cache_bytes(path, frame(marshal.dumps((TREE_CACHE_MAGIC, TREE_CACHE_VERSION, root, table))))
         self._dirty.clear()
 
 
@@ -241,7 +242,8 @@ def prune(cache_dir: Path) -> int:
             continue
         try:
             with open(e.path, "rb") as f:
-                data = marshal.loads(f.read())
+                payload = unframe(f.read())
+            data = marshal.loads(payload) if payload is not None else None
             root = data[2] if data.__class__ is tuple and len(data) == 4 else None
         except (OSError, ValueError, EOFError, TypeError):
             root = None
