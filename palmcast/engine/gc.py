@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from typing import TYPE_CHECKING, Any
 
-from palmcast.engine.jsonio import is_str_map, warn
+from palmcast.engine.jsonio import is_str_map, read_file, warn
 from palmcast.engine.keys import shard_key
 from palmcast.engine.lease import protected
 from palmcast.engine.store import rmtree
@@ -44,7 +44,7 @@ def live_keys(project: Project, keep_last: int, profiles: list[str] | None = Non
     per_profile: dict[str, int] = {}
     for r in runs:
         try:
-            rec = json.loads(r.read_text())
+            rec = read_file(r)
         except (OSError, ValueError):
             rec = None
         if not valid_record(rec):
@@ -128,7 +128,7 @@ def _collect(project: Project, keep_last: int, dry_run: bool, leased: set[str] |
     if not dry_run:
         for k in dead:
             with store.lock(k):
-                rmtree(store.path(k))
+                store.remove(k)
         swept = []
         for k in scratch:
             lock = store.lock(k)

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from palmcast.engine.errors import StoreError
-from palmcast.engine.jsonio import is_str_map, warn, write_atomic
+from palmcast.engine.jsonio import is_str_map, read_file, warn, write_atomic
 
 
 def manifest_problem(m: Any, key: str) -> str | None:
@@ -132,7 +132,7 @@ class Store:
     def manifest(self, key: str) -> dict[str, Any]:
         p = self.path(key) / "manifest.json"
         try:
-            m = json.loads(p.read_bytes())
+            m = read_file(p)
         except OSError:
             raise StoreError(f"{p}: no such artifact (run the stage first)") from None
         except ValueError as e:
@@ -255,6 +255,19 @@ class Store:
         fsync_dir(final.parent)
         return final
 
+    def remove(self, key: str) -> None:
+        """Remove artifact ``key`` so that a kill at any moment leaves it whole or gone: it is
+        renamed out of the store (into ``.tmp``, where ``sweep_tmp`` and the next build of the
+        key remove leftovers) before a single file of it is deleted (call holding its lock)."""
+        final = self.path(key)
+        if not os.path.lexists(final):
+            return
+        gone = self.base / ".tmp" / f"{key}.{os.getpid()}.{os.urandom(4).hex()}.gone"
+        gone.parent.mkdir(parents=True, exist_ok=True)
+        os.rename(final, gone)
+        fsync_dir(final.parent)
+        rmtree(gone)
+
     def keys(self) -> list[str]:
         """Every complete artifact key in the store."""
         out: list[str] = []
@@ -274,7 +287,7 @@ class Store:
         """The profile's latest index; a missing or damaged one reads as empty (it is rebuilt by runs)."""
         f = self.latest_file(profile)
         try:
-            d = json.loads(f.read_bytes())
+            d = read_file(f)
         except FileNotFoundError:
             return {}
         except (OSError, ValueError):
