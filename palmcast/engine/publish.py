@@ -15,6 +15,30 @@ from palmcast.engine.hashing import StatCache
 from palmcast.engine.store import rmtree
 
 
+def link_problem(root: Path, dest: str) -> str | None:
+    """Why publishing to ``dest`` (relative to ``root``) would write through a link: the first
+    component from the root down, the destination included, that is a symlink (inside the
+    project or out: ``reports -> .`` would replace pipeline.yaml), or that exists but is not a
+    directory; None when every existing component is a plain directory."""
+    import stat
+
+    cur = root
+    parts = Path(dest).parts
+    for i, part in enumerate(parts):
+        cur = cur / part
+        try:
+            st = os.lstat(cur)
+        except FileNotFoundError:
+            return None  # publish creates the rest
+        except OSError as e:
+            return f"{cur}: {e.strerror}"
+        if stat.S_ISLNK(st.st_mode):
+            return f"{cur} is a symlink (to {os.readlink(cur)}); publish never writes through links, remove it"
+        if i < len(parts) - 1 and not stat.S_ISDIR(st.st_mode):
+            return f"{cur} is not a directory"
+    return None
+
+
 def publish_output(src: Path, dest: Path, stat: StatCache) -> bool:
     """Copy ``src`` (file or directory) to ``dest``; return whether anything was written."""
     if dest.exists() and src.is_dir() == dest.is_dir():

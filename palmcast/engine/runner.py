@@ -240,14 +240,11 @@ class Runner:
         if not k.instance.publish:
             return True
         from palmcast.engine.integrity import published_damage
-        from palmcast.engine.paths import inside
-        from palmcast.engine.publish import publish_output
+        from palmcast.engine.publish import link_problem, publish_output
 
         for out, dest in k.instance.publish.items():
             target = self.p.root / dest
-            problem = published_damage(self.p.store, k.key, out, self.p.keymaker.stat)
-            if problem is None and not inside(os.fspath(self.p.root), os.fspath(target.parent)):
-                problem = f"{dest} resolves outside the project (a symlink?)"
+            problem = published_damage(self.p.store, k.key, out, self.p.keymaker.stat) or link_problem(self.p.root, dest)
             if problem:
                 action.update(action="failed", error=f"not published to {dest}: {problem}; the next run rebuilds it")
                 return False
