@@ -39,6 +39,12 @@ class InputSnapshot:
         self.inputs = inputs
         self.before = {n: _files(p) for n, p in inputs.items()}
 
+    def store_inodes(self, sources: dict[str, dict[str, Any]]) -> frozenset[int]:
+        """The inodes of every file of the inputs that come from the store (``sources[name]``
+        has a ``key``): files an output may hard-link (``outputs.hash_outputs``)."""
+        return frozenset(sig[2] for name, files in self.before.items() if "key" in (sources.get(name) or {})
+                         for sig in files.values())
+
     def modified(self, sources: dict[str, dict[str, Any]], store: Any) -> str | None:
         """The first input the build changed, as ``"input 'x' (path): what"``; None if none.
 

@@ -30,6 +30,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from palmcast.engine.outputs import hash_outputs, output_mtimes
+
 _STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS})
 KILL_POINTS = ("locked", "tmp", "stage", "outputs", "hashed", "manifest", "fsynced", "published")
 
@@ -40,7 +42,7 @@ def preload() -> None:
     import importlib.util  # noqa: F401
     import shutil  # noqa: F401
 
-    from palmcast.engine import context, errors, flock, hashing, integrity, progress, store  # noqa: F401
+    from palmcast.engine import context, errors, flock, hashing, integrity, outputs, progress, store  # noqa: F401
 
 
 def _hook(point: str) -> None:
@@ -50,47 +52,6 @@ def _hook(point: str) -> None:
 
 def _now() -> str:
     return datetime.now(UTC).isoformat(timespec="milliseconds")
-
-
-def hash_outputs(tmp: Path, outputs: list[str], unit: str) -> dict[str, Any]:
-    """Digests of the declared outputs; raises ``StageError`` on missing or undeclared ones."""
-    from palmcast.engine.errors import StageError
-    from palmcast.engine.hashing import digest_json, hash_file, walk_files
-
-    present = {e.name for e in os.scandir(tmp)} - {".work"}
-    missing = [o for o in outputs if o not in present]
-    extra = sorted(present - set(outputs))
-    if missing:
-        raise StageError(f"{unit}: declared output(s) {missing} were not written (declared: {outputs})")
-    if extra:
-        raise StageError(f"{unit}: wrote undeclared output(s) {extra} (declared: {outputs}); declare them under 'outputs:' or write them elsewhere")
-    out: dict[str, Any] = {}
-    for o in outputs:
-        p = tmp / o
-        if p.is_symlink():
-            raise StageError(f"{unit}: output '{o}' is a symlink; outputs must be regular files or directories")
-        if p.is_file():
-            out[o] = {"type": "file", "size": p.stat().st_size, "digest": hash_file(p)}
-        else:
-            files = {}
-            for rel, st in walk_files(p, follow_links=False):
-                files[rel] = [st.st_size, hash_file(p / rel, st.st_size)]
-            for dirpath, dirnames, filenames in os.walk(p):
-                for n in dirnames + filenames:
-                    if os.path.islink(os.path.join(dirpath, n)):
-                        raise StageError(f"{unit}: output '{o}' contains a symlink {os.path.join(dirpath, n)}; outputs must be regular files")
-            out[o] = {"type": "dir", "digest": digest_json([[r, s, d] for r, (s, d) in files.items()]), "files": files}
-    return out
-
-
-def output_mtimes(tmp: Path, outputs: dict[str, Any]) -> dict[str, int]:
-    """``{"out" or "out/rel": mtime_ns}``: what a reuse checks cheaply (``Store.damage``)."""
-    out: dict[str, int] = {}
-    for o, rec in outputs.items():
-        for rel in [""] if rec["type"] == "file" else rec["files"]:
-            name = f"{o}/{rel}" if rel else o
-            out[name] = os.stat(tmp / name).st_mtime_ns
-    return out
 
 
 def execute(job: dict[str, Any]) -> dict[str, Any]:
@@ -136,7 +97,7 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
             raise StageError(f"{job['unit']}: the stage modified its {changed}; stages must not write their inputs "
                              "(a damaged upstream artifact is rebuilt by the next run)")
         _hook("outputs")
-        outputs = hash_outputs(tmp, job["outputs"], job["unit"])
+        outputs = hash_outputs(tmp, job["outputs"], job["unit"], snapshot.store_inodes(job.get("input_sources") or {}))
         _hook("hashed")
         manifest = dict(job["manifest"])
         manifest.update(
