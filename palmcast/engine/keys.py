@@ -63,9 +63,7 @@ class KeyMaker:
         """(path given to the stage, content digest) of an external input."""
         base = Path(pattern) if os.path.isabs(pattern) else self.root / pattern
         if _is_magic(pattern):
-            import glob
-
-            hits = sorted(glob.glob(os.fspath(base), recursive=True))
+            hits = bounded_glob(self.root, os.fspath(base), pattern, f"{inst.at('inputs', name)}: stage {inst.name}: input '{name}'")
             if not hits:
                 raise SpecError(f"{inst.at('inputs', name)}: stage {inst.name}: input '{name}': the glob {pattern!r} matches no file")
             entries = []
@@ -77,6 +75,10 @@ class KeyMaker:
             return (shown if shown.is_dir() else shown.parent), digest_json(entries)
         if not base.exists():
             raise SpecError(f"{inst.at('inputs', name)}: stage {inst.name}: input '{name}': {pattern} does not exist (create it, or bind the input to another path in the profile)")
+        special = special_file(base)
+        if special:
+            raise SpecError(f"{inst.at('inputs', name)}: stage {inst.name}: input '{name}': {pattern} is {special}; "
+                            "an input is a regular file or a directory")
         return base, self.stat.path_digest(base)
 
     def closure(self, inst: Instance) -> CodeClosure:
@@ -102,16 +104,18 @@ class KeyMaker:
         root = os.fspath(self.root)
         for n, d in enumerate(inst.deps):
             full = os.fspath(self.root / d)  # an absolute d stays itself
+            where = f"{inst.at('deps', str(n))}: stage {inst.name}: deps {d!r}"
             if _is_magic(d):
-                import glob
-
-                hits = sorted(glob.glob(full, recursive=True))
+                hits = bounded_glob(self.root, full, d, where)
             else:
                 hits = [full] if os.path.exists(full) else []
             if not hits:
-                raise SpecError(f"{inst.at('deps', str(n))}: stage {inst.name}: deps {d!r} matches no file under {self.root}")
+                raise SpecError(f"{where}: " + (f"{d} does not exist" if os.path.isabs(d) else f"matches no file under {self.root}"))
             for h in hits:
                 p = Path(h)
+                special = special_file(p)
+                if special:
+                    raise SpecError(f"{where}: {h} is {special}; deps are regular files or directories")
                 files = [p] if p.is_file() else [p / rel for rel, _ in _walk(p)]
                 for f in files:
                     rel = os.path.relpath(f, root)
@@ -160,6 +164,47 @@ class KeyMaker:
             if n in want:
                 out[n] = self.key(inst, {u: out[u].key for u in inst.upstream})
         return out
+
+
+MAX_GLOB_MATCHES = 200_000  # a glob of inputs or deps: more matches than this is an error, not a walk of the disk
+
+
+def bounded_glob(root: Path, full: str, pattern: str, where: str) -> list[str]:
+    """The sorted matches of glob ``full`` (``pattern`` as written), walking only below the
+    directory above its first wildcard; one ``SpecError`` line when that directory is the
+    filesystem's root or one above the project (``/**`` walked the whole filesystem: a glob
+    reaches outside the project only below a directory it names), or past ``MAX_GLOB_MATCHES``."""
+    import glob
+    from itertools import islice
+
+    from palmcast.engine.errors import SpecError
+
+    base = os.path.dirname(full.split("*")[0].split("?")[0].split("[")[0]) or "/"
+    real, top = os.path.realpath(base), os.path.realpath(root)
+    if "**" in pattern and (real == "/" or top.startswith(real.rstrip("/") + "/")):
+        raise SpecError(f"{where}: the glob would walk {real} and everything below it (the whole file system, "
+                        "or the directories above the project); start it at a directory of its own")
+    hits = list(islice(glob.iglob(full, recursive=True), MAX_GLOB_MATCHES + 1))
+    if len(hits) > MAX_GLOB_MATCHES:
+        raise SpecError(f"{where}: the glob matches more than {MAX_GLOB_MATCHES} paths; name a narrower one")
+    return sorted(hits)
+
+
+def special_file(p: Path) -> str | None:
+    """What ``p`` is in words when it is neither a regular file nor a directory (symlinks
+    followed: a dataset may be linked in), else None. Hashing a device or FIFO never ends
+    (``/dev/zero``) or reads something else each time (``/dev/urandom``)."""
+    import stat
+
+    try:
+        mode = os.stat(p).st_mode
+    except OSError:
+        return None
+    if stat.S_ISREG(mode) or stat.S_ISDIR(mode):
+        return None
+    from palmcast.engine.outputs import kind
+
+    return kind(mode)
 
 
 def _walk(p: Path) -> list[tuple[str, os.stat_result]]:
