@@ -32,14 +32,37 @@ def warn(path: Path | str, problem: str) -> None:
     print(f"palmcast: warning: {key}: {problem}", file=sys.stderr)
 
 
+MAX_JSON_BYTES = 256 << 20  # no file the engine keeps is near this; a larger one is damage, not data
+
+
+def loads(raw: bytes | str) -> Any:
+    """``json.loads`` with bounds: ``ValueError`` for a text over ``MAX_JSON_BYTES`` and for one
+    nested deeper than the parser can follow (the interpreter's recursion limit, about 1,000
+    levels: 100,000 ``[`` raised ``RecursionError`` from status, run, gc, runs and diff)."""
+    if len(raw) > MAX_JSON_BYTES:
+        raise ValueError(f"larger than {MAX_JSON_BYTES >> 20} MiB")
+    try:
+        return json.loads(raw)
+    except RecursionError:
+        raise ValueError("nested too deeply") from None
+
+
+def read_file(path: Path) -> Any:
+    """The JSON file at ``path``, read with ``loads``'s bounds (the size checked before reading)."""
+    with open(path, "rb") as f:
+        if os.fstat(f.fileno()).st_size > MAX_JSON_BYTES:
+            raise ValueError(f"larger than {MAX_JSON_BYTES >> 20} MiB")
+        return loads(f.read(MAX_JSON_BYTES + 1))
+
+
 def read_cache(path: Path | None, valid: Callable[[Any], bool]) -> Any | None:
     """The cache at ``path`` if it exists and ``valid`` accepts it; None otherwise.
 
     A missing file is silent; an unreadable or wrong-shaped one is reported once
     and treated as missing (the caller rebuilds it).
     """
-    return _read_decoded(path, valid, Path.read_bytes, json.loads,
-                         (ValueError, TypeError, KeyError, IndexError, AttributeError))
+    return _read_decoded(path, valid, _read_bounded, loads,
+                         (ValueError, TypeError, KeyError, IndexError, AttributeError, RecursionError))
 
 
 def read_marshal_cache(path: Path | None, valid: Callable[[Any], bool]) -> Any | None:
@@ -66,6 +89,13 @@ def read_marshal_cache(path: Path | None, valid: Callable[[Any], bool]) -> Any |
             view.release()
 
     return _read_decoded(path, valid, _mapped, decode, (ValueError, EOFError, TypeError))
+
+
+def _read_bounded(path: Path) -> bytes:
+    with open(path, "rb") as f:
+        if os.fstat(f.fileno()).st_size > MAX_JSON_BYTES:
+            return b"\x00"  # decodes as damaged: one warning, the cache rebuilt
+        return f.read()
 
 
 def _mapped(path: Path) -> Any:

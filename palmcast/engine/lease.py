@@ -20,7 +20,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from palmcast.engine.jsonio import warn
+from palmcast.engine.jsonio import loads, warn
 
 
 def _dir(store: Any) -> Path:
@@ -84,7 +84,7 @@ def leased_keys(store: Any) -> Iterator[set[str]]:
                     fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
                 except BlockingIOError:  # held: the run is alive
                     try:
-                        data = json.loads(os.read(fd, 1 << 30) or b"[]")
+                        data = loads(os.read(fd, 1 << 30) or b"[]")
                     except ValueError:
                         data = None
                     if not isinstance(data, list):

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from palmcast.engine.errors import SpecError, UsageError
 from palmcast.engine.hashing import digest_bytes
+from palmcast.engine.jsonio import read_file
 
 if TYPE_CHECKING:
     from palmcast.engine.spec import Spec
@@ -74,10 +75,13 @@ def load_records(root: Path) -> list[dict[str, Any]]:
     out = []
     for p in sorted((root / "runs").glob("*.json"), reverse=True):
         try:
-            rec = json.loads(p.read_bytes())
-        except (OSError, ValueError):
+            rec = read_file(p)
+        except (OSError, ValueError) as e:
+            from palmcast.engine.jsonio import warn
+
+            warn(p, f"unreadable run record skipped ({e}); nothing else reads it")
             continue
-        if isinstance(rec, dict) and "id" in rec:
+        if isinstance(rec, dict) and isinstance(rec.get("id"), str):
             out.append(rec)
     return out
 
