@@ -58,11 +58,23 @@ def _split_alternatives(expr: str) -> list[str]:
     return out
 
 
-def _number(text: str, expr: str) -> float:
+MAX_BOUND_CHARS = 32  # a bound of 5,000 digits reached pydantic as inf ("'ge' must be coercible to an integer")
+MAX_TYPE_CHARS = 1000
+MAX_LIST_DEPTH = 8  # list[list[...]]: 500 levels raised RecursionError
+
+
+def _number(text: str, expr: str, integer: bool = False) -> float:
+    import math
+
+    if len(text) > MAX_BOUND_CHARS:
+        raise ValueError(f"bad bound {text[:20]}... in a type: {len(text)} characters, at most {MAX_BOUND_CHARS}")
     try:
-        return float(text)
+        v = float(text)
     except ValueError:
         raise ValueError(f"bad bound {text!r} in {expr!r}") from None
+    if not math.isfinite(v) or (integer and not v.is_integer()):
+        raise ValueError(f"bad bound {text!r} in {expr!r}: expected a finite {'integer' if integer else 'number'}")
+    return int(v) if integer else v
 
 
 def _scalar(text: str) -> Any:
@@ -71,8 +83,12 @@ def _scalar(text: str) -> Any:
     return yaml.safe_load(text)
 
 
-def build_type(expr: str) -> Any:
+def build_type(expr: str, depth: int = 0) -> Any:
     """The pydantic type of one expression (raises ValueError naming what is wrong)."""
+    if len(expr) > MAX_TYPE_CHARS:
+        raise ValueError(f"a type expression of {len(expr)} characters; at most {MAX_TYPE_CHARS}")
+    if depth > MAX_LIST_DEPTH:
+        raise ValueError(f"lists nested more than {MAX_LIST_DEPTH} deep in a type expression")
     from typing import Annotated, Literal, Optional, Union
 
     from annotated_types import Ge, Gt, Le, Lt
@@ -98,14 +114,14 @@ def build_type(expr: str) -> Any:
             base = StrictInt if m[1] == "int" else Union[StrictInt, StrictFloat]  # noqa: UP007 - a runtime type
             bounds: list[Any] = []
             if m[2]:
-                bounds.append({">=": Ge, ">": Gt, "<=": Le, "<": Lt}[m[2]](_number(m[3], expr)))
+                bounds.append({">=": Ge, ">": Gt, "<=": Le, "<": Lt}[m[2]](_number(m[3], expr, m[1] == "int")))
             elif m[4]:
-                bounds.append((Ge if m[4] == "[" else Gt)(_number(m[5], expr)))
-                bounds.append((Le if m[7] == "]" else Lt)(_number(m[6], expr)))
+                bounds.append((Ge if m[4] == "[" else Gt)(_number(m[5], expr, m[1] == "int")))
+                bounds.append((Le if m[7] == "]" else Lt)(_number(m[6], expr, m[1] == "int")))
             types.append(Annotated[base, *bounds] if bounds else base)
         elif m := _LIST.match(a):
             n = int(m[2]) if m[2] else None
-            inner = build_type(m[1])
+            inner = build_type(m[1], depth + 1)
             types.append(Annotated[list[inner], Field(min_length=n, max_length=n)] if n is not None else list[inner])
         elif m := _CHOICE.match(a):
             choices = tuple(_scalar(c.strip()) for c in m[1].split(","))

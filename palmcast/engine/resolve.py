@@ -72,16 +72,44 @@ def get_path(params: dict[str, Any], dotted: str) -> tuple[bool, Any]:
     return True, cur
 
 
+MAX_SET_CHARS = 10_000  # a --set value: longer is a mistake, not a parameter
+MAX_SET_DEPTH = 8  # brackets and braces: 5,000 '[' raised RecursionError in the YAML parser
+MAX_SET_DIGITS = 100  # a run of digits: 5,000 hit Python's integer-conversion limit (ValueError)
+_DIGITS = re.compile(r"\d{%d,}" % (MAX_SET_DIGITS + 1))
+
+
+def override_value_problem(value: str) -> str | None:
+    """Why a ``--set`` (or ``--sweep``) value is refused before YAML reads it (None: it is not)."""
+    if len(value) > MAX_SET_CHARS:
+        return f"the value is {len(value)} characters long; at most {MAX_SET_CHARS}"
+    depth = top = 0
+    for ch in value:
+        if ch in "[{":
+            depth += 1
+            top = max(top, depth)
+            if top > MAX_SET_DEPTH:
+                return f"the value nests brackets more than {MAX_SET_DEPTH} deep"
+        elif ch in "]}":
+            depth -= 1
+    m = _DIGITS.search(value)
+    if m:
+        return f"the value holds a number of {len(m[0])} digits; at most {MAX_SET_DIGITS}"
+    return None
+
+
 def parse_override(text: str) -> tuple[str, Any]:
     """``a.b=value`` -> ("a.b", the YAML scalar, or flow list of scalars such as [256, 448], of value)."""
     key, sep, value = text.partition("=")
     if not sep or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_-]*(\.[A-Za-z_][A-Za-z0-9_-]*)*", key):
         raise SpecError(f"--set {text!r}: expected KEY=VALUE with a dotted parameter path, e.g. --set train.lr=0.001")
+    problem = override_value_problem(value)
+    if problem:
+        raise SpecError(f"--set {key}: {problem}")
     import yaml
 
     try:
         v = yaml.safe_load(value) if value.strip() else ""
-    except yaml.YAMLError:
+    except (yaml.YAMLError, ValueError, RecursionError):
         raise SpecError(f"--set {text!r}: the value is not a YAML scalar") from None
     if isinstance(v, dict) or (isinstance(v, list) and any(isinstance(x, dict | list) for x in v)):
         raise SpecError(f"--set {text!r}: the value must be a scalar (number, string, bool, null) or a list of "
@@ -325,6 +353,11 @@ def _instance(spec, plan, t, s, variant, vparams, bindings, used, templates, var
             if o not in s["outputs"]:
                 raise spec.error((*where, "publish", o), f"unknown output '{o}'" + suggest(o, set(s["outputs"])))
         publish = dict(pub)
+    if publish:  # the roots themselves first: with '.' every destination read as "outside the publish roots (./)"
+        for n, r in enumerate(publish_roots(spec)):
+            problem = publish_root_problem(r, set())
+            if problem:
+                raise spec.error(("publish_roots", str(n)), problem)
     for o, p in list(publish.items()):
         p2 = substitute(p, {"profile": plan.label, "variant": variant or "", "stage": t})
         if p2 is None:

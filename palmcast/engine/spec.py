@@ -225,6 +225,10 @@ def _yaml_line(e: Any) -> int:
     return mark.line + 1 if mark is not None else 1
 
 
+MAX_INT_DIGITS = 100  # 5,000 digits hit Python's integer-conversion limit: a ValueError traceback
+_LONG_INT = re.compile(r"[-+]?[0-9_]+")
+
+
 def _yaml_tree(text: str, fname: str) -> tuple[Any, dict[tuple[str, ...], int]]:
     import yaml
 
@@ -239,6 +243,8 @@ def _yaml_tree(text: str, fname: str) -> tuple[Any, dict[tuple[str, ...], int]]:
             pass  # reported with its line by compose below
     try:
         node = yaml.compose(text, Loader=yaml.CSafeLoader if hasattr(yaml, "CSafeLoader") else yaml.SafeLoader)
+    except RecursionError:
+        raise SpecError(f"{fname}:1: the file nests values too deeply to be read") from None
     except yaml.YAMLError as e:
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
         raise SpecError(f"{fname}:{_yaml_line(e)}: YAML syntax error: {problem}") from None
@@ -260,8 +266,14 @@ def _yaml_tree(text: str, fname: str) -> tuple[Any, dict[tuple[str, ...], int]]:
             for i, v in enumerate(n.value):
                 lines[(*path, str(i))] = v.start_mark.line + 1
                 walk(v, (*path, str(i)))
+        elif not n.style and len(n.value) > MAX_INT_DIGITS and _LONG_INT.fullmatch(n.value):  # plain, not quoted
+            raise SpecError(f"{fname}:{n.start_mark.line + 1}: {'.'.join(path)}: an integer of {len(n.value)} digits; "
+                            f"at most {MAX_INT_DIGITS}")
 
-    walk(node, ())
+    try:
+        walk(node, ())
+    except RecursionError:
+        raise SpecError(f"{fname}:1: the file nests values too deeply to be read") from None
     try:
         data = yaml.load(text, Loader=yaml.CSafeLoader if hasattr(yaml, "CSafeLoader") else yaml.SafeLoader)
     except yaml.YAMLError as e:  # e.g. a !!python/object tag, which the safe loader refuses

@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     from palmcast.engine.project import Project
     from palmcast.engine.spec import Plan
 
+MAX_SWEEP_POINTS = 10_000  # three axes of 100 values planned a million points, with no end in sight
 _COMMA = re.compile(r",(?![^\[]*\])")  # a comma outside [...]: lists stay one value
 
 
@@ -64,6 +65,12 @@ def plan_points(project: Project, profile: str | None, sets: list[str], sweeps: 
         raise SpecError(f"--sweep {clash[0]}: also given with --set; sweep it or set it, not both")
     profile_name = project.plan(profile, base).profile
     prefix = name or f"{profile_name}-sweep"
+    points = 1
+    for _, v in axes:
+        points *= len(v)
+    if points > MAX_SWEEP_POINTS:
+        raise SpecError(f"--sweep: {' x '.join(str(len(v)) for _, v in axes)} = {points} grid points; "
+                        f"at most {MAX_SWEEP_POINTS} (as a foreach or shards); sweep fewer values or split it into several sweeps")
     plans = []
     for values in itertools.product(*(v for _, v in axes)):
         point = dict(zip((k for k, _ in axes), values, strict=True))
