@@ -117,6 +117,26 @@ def safe_load(path: Path) -> Any:
         raise
     except (pickle.UnpicklingError, EOFError, ValueError, TypeError, IndexError, KeyError, AttributeError) as e:
         raise FrankMocapError(f"{path}: truncated or corrupt pickle ({type(e).__name__}: {e})") from None
+    except MemoryError:
+        raise FrankMocapError(f"{path}: corrupt pickle ({_overlong(data)})") from None
+
+
+def _overlong(data: bytes) -> str:
+    """Which opcode of ``data`` declares more bytes than the file holds, in words.
+
+    The C unpickler allocates a BINBYTES8 or BYTEARRAY8 (8-byte length) before reading it,
+    so a declared 2**40 bytes is a ``MemoryError``, not a truncated pickle; a declared length
+    that can be allocated fails as truncated when the read comes up short. Only after a
+    ``MemoryError`` are the opcodes walked (in Python, so not for every pickle), to name it."""
+    import pickletools
+
+    try:
+        for op, _arg, pos in pickletools.genops(io.BytesIO(data)):
+            if op.name == "STOP":
+                break
+    except ValueError as e:  # e.g. "expected 1099511627776 bytes in a bytes8, but only 3 remain"
+        return f"an opcode declares more bytes than the file's {len(data)}: {e}"
+    return f"an opcode declares more memory than can be allocated (the file holds {len(data)} bytes)"
 
 
 @dataclass(frozen=True)
