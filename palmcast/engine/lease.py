@@ -47,9 +47,13 @@ def take_lease(owner: object, store: Any, keys: set[str]) -> Callable[[], None]:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX)
             os.write(fd, json.dumps(sorted(keys)).encode())
-        except BaseException:
+        except BaseException as e:
             os.close(fd)
             os.unlink(path)
+            if isinstance(e, OSError):
+                from palmcast.engine.atomic import named
+
+                raise named(e, path) from None
             raise
 
     def release(fd: int = fd, path: Path = path) -> None:

@@ -53,8 +53,15 @@ def publish_output(src: Path, dest: Path, stat: StatCache) -> bool:
             shutil.copytree(src, tmp, copy_function=shutil.copyfile)
         else:
             shutil.copyfile(src, tmp)
-    except BaseException:  # disk full mid-copy: leave the old destination and no partial copy
+    except BaseException as e:  # disk full mid-copy: leave the old destination and no partial copy
         _remove(tmp)
+        if isinstance(e, shutil.Error) and e.args and isinstance(e.args[0], list) and e.args[0]:
+            _src, dst, why = e.args[0][0]  # copytree gathers its errors into a list of (src, dst, why)
+            raise OSError(None, str(why), dst) from None
+        if isinstance(e, OSError):
+            from palmcast.engine.atomic import named
+
+            raise named(e, dest) from None
         raise
     if os.path.lexists(dest):
         old = dest.with_name(f".{dest.name}.{os.urandom(4).hex()}.old")

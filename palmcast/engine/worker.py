@@ -54,6 +54,15 @@ def _now() -> str:
     return datetime.now(UTC).isoformat(timespec="milliseconds")
 
 
+def _write_manifest(path: Path, manifest: dict[str, Any]) -> None:
+    from palmcast.engine.atomic import named
+
+    try:
+        path.write_text(json.dumps(manifest, sort_keys=True, indent=1))
+    except OSError as e:  # a full disk: the line names the file
+        raise named(e, path) from None
+
+
 def execute(job: dict[str, Any]) -> dict[str, Any]:
     """Build the unit described by ``job`` (see runner.unit_job) and return the result record."""
     root = Path(job["root"])
@@ -113,7 +122,7 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
             pid=os.getpid(),
             log=job["log"],
         )
-        (tmp / "manifest.json").write_text(json.dumps(manifest, sort_keys=True, indent=1))
+        _write_manifest(tmp / "manifest.json", manifest)
         _hook("manifest")
         make_read_only(tmp)
         _hook("fsynced")
@@ -252,7 +261,8 @@ def build(job: dict[str, Any]) -> tuple[int, dict[str, Any]]:
         if bad_input:
             msg = str(e)
         elif full:
-            msg = f"{e.filename}: {e.strerror}" if e.filename else f"{e.strerror} (while building {job['unit']})"
+            msg = f"{e.filename}: {e.strerror}" if e.filename else \
+                f"{e.strerror} (while {job['unit']} wrote its outputs below {os.path.join(job['root'], 'artifacts', '.tmp')})"
         else:
             msg = f"{type(e).__name__}: {e}"
         res = {"status": "failed", "key": job["key"], "error": msg, "bad_input": bad_input or full,
