@@ -33,19 +33,22 @@ def verify_artifact(store: Store, key: str) -> list[str]:
     for name, o in m.get("outputs", {}).items():
         p = base / name
         if o["type"] == "file":
-            if not p.is_file():
+            if p.is_symlink():
+                problems.append(f"{p}: a symlink, not the file the manifest lists")
+            elif not p.is_file():
                 problems.append(f"{p}: missing")
             elif p.stat().st_size != o["size"] or hash_file(p) != o["digest"]:
                 problems.append(f"{p}: content differs from the manifest")
             continue
-        if not p.is_dir():
-            problems.append(f"{p}: missing")
+        if p.is_symlink() or not p.is_dir():
+            problems.append(f"{p}: " + ("a symlink, not the directory the manifest lists" if p.is_symlink() else "missing"))
             continue
         found = dict(walk_files(p, follow_links=False))
         for rel, (size, digest) in o["files"].items():
             st = found.pop(rel, None)
             if st is None:
-                problems.append(f"{p / rel}: missing")
+                problems.append(f"{p / rel}: " + ("a symlink, not the file the manifest lists"
+                                                  if os.path.islink(p / rel) else "missing"))
             elif st.st_size != size or hash_file(p / rel, st.st_size) != digest:
                 problems.append(f"{p / rel}: content differs from the manifest")
         for rel in sorted(found):
