@@ -115,9 +115,7 @@ class ProgressWriter:
 def read(path: Path) -> Snapshot | None:
     """The latest snapshot in ``path``, or None when there is none (yet) or it is unreadable."""
     try:
-        from palmcast.engine.jsonio import read_file
-
-        d = read_file(path)
+        d = json.loads(path.read_text())
         return Snapshot(str(d["label"]), int(d["done"]), None if d["total"] is None else int(d["total"]), float(d["started"]), float(d["updated"]))
     except (OSError, ValueError, KeyError, TypeError):
         return None
