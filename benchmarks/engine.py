@@ -463,7 +463,15 @@ def main() -> None:
     ap.add_argument("--big-mib", type=int, default=200)
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
     ap.add_argument("--study", type=Path, default=None, help="also time a warm `palmcast status` in this project")
-    args = ap.parse_args()
+    ap.add_argument("--vouch-before", type=Path, default=None, help="issue 34 instead: the smoke no-op and status "
+                    "against the engine checked out in this directory (benchmarks/engine_store.py; add its options after --)")
+    args, rest = ap.parse_known_args()
+    if args.vouch_before is not None:  # its own module: this one is at the size a file should stay below
+        from engine_store import main as store_main
+
+        return store_main(["--before", str(args.vouch_before), "--repeat", str(args.repeat), *([x for x in rest if x != "--"] or ["--smoke"])])
+    if rest:
+        ap.error(f"unrecognized arguments: {' '.join(rest)}")
     d: Path = args.dir
     d.mkdir(parents=True, exist_ok=True)
     big = d / "big.bin"
