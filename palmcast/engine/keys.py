@@ -110,7 +110,7 @@ class KeyMaker:
             else:
                 hits = [full] if os.path.exists(full) else []
             if not hits:
-                raise SpecError(f"{where}: " + (f"{d} does not exist" if os.path.isabs(d) else f"matches no file under {self.root}"))
+                raise SpecError(f"{where}: {d} does not exist" if os.path.isabs(d) else f"{where} matches no file under {self.root}")
             for h in hits:
                 p = Path(h)
                 special = special_file(p)
