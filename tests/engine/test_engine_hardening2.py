@@ -257,7 +257,7 @@ sys.exit(entry(["-C", sys.argv[1], "gc"]))
 """
 
 
-@pytest.mark.parametrize("at", [1, 2, 3])
+@pytest.mark.parametrize("at", [2, 5, 8])  # the 2nd, 5th, 8th unlink: inside an artifact (before the 1st nothing is gone)
 def test_a_sigkilled_gc_leaves_no_half_removed_artifact(mini, at):
     (mini / "pipeline.yaml").write_text(SPEC.replace("n: 3", "n: 4"))  # make, use, report: new keys
     assert run(mini)["_code"] == 0
