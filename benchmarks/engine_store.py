@@ -68,7 +68,7 @@ def compare(pairs: dict[str, Path], scenarios: dict[str, tuple[tuple[str, ...], 
             repeat: int) -> dict[str, dict[str, tuple[float, float]]]:
     """``scenario -> side -> (median wall, median CPU)``; a scenario's flag: remove checked.bin first."""
     got: dict[str, dict[str, list[tuple[float, float]]]] = {s: {k: [] for k in [*pairs, "python -c pass"]} for s in scenarios}
-    for side, proj in pairs.items():  # warm-up: caches and stamps written by each engine
+    for proj in pairs.values():  # warm-up: caches and stamps written by each engine
         for args, env, _ in scenarios.values():
             timed(proj, *args, **env)
         time.sleep(0.2)
@@ -113,18 +113,47 @@ def smoke(before: Path, repeat: int) -> None:
     report("smoke study", res, {"no-op run (front door, as users get it)", "no-op run (whole engine)"})
 
 
-def rehearsal(out: Path, before: Path, repeat: int) -> None:
+def seed_caches(src: Path, dest: Path) -> None:
+    """Give ``dest``'s engine the stat and tree caches that ``src``'s built (their paths moved to
+    ``dest``): the rehearsal's cold status hashes 145,000 files for three minutes, once is enough.
+    The baseline reads these files as they are (``marshal.loads`` ignores the CRC trailer)."""
+    import json
+    import marshal
+
+    import blake3
+
+    (dest / ".palmcast" / "trees").mkdir(parents=True, exist_ok=True)
+    a, b = str(src), str(dest)
+    for f in (src / ".palmcast" / "trees").glob("*.bin"):
+        magic, version, root, table = marshal.loads(f.read_bytes())
+        if root == a or root.startswith(a + "/"):
+            root = b + root[len(a):]
+            name = blake3.blake3(root.encode("utf-8", "surrogateescape")).hexdigest()[:24]
+            (dest / ".palmcast" / "trees" / f"{name}.bin").write_bytes(marshal.dumps((magic, version, root, table)))
+    sc = json.loads((src / ".palmcast" / "statcache.json").read_text())
+    sc["entries"] = {(b + k[len(a):] if k.startswith(a + "/") else k): v for k, v in sc["entries"].items()}
+    (dest / ".palmcast" / "statcache.json").write_text(json.dumps(sc))
+
+
+def rehearsal(out: Path, before: Path, repeat: int, prepare_only: bool = False) -> None:
     sys.path.insert(0, str(REPO))
     import epic_rehearsal as er  # benchmarks/ is on sys.path as this script's directory
 
     ann = out / "annotations"
     if not (ann / er.VIDEO_INFO_FILE).is_file():
         videos = er.write_annotations(ann)
-        er.write_sparse_videos(out / "epic", videos, 2.0e6)
+        er.write_sparse_videos(out / "epic", videos, 2.0e4)
     _, lists, _ = er.plan(ann, er.paper_clip_config())
     er.write_pickles(out / "frankmocap", lists)
+    if prepare_only:
+        return
     after = er.project_copy(out)
+    t0 = time.perf_counter()
+    timed(after, "status", "--profile", "paper")  # cold: every pickle hashed
+    print(f"cold status (after's engine): {time.perf_counter() - t0:.1f} s")
     other = clone(after, out / "project-before", before)
+    time.sleep(0.2)
+    seed_caches(after, other)
     res = compare({"before": other, "after": after}, {"status --profile paper (warm)": (("status", "--profile", "paper"), {}, False)}, repeat)
     report(f"paper rehearsal ({out})", res, set())
 
@@ -134,13 +163,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--before", type=Path, required=True, help="a checkout of the baseline engine (e.g. main)")
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--smoke", action="store_true")
-    ap.add_argument("--rehearsal", type=Path, default=None)
+    ap.add_argument("--rehearsal", type=Path, default=None, help="the rehearsal's download (written if missing)")
+    ap.add_argument("--prepare-only", action="store_true", help="only write the rehearsal's download")
     args = ap.parse_args(argv)
     print(f"{os.uname().nodename}, {os.cpu_count()} CPUs, load average at start {os.getloadavg()[0]:.2f}")
     if args.smoke:
         smoke(args.before.resolve(), args.repeat)
     if args.rehearsal is not None:
-        rehearsal(args.rehearsal, args.before.resolve(), args.repeat)
+        rehearsal(args.rehearsal, args.before.resolve(), args.repeat, args.prepare_only)
     print(f"\nload average at end {os.getloadavg()[0]:.2f}")
 
 

@@ -75,7 +75,7 @@ def get_path(params: dict[str, Any], dotted: str) -> tuple[bool, Any]:
 MAX_SET_CHARS = 10_000  # a --set value: longer is a mistake, not a parameter
 MAX_SET_DEPTH = 8  # brackets and braces: 5,000 '[' raised RecursionError in the YAML parser
 MAX_SET_DIGITS = 100  # a run of digits: 5,000 hit Python's integer-conversion limit (ValueError)
-_DIGITS = re.compile(r"\d{%d,}" % (MAX_SET_DIGITS + 1))
+_DIGITS = re.compile(rf"\d{{{MAX_SET_DIGITS + 1},}}")
 
 
 def override_value_problem(value: str) -> str | None:

@@ -131,7 +131,7 @@ def _overlong(data: bytes) -> str:
     import pickletools
 
     try:
-        for op, _arg, pos in pickletools.genops(io.BytesIO(data)):
+        for op, _arg, _pos in pickletools.genops(io.BytesIO(data)):
             if op.name == "STOP":
                 break
     except ValueError as e:  # e.g. "expected 1099511627776 bytes in a bytes8, but only 3 remain"
