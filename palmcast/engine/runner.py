@@ -146,11 +146,13 @@ class Runner:
             self.final[name] = uid
 
     def _damage(self, k: Keyed) -> str | None:
-        """Why a complete artifact may not be reused: the cheap check (sizes, mtimes), and
-        for an output that is published, every file's digest (it is about to be copied)."""
+        """Why a complete artifact may not be reused (``Store.damage``: every file vouched for),
+        and for an output that is published, every file's digest through the stat cache (it is
+        about to be copied). The store's own files are hashed without the stat cache: the
+        checked cache vouches for them, and 10,000 store files would triple the stat cache's JSON."""
         from palmcast.engine.integrity import published_damage
 
-        d = self.p.store.damage(k.key, self.p.keymaker.stat.digest)
+        d = self.p.store.damage(k.key)
         for out in k.instance.publish:
             d = d or published_damage(self.p.store, k.key, out, self.p.keymaker.stat)
         return d
