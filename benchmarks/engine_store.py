@@ -98,11 +98,18 @@ def report(title: str, res: dict[str, dict[str, tuple[float, float]]], target: s
               f"ratio {aw / bw:.2f} / {ac / bc:.2f}   (python -c pass {pw:.3f} / {pc:.3f}){verdict}")
 
 
-def smoke(before: Path, repeat: int) -> None:
-    if not (REPO / "artifacts" / "latest" / "smoke.json").is_file():
+def smoke(before: Path, repeat: int, shaped: Path | None = None) -> None:
+    """The smoke study in this checkout (``shaped``: a store of its shape instead, ``smoke_shaped``)."""
+    if shaped is not None:  # a project's engine is the one on its PYTHONPATH: give it this checkout's
+        (shaped / "palmcast").mkdir(parents=True, exist_ok=True)
+        if not (shaped / "palmcast" / "engine").exists():
+            shutil.copytree(REPO / "palmcast" / "engine", shaped / "palmcast" / "engine", ignore=shutil.ignore_patterns("__pycache__"))
+            (shaped / "palmcast" / "__init__.py").write_text("")
+    root = REPO if shaped is None else smoke_shaped(shaped)
+    if not (root / "artifacts" / "latest" / "smoke.json").is_file():
         raise SystemExit("build the smoke study first: palmcast run")
-    other = clone(REPO, Path("/tmp/palmcast-bench-before") / "proj", before)
-    pairs = {"before": other, "after": REPO}
+    other = clone(root, root.parent / "proj-before", before)
+    pairs = {"before": other, "after": root}
     whole = {"PALMCAST_FASTPATH": "0"}
     res = compare(pairs, {
         "no-op run (front door, as users get it)": (("run", "-q"), {}, False),
@@ -110,7 +117,38 @@ def smoke(before: Path, repeat: int) -> None:
         "first no-op run after checked.bin removed": (("run", "-q"), whole, True),
         "status (whole engine)": (("status",), whole, False),
     }, repeat)
-    report("smoke study", res, {"no-op run (front door, as users get it)", "no-op run (whole engine)"})
+    report("smoke study" if shaped is None else f"a store shaped like the smoke study's ({root})", res, {"no-op run (front door, as users get it)", "no-op run (whole engine)"})
+
+
+SHAPED_STAGE = """
+def run(ctx):
+    out = ctx.outputs["out"]
+    n, per = ctx.params["files"], ctx.params["per_dir"]
+    for i in range(n):
+        d = out / f"d{i // per:03d}"
+        d.mkdir(parents=True, exist_ok=True)
+        (d / f"f{i:05d}.bin").write_bytes(bytes([i % 251]) * (64 + i % 512))
+"""
+
+
+def smoke_shaped(root: Path, stages: int = 29, big: int = 10_000) -> Path:
+    """A project shaped like the smoke study's store, built in seconds: ``stages`` artifacts in a
+    chain, the first with ``big`` files in directories of 100 (the synthesize shards' output), the
+    others with 24 files each (about 10,700 files in all, as the smoke study's 29 artifacts)."""
+    if (root / "artifacts" / "latest" / "smoke.json").is_file():
+        return root
+    (root / "stages").mkdir(parents=True, exist_ok=True)
+    (root / "stages" / "s.py").write_text(SHAPED_STAGE)
+    lines = ["profiles:", "  smoke:", "    params:"]
+    lines += [f"      s{i}: {{files: {big if i == 0 else 24}, per_dir: {100 if i == 0 else 8}, salt: {i}}}" for i in range(stages)]
+    lines.append("stages:")
+    for i in range(stages):
+        lines += [f"  s{i}:", "    entry: stages/s.py:run", f"    params: s{i}", "    outputs: [out]"]
+        if i:
+            lines.append(f"    inputs: {{up: s{i - 1}.out}}")
+    (root / "pipeline.yaml").write_text("\n".join(lines) + "\n")
+    timed(root, "run", "-q")
+    return root
 
 
 def seed_caches(src: Path, dest: Path) -> None:
@@ -163,12 +201,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--before", type=Path, required=True, help="a checkout of the baseline engine (e.g. main)")
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--smoke", action="store_true")
+    ap.add_argument("--shaped", type=Path, default=None, help="with --smoke: a store of the smoke study's shape built here instead")
     ap.add_argument("--rehearsal", type=Path, default=None, help="the rehearsal's download (written if missing)")
     ap.add_argument("--prepare-only", action="store_true", help="only write the rehearsal's download")
     args = ap.parse_args(argv)
     print(f"{os.uname().nodename}, {os.cpu_count()} CPUs, load average at start {os.getloadavg()[0]:.2f}")
     if args.smoke:
-        smoke(args.before.resolve(), args.repeat)
+        smoke(args.before.resolve(), args.repeat, args.shaped)
     if args.rehearsal is not None:
         rehearsal(args.rehearsal, args.before.resolve(), args.repeat, args.prepare_only)
     print(f"\nload average at end {os.getloadavg()[0]:.2f}")
