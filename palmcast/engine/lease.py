@@ -20,7 +20,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from palmcast.engine.jsonio import warn
+from palmcast.engine.jsonio import loads, warn
 
 
 def _dir(store: Any) -> Path:
@@ -47,9 +47,13 @@ def take_lease(owner: object, store: Any, keys: set[str]) -> Callable[[], None]:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX)
             os.write(fd, json.dumps(sorted(keys)).encode())
-        except BaseException:
+        except BaseException as e:
             os.close(fd)
             os.unlink(path)
+            if isinstance(e, OSError):
+                from palmcast.engine.atomic import named
+
+                raise named(e, path) from None
             raise
 
     def release(fd: int = fd, path: Path = path) -> None:
@@ -84,7 +88,7 @@ def leased_keys(store: Any) -> Iterator[set[str]]:
                     fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
                 except BlockingIOError:  # held: the run is alive
                     try:
-                        data = json.loads(os.read(fd, 1 << 30) or b"[]")
+                        data = loads(os.read(fd, 1 << 30) or b"[]")
                     except ValueError:
                         data = None
                     if not isinstance(data, list):

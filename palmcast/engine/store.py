@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from palmcast.engine.errors import StoreError
-from palmcast.engine.jsonio import is_str_map, warn, write_atomic
+from palmcast.engine.jsonio import is_str_map, read_file, warn, write_atomic
 
 
 def manifest_problem(m: Any, key: str) -> str | None:
@@ -132,7 +132,7 @@ class Store:
     def manifest(self, key: str) -> dict[str, Any]:
         p = self.path(key) / "manifest.json"
         try:
-            m = json.loads(p.read_bytes())
+            m = read_file(p)
         except OSError:
             raise StoreError(f"{p}: no such artifact (run the stage first)") from None
         except ValueError as e:
@@ -143,18 +143,18 @@ class Store:
         return m
 
     def damage(self, key: str, digest: Any = None) -> str | None:
-        """Why the complete artifact ``key`` may not be reused, from what is cheap to check:
-        its manifest's shape, and each output file's size and mtime against the manifest. A
-        file whose mtime alone differs (a store copied without ``-p``) is hashed and compared
-        (``digest(path, stat)``, e.g. the stat cache's, else a plain hash), and so is one whose
-        inode or ctime changed since the artifact last passed (written in place with its mtime
-        put back). None when it passes (``verify`` re-hashes every byte). An artifact that passed
-        before and whose files are all unchanged since passes at once (``checked``)."""
+        """Why the complete artifact ``key`` may not be reused (None: it may): its manifest's
+        shape, and every file and directory against the manifest (``vouch.check``: type, size,
+        the digest of each file no earlier passing check vouches for, no name the manifest does
+        not list). An artifact that passed before and whose files and directories are all
+        unchanged since passes at once (``checked``). ``digest(path, stat)``: e.g. the stat
+        cache's, else a plain hash. ``verify`` re-hashes every byte whatever was checked."""
         if self.checked.passes(self._base_s, key):
             return None
+        from palmcast.engine.vouch import check
+
         before = self.checked.previous(key)
-        base = self.path(key)
-        base_s = os.fspath(base)
+        base_s = os.fspath(self.path(key))
         try:  # before it is read: a change after this shows as another signature next time
             mst = os.stat(f"{base_s}/manifest.json")
         except OSError:
@@ -163,29 +163,10 @@ class Store:
             m = self.manifest(key)
         except StoreError as e:
             return str(e).split("; ")[0]
-        mtimes = m.get("mtimes") if isinstance(m.get("mtimes"), dict) else {}
         seen: dict[str, tuple[list[str], list[int]]] = {}  # dir -> (names, their signatures as checked)
-        for name, o in m["outputs"].items():
-            files = {name: (o["size"], o["digest"])} if o["type"] == "file" else {
-                f"{name}/{rel}": (v[0], v[1]) for rel, v in o["files"].items()}
-            for rel, (size, want) in files.items():
-                p = f"{base_s}/{rel}"  # rel is a relative POSIX path (the manifest's shape was checked)
-                try:
-                    st = os.stat(p)
-                except OSError:
-                    return f"{p}: missing"
-                if st.st_size != size:
-                    return f"{p}: size differs from the manifest"
-                since = before.get(rel)  # (inode, ctime) at its last pass: another means it was written or replaced
-                if mtimes.get(rel) not in (None, st.st_mtime_ns) or since not in (None, (st.st_ino, st.st_ctime_ns)):
-                    from palmcast.engine.hashing import hash_file
-
-                    if (digest(p, st) if digest else hash_file(p, st.st_size)) != want:
-                        return f"{p}: content differs from the manifest"
-                d, _, n = rel.rpartition("/")
-                names, sigs = seen.get(d) or seen.setdefault(d, ([], []))
-                names.append(n)
-                sigs.extend((st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns))
+        problem = check(base_s, m, before, digest, seen)
+        if problem is not None:
+            return problem
         if mst is not None:  # remembered with the signatures this check saw, not later ones
             names, sigs = seen.setdefault("", ([], []))
             names.insert(0, "manifest.json")
@@ -274,6 +255,19 @@ class Store:
         fsync_dir(final.parent)
         return final
 
+    def remove(self, key: str) -> None:
+        """Remove artifact ``key`` so that a kill at any moment leaves it whole or gone: it is
+        renamed out of the store (into ``.tmp``, where ``sweep_tmp`` and the next build of the
+        key remove leftovers) before a single file of it is deleted (call holding its lock)."""
+        final = self.path(key)
+        if not os.path.lexists(final):
+            return
+        gone = self.base / ".tmp" / f"{key}.{os.getpid()}.{os.urandom(4).hex()}.gone"
+        gone.parent.mkdir(parents=True, exist_ok=True)
+        os.rename(final, gone)
+        fsync_dir(final.parent)
+        rmtree(gone)
+
     def keys(self) -> list[str]:
         """Every complete artifact key in the store."""
         out: list[str] = []
@@ -293,7 +287,7 @@ class Store:
         """The profile's latest index; a missing or damaged one reads as empty (it is rebuilt by runs)."""
         f = self.latest_file(profile)
         try:
-            d = json.loads(f.read_bytes())
+            d = read_file(f)
         except FileNotFoundError:
             return {}
         except (OSError, ValueError):
