@@ -12,6 +12,7 @@ import time
 import pytest
 from engine_helpers import built, cli, env, run, write, write_spec
 
+from palmcast.engine.hashing import RACY_NS
 from palmcast.engine.store import Store
 
 
@@ -39,10 +40,32 @@ EDITS = [  # (file, old, new, a stage that must go stale)
 ]
 
 
+def _settle(root):
+    """Wait until every file of the copy is older than the caches' racy window (mtime and ctime):
+    only then do the stat and code caches keep entries, so only then is the ctime comparison used.
+    (A ctime cannot be set back, so this waits; nothing is measured.)"""
+    newest = max(max(p.lstat().st_mtime_ns, p.lstat().st_ctime_ns) for p in root.rglob("*"))
+    while time.time_ns() - newest <= RACY_NS:
+        time.sleep((RACY_NS - (time.time_ns() - newest)) / 1e9 + 0.01)
+
+
+def _cached_sig(root, rel):
+    """The (size, mtime, inode, ctime) the stat cache (data) or the code cache (source) holds for ``rel``."""
+    if rel.endswith(".py"):
+        e = json.loads((root / ".palmcast/codecache.json").read_text())["files"].get(rel)
+    else:
+        e = json.loads((root / ".palmcast/statcache.json").read_text())["entries"].get(str(root / rel))
+    return None if e is None else tuple(e[:4])
+
+
 @pytest.mark.parametrize("rel,old,new,stage", EDITS, ids=[e[0] for e in EDITS])
 def test_in_place_edit_with_size_and_mtime_restored_is_seen(proj, rel, old, new, stage):
+    _settle(proj)
     assert set(_status(proj).values()) == {"up-to-date"}  # warms the stat and code caches
     assert set(_status(proj).values()) == {"up-to-date"}
+    st = (proj / rel).stat()
+    # the file is cached: the next status compares its stat with this entry, ctime included
+    assert _cached_sig(proj, rel) == (st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns)
     _edit_keeping_size_and_mtime(proj / rel, old, new)
     assert _status(proj)[stage] == "stale"
     assert stage in built(run(proj))
@@ -165,34 +188,46 @@ def test_a_stage_that_modifies_its_input_fails(tmp_path, how):
     assert "a" in built(rec) and "damaged" in rec["stages"]["a"]["reason"]
 
 
-SLOW = """
-import time
+HELD = """
+import os, time
+from pathlib import Path
 
 def run(ctx):
-    if "x" in ctx.inputs:
-        time.sleep(ctx.params["sleep"])
+    if "x" in ctx.inputs:  # b: say it is building, then wait for the test's go
+        marks = Path(os.environ["PALMCAST_ROOT"]) / "marks"
+        (marks / "b.building").write_text(str(os.getpid()))
+        while not (marks / "go").exists():
+            time.sleep(0.01)
         ctx.outputs["out"].write_text(ctx.inputs["x"].read_text() + "!")
     else:
-        ctx.outputs["out"].write_text(ctx.name)
+        ctx.outputs["out"].write_text(ctx.name + str(ctx.params["tag"]))
 """
 
 
+@pytest.mark.timeout(180)
 def test_gc_during_a_run_keeps_the_runs_fresh_artifacts(tmp_path):
-    write_spec(tmp_path, {"profiles": {"smoke": {"params": {"p": {"sleep": 2.0}}}},
+    # a --set run: its keys are in no profile's plan and it has no latest index yet, so only its
+    # lease keeps a (published, read by the running b) from gc
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {"p": {"tag": 1}}}},
                           "stages": {"a": {"entry": "stages/s.py", "params": "p", "outputs": ["out"]},
                                      "b": {"entry": "stages/s.py", "params": "p", "inputs": {"x": "a.out"}, "outputs": ["out"]}}})
-    write(tmp_path, "stages/s.py", SLOW)
-    p = subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(tmp_path), "run", "-q"],
+    write(tmp_path, "stages/s.py", HELD)
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    p = subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(tmp_path), "run", "-q", "--set", "p.tag=2"],
                          env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 30
+        while not (marks / "b.building").exists():  # rendezvous: a is published, b is building
+            assert p.poll() is None, p.communicate()
+            time.sleep(0.02)
         st = Store(tmp_path)
-        while not (st.keys() and list((tmp_path / "artifacts/.tmp").glob("*"))) and time.monotonic() < deadline:
-            time.sleep(0.05)  # until a is published and b is building
-        assert st.keys(), "a was never built"
+        a_keys = st.keys()
+        assert len(a_keys) == 1, a_keys
         code, out, err = cli(tmp_path, "gc")
         assert code == 0 and "removed 0 artifacts" in out, out + err
-        out, err = p.communicate(timeout=60)
+        assert st.keys() == a_keys
+        (marks / "go").write_text("")
+        out, err = p.communicate()
     finally:
         p.kill()
     assert p.returncode == 0, err
