@@ -122,3 +122,19 @@ def test_set_float_over_int_names_the_change(tmp_path):
     assert "param a.seed changed: 1 -> 1.0" in out
     code, out, _ = cli(root, "status", "--set", "a.seed=true")
     assert "param a.seed changed: 1 -> true" in out
+
+
+def test_publish_through_a_symlink_outside_the_project_is_refused_at_run_time(tmp_path):
+    # the spec names reports/{profile}: a fine path; but reports/ is a symlink to a directory
+    # outside the project, which only the run-time guard (after the build, before the copy) sees
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    root = _project(tmp_path / "proj", _stage_key("publish: reports/{profile}/a.txt"))
+    (root / "reports").symlink_to(outside, target_is_directory=True)
+    rec = run(root)
+    assert rec["_code"] == 1 and rec["stages"]["a"]["action"] == "failed", rec["_err"]
+    assert "reports/smoke/a.txt resolves outside the project (a symlink?)" in rec["stages"]["a"]["error"]
+    assert not list(outside.rglob("*"))  # nothing was written through the link
+    (root / "reports").unlink()  # the link gone, the same artifact publishes inside the project
+    rec = run(root)
+    assert rec["_code"] == 0 and (root / "reports/smoke/a.txt").read_text() == "x", rec["_err"]
