@@ -91,6 +91,66 @@ def test_verify_recompute_rebuilds_under_the_same_cap(tmp_path):
     assert p.returncode != 0 and "NOT DETERMINISTIC  probe" in p.stderr, p.stdout + p.stderr
 
 
+LIBRARIES = """
+import ctypes, glob, json, os
+
+import numpy
+import torch
+from numpy._core._multiarray_umath import __cpu_features__
+
+
+def _openblas_core():
+    # numpy's own OpenBLAS (DYNAMIC_ARCH) says which core's kernels it loaded
+    lib = ctypes.CDLL(glob.glob(os.path.join(os.path.dirname(numpy.__file__), os.pardir, "numpy.libs", "libscipy_openblas*.so"))[0])
+    f = next(getattr(lib, n) for n in ("scipy_openblas_get_corename64_", "openblas_get_corename64_", "openblas_get_corename")
+             if hasattr(lib, n))
+    f.restype = ctypes.c_char_p
+    return f().decode()
+
+
+def run(ctx):
+    d = ctx.outputs["out"]
+    d.mkdir()
+    (d / "libs.json").write_text(json.dumps({
+        "torch": torch.backends.cpu.get_cpu_capability(),
+        "openblas": _openblas_core(),
+        "numpy": {k: bool(__cpu_features__.get(k)) for k in ("AVX2", "FMA3", "AVX512F", "AVX512_SKX", "AVX512_ICL")},
+    }))
+"""
+AVX512 = AVX2 and "avx512f" in cpuinfo()[1]
+
+
+def _libraries(root: Path, *args: str) -> dict:
+    """What torch, numpy and numpy's OpenBLAS say of their own kernels inside a build (a fresh
+    worker process: the variables act only when a library loads)."""
+    root.mkdir()
+    write_spec(root, {"default_profile": "smoke", "profiles": {"smoke": {"params": {}}},
+                      "stages": {"libs": {"entry": "stages/libs.py", "outputs": ["out"]}}})
+    write(root, "stages/libs.py", LIBRARIES)
+    e = {k: v for k, v in env().items() if k not in X86_64_V3}
+    e["PYTHONPATH"] = str(REPO)
+    p = subprocess.run([sys.executable, "-m", "palmcast.engine", "-C", str(root), "run", "-q", "--json", *args],
+                       capture_output=True, text=True, env=e)
+    assert p.returncode == 0, p.stderr
+    key = json.loads(p.stdout)["stages"]["libs"]["key"]
+    return json.loads((root / "artifacts" / key[:2] / key / "out" / "libs.json").read_text())
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not AVX2, reason="the cap applies to x86-64 CPUs with AVX2 and FMA")
+def test_the_libraries_themselves_run_avx2_kernels_under_the_cap(tmp_path):
+    capped = _libraries(tmp_path / "capped")
+    native = _libraries(tmp_path / "native", "--kernels", "native")
+    assert capped["torch"] == "AVX2", capped
+    assert capped["openblas"] == "Haswell", capped
+    assert capped["numpy"]["AVX2"] and capped["numpy"]["FMA3"], capped
+    assert not capped["numpy"]["AVX512_SKX"] and not capped["numpy"]["AVX512_ICL"], capped
+    if AVX512:  # here the cap is what makes the difference: natively each library takes AVX-512
+        assert native["torch"] == "AVX512", native
+        assert native["openblas"] != "Haswell", native
+        assert native["numpy"]["AVX512_SKX"], native
+
+
 def test_the_command_line_offers_exactly_the_modes():
     from palmcast.engine.cli import build_parser
     from palmcast.engine.kernels import DEFAULT, MODES
