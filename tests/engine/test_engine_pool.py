@@ -100,28 +100,28 @@ def test_a_worker_that_exits_mid_unit_fails_only_that_unit(tmp_path):
     assert not list((tmp_path / "artifacts" / ".tmp").iterdir())
 
 
+@pytest.mark.timeout(60)  # a hang guard: a worker that never exits fails here
 def test_idle_workers_exit_when_the_run_ends(tmp_path):
     make(tmp_path)
     views = shard_views(tmp_path)
-    deadline = time.time() + 10
-    while time.time() < deadline:
+    while True:
         try:
             os.kill(views[0]["pid"], 0)
         except ProcessLookupError:
             break
         time.sleep(0.05)
-    else:
-        pytest.fail("the pool worker outlived the run")
 
 
 # At -j 1 the runner queues the next ready unit behind the busy worker (local_executor.queue).
 TIMED = """
-import json, os, time
+import json, os
 
 def run(ctx):
     if ctx.shard.index == FAIL:
         raise RuntimeError("shard failed on purpose")
-    time.sleep(0.6 if ctx.shard.index == 0 else 0.0)
+    for _ in range(6 if ctx.shard.index == 0 else 1):  # the work, counted in lines of ticks.log
+        with open(os.path.join(os.environ["PALMCAST_ROOT"], "ticks.log"), "a") as f:
+            f.write("tick\\n")
     ctx.outputs["out"].write_text(json.dumps({"pid": os.getpid(), "start": START}))
 
 def merge(ctx):
@@ -135,8 +135,12 @@ def make_timed(root, fail: int = -1) -> None:
     write(root, "stages/s.py", TIMED.replace("FAIL", str(fail)).replace("START", "0"))
 
 
-def test_a_queued_unit_is_timed_and_announced_from_its_own_start(tmp_path):
+def test_a_queued_unit_is_timed_and_announced_from_its_own_start(tmp_path, monkeypatch):
+    import types
+
     from engine_helpers import cli
+
+    from palmcast.engine import schedule
 
     make_timed(tmp_path)
     code, out, err = cli(tmp_path, "run", "-j", "1")
@@ -145,10 +149,16 @@ def test_a_queued_unit_is_timed_and_announced_from_its_own_start(tmp_path):
              if ln.split()[1:2] in (["running"], ["built"]) and ln.split()[2].startswith("a#")]
     units = [f"a#shard-{i}-of-4" for i in range(4)] + ["a#merge"]
     assert lines == [[w, u] for u in units for w in ("running", "built")]  # one at a time, in order
+    # the runner's clock, for this run, counts the ticks the stages wrote (no wall time): shard 0
+    # writes 6, each other shard 1; shard 1 waits queued in the worker's pipe while shard 0 works
+    ticks = tmp_path / "ticks.log"
+    ticks.unlink()
+    monkeypatch.setattr(schedule, "time", types.SimpleNamespace(
+        monotonic=lambda: float(len(ticks.read_text().split()) if ticks.exists() else 0)))
     rec = run(tmp_path, "-j", "1", "--force", "a")
     durations = {u: rec["stages"]["a"]["units"][u]["duration_s"] for u in units}
-    assert durations["a#shard-0-of-4"] >= 0.6
-    assert durations["a#shard-1-of-4"] < 0.4  # queued behind shard 0: not charged its 0.6 s
+    assert durations["a#shard-0-of-4"] >= 6
+    assert durations["a#shard-1-of-4"] <= 1  # queued behind shard 0: not charged its 6 ticks
 
 
 def test_a_unit_queued_behind_a_failure_never_starts(tmp_path):
@@ -183,28 +193,55 @@ def test_only_a_lone_reusable_worker_gets_a_job_queued(tmp_path, monkeypatch, jo
     assert len(taken) == queued  # shards 1-3 behind their predecessors; the merge waits for all four
 
 
+QUEUE_SEEN = """
+import os, signal, time
+
+def run(ctx):
+    if ctx.shard.index == 0:
+        marks = os.environ["PALMCAST_ROOT"]
+        while not os.path.exists(os.path.join(marks, "queued")):  # written by the runner's queue (the test's wrapper)
+            time.sleep(0.01)
+        if os.path.exists(os.path.join(marks, "to-group")):
+            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C reaches the worker too
+        os.kill(os.getppid(), signal.SIGINT)  # and the runner (this test's process)
+        while True:
+            time.sleep(0.05)
+    ctx.outputs["out"].write_text("x")
+
+def merge(ctx):
+    ctx.outputs["out"].write_text("m")
+"""
+
+
+@pytest.mark.timeout(60)  # a hang guard: a job never queued (or a signal never heard) holds shard 0 forever
 @pytest.mark.parametrize("to_group", [True, False], ids=["ctrl-c", "sigint-to-the-runner-only"])
-def test_ctrl_c_at_j1_never_starts_the_queued_unit(tmp_path, to_group):
-    import signal
-    import subprocess
-    import sys
+def test_ctrl_c_at_j1_never_starts_the_queued_unit(tmp_path, monkeypatch, to_group):
+    """The run is in this process; shard 0 signals it once the runner has queued shard 1 behind it
+    (the rendezvous: the queue writes ``queued``), so shard 1 is in the worker's pipe when Ctrl-C comes."""
+    from engine_helpers import cli
 
-    from engine_helpers import env
+    from palmcast.engine import local_executor
 
+    real = local_executor.LocalExecutor.queue
+    queued = []
+
+    def marking(self, uid, *a):
+        ok = real(self, uid, *a)
+        if ok:
+            queued.append(uid)
+            (tmp_path / "queued").write_text(uid)
+        return ok
+
+    monkeypatch.setattr(local_executor.LocalExecutor, "queue", marking)
     write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}},
                           "stages": {"a": {"entry": "stages/s.py", "outputs": ["out"], "shards": 3}}})
-    write(tmp_path, "stages/s.py", "import time\n\ndef run(ctx):\n    time.sleep(1.0 if ctx.shard.index == 0 else 0)\n"
-                                   "    ctx.outputs['out'].write_text('x')\n\n\ndef merge(ctx):\n    ctx.outputs['out'].write_text('m')\n")
-    proc = subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(tmp_path), "run", "-q", "-j", "1"],
-                            env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    write(tmp_path, "stages/s.py", QUEUE_SEEN)
+    if to_group:
+        (tmp_path / "to-group").write_text("")
+    code, out, err = cli(tmp_path, "run", "-q", "-j", "1")
+    assert code == 130, out + err
+    assert queued[:1] == ["a#shard-1-of-3"], queued
     building = tmp_path / "artifacts" / ".tmp"
-    deadline = time.time() + 60
-    while time.time() < deadline and not (building.is_dir() and any(building.iterdir())):
-        time.sleep(0.02)
-    time.sleep(0.3)  # shard 0 is sleeping, shard 1 queued behind it
-    (os.killpg if to_group else os.kill)(proc.pid, signal.SIGINT)
-    out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, out + err
     assert not list(building.glob("*"))
     published = [p for p in (tmp_path / "artifacts").glob("??/*") if (p / "manifest.json").is_file()]
     assert published == []  # neither the interrupted shard nor the one queued behind it
