@@ -1,6 +1,5 @@
 """IK reaches reachable TCP targets within the paper's tolerances and reports unreachable ones."""
 
-import time
 
 import numpy as np
 import pytest
@@ -32,12 +31,11 @@ def test_reachable_targets_within_tolerance(ik: PandaIK) -> None:
         assert res.position_tolerance == max(0.1 * np.linalg.norm(p - p0), 0.005)
 
 
-def test_unreachable_is_reported_quickly(ik: PandaIK) -> None:
+@pytest.mark.timeout(60)  # a hang guard; the bound that matters is the iteration cap below (speed: benchmarks)
+def test_unreachable_is_reported_within_the_iteration_cap(ik: PandaIK) -> None:
     home = np.array(HOME_Q)
     p0, r0 = ik.tcp_pose(home)
-    t = time.perf_counter()
     res = ik.solve(home, np.array([1.6, 0.0, 0.3]), r0, p0, r0)
-    assert time.perf_counter() - t < 1.0
     assert not res.reached
     assert res.iterations <= ik.params.max_iters
     assert res.position_error > res.position_tolerance

@@ -39,31 +39,30 @@ def test_file_digest_is_blake3_small_and_mmap(tmp_path):
 
 
 FORK_AFTER_HASH = """
-import os, sys, time
+import os, sys
 from palmcast.engine.hashing import hash_file
 path = sys.argv[1]
 want = hash_file(path)  # starts BLAKE3's global thread pool in this process
 pid = os.fork()
 if pid == 0:
     os._exit(0 if hash_file(path) == want else 3)
-deadline = time.monotonic() + 20
-while time.monotonic() < deadline:
-    done, status = os.waitpid(pid, os.WNOHANG)
-    if done:
-        sys.exit(os.waitstatus_to_exitcode(status))
-    time.sleep(0.02)
-os.kill(pid, 9)
-sys.exit("the forked child hung hashing")
+sys.exit(os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]))  # a child that hangs: the test's timeout
 """
 
 
+@pytest.mark.timeout(120)  # a hang guard: a child waiting on its parent's BLAKE3 threads never ends
 def test_a_forked_child_hashes_large_files_after_its_parent_did(tmp_path):
     # a pool worker is forked from a runner that may have hashed large files already
     big = tmp_path / "b"
     big.write_bytes(os.urandom(4 * MMAP_THRESHOLD))
-    res = subprocess.run([sys.executable, "-c", FORK_AFTER_HASH, str(big)], capture_output=True, text=True,
-                         timeout=120, env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])})
-    assert res.returncode == 0, res.stderr
+    proc = subprocess.Popen([sys.executable, "-c", FORK_AFTER_HASH, str(big)], stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])})
+    try:
+        err = proc.communicate()[1]
+    finally:  # the test's timeout (a hung child) ends here too: leave no process behind
+        if proc.poll() is None:
+            os.killpg(proc.pid, 9)
+    assert proc.returncode == 0, err
 
 
 def test_canonical_json_ignores_key_order():

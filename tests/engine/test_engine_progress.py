@@ -4,11 +4,14 @@ ETA in a log, and a table of every stage at the end."""
 from __future__ import annotations
 
 import re
-import time
+import subprocess
+import sys
 
-from engine_helpers import cli_proc, write, write_spec
+import pytest
+from engine_helpers import cli_proc, env, write, write_spec
 
 from palmcast.engine.progress import (
+    WRITE_EVERY_S,
     ProgressWriter,
     Snapshot,
     describe,
@@ -19,13 +22,16 @@ from palmcast.engine.progress import (
 from palmcast.engine.reporter import summary_table
 
 SLOW = """
-import time
+import os, time
 
 def run(ctx):
-    for _ in ctx.progress(range(8), desc="clips"):
-        time.sleep(0.25)
+    for i in ctx.progress(range(8), desc="clips"):
+        if i < 3:  # apart by more than the writer's WRITE_EVERY_S, so that the count 3 is written
+            time.sleep(PAUSE)
+        while i == 3 and not os.path.exists("go"):  # until the test has seen a progress line
+            time.sleep(0.02)
     ctx.outputs["out"].write_text("x")
-"""
+""".replace("PAUSE", str(WRITE_EVERY_S + 0.05))
 
 
 def test_eta_and_duration_format():
@@ -45,20 +51,24 @@ def test_writer_round_trips_and_records_the_last_count(tmp_path):
     assert read(tmp_path / "absent") is None
 
 
+@pytest.mark.timeout(120)  # a hang guard: no progress line ever printed holds the stage
 def test_log_gets_timestamped_progress_lines_and_a_final_table(tmp_path):
     write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}},
                           "stages": {"slow": {"entry": "stages/slow.py", "outputs": ["out"]},
                                      "quick": {"entry": "stages/quick.py", "outputs": ["out"]}}})
     write(tmp_path, "stages/slow.py", SLOW)
     write(tmp_path, "stages/quick.py", "def run(ctx):\n    ctx.outputs['out'].write_text('q')\n")
-    t0 = time.monotonic()
-    p = cli_proc(tmp_path, "run", extra_env={"PALMCAST_PROGRESS_EVERY": "0.6"})
-    assert p.returncode == 0, p.stdout + p.stderr
-    lines = p.stdout.splitlines()
-    progress = [ln for ln in lines if re.fullmatch(r"\d\d:\d\d:\d\d slow clips \d/8, .*ETA \d+s \(\d+s elapsed\)", ln)]
-    assert progress, p.stdout
-    assert time.monotonic() - t0 < 30
-    assert any(re.fullmatch(r"\d\d:\d\d:\d\d running  slow  \(never built in profile 'smoke'\)", ln) for ln in lines), p.stdout
+    proc = subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(tmp_path), "run"], text=True,
+                            env={**env(), "PALMCAST_PROGRESS_EVERY": "0.6"}, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    lines = []
+    for ln in proc.stdout:  # the stage holds at clip 3 until a progress line has come
+        lines.append(ln.rstrip("\n"))
+        if re.fullmatch(r"\d\d:\d\d:\d\d slow clips 3/8, .*ETA \d+s \(\d+s elapsed\)", lines[-1]):
+            (tmp_path / "go").write_text("")
+    err = proc.stderr.read()
+    assert proc.wait() == 0, "\n".join(lines) + err
+    assert (tmp_path / "go").exists(), lines
+    assert any(re.fullmatch(r"\d\d:\d\d:\d\d running  slow  \(never built in profile 'smoke'\)", ln) for ln in lines), lines
     head = lines.index(next(ln for ln in lines if ln.startswith("stage ")))
     table = lines[head:head + 3]
     assert table[0].split() == ["stage", "action", "wall", "key"]

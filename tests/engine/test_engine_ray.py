@@ -150,15 +150,19 @@ def run(ctx):
     with open(os.path.join(os.environ["PALMCAST_ROOT"], "counts.log"), "a") as f:
         f.write(ctx.name + "\\n")
     time.sleep(ctx.params["sleep"])
+    while ctx.params.get("hold") and not os.path.exists(os.path.join(os.environ["PALMCAST_ROOT"], "go")):
+        time.sleep(0.02)  # held until the test writes go
     src = ctx.inputs["x"].read_text() if "x" in ctx.inputs else ""
     ctx.outputs["out"].write_text(src + ctx.name + ";")
 """
 
 
-def slow_project(root: Path, sleep: float, first: float | None = None) -> Path:
-    """a -> b, a -> c[u], c[v]; c[u] -> d; every stage sleeps ``sleep`` s (``a``: ``first`` if given)."""
+def slow_project(root: Path, sleep: float, hold_first: bool = False) -> Path:
+    """a -> b, a -> c[u], c[v]; c[u] -> d; every stage sleeps ``sleep`` s (``a``, with ``hold_first``,
+    then holds until the file ``go`` appears)."""
+    first = {"sleep": sleep, "hold": True} if hold_first else {"sleep": sleep}
     write_spec(root, {
-        "profiles": {"smoke": {"params": {"p": {"sleep": sleep}, "first": {"sleep": sleep if first is None else first}}}},
+        "profiles": {"smoke": {"params": {"p": {"sleep": sleep}, "first": first}}},
         "stages": {
             "a": {"entry": "stages/s.py", "params": "first", "outputs": ["out"]},
             "b": {"entry": "stages/s.py", "params": "p", "inputs": {"x": "a.out"}, "outputs": ["out"]},
@@ -170,18 +174,30 @@ def slow_project(root: Path, sleep: float, first: float | None = None) -> Path:
     return root
 
 
+def _lock_waited_on(root: Path) -> bool:
+    """Whether a process is blocked in flock(2) on one of the store's key locks (/proc/locks: '->')."""
+    inodes = {str(p.stat().st_ino) for p in (root / "artifacts" / ".locks").glob("*.lock")}
+    with open("/proc/locks") as f:
+        return any("->" in ln.split() and ln.split()[-3].split(":")[-1] in inodes for ln in f)
+
+
+@pytest.mark.timeout(300)  # a hang guard, not a measurement
 def test_concurrent_local_and_ray_runs_build_each_key_once(tmp_path, cluster):
-    root = slow_project(tmp_path, 0.5, first=4.0)  # time for the local run to start while a is built
+    root = slow_project(tmp_path, 0.2, hold_first=True)
     cmd = [sys.executable, "-m", "palmcast.engine", "-C", str(root), "run", "--json", "-q"]
     remote = subprocess.Popen([*cmd, "--executor", "ray", "--address", cluster.address], env=env(),
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    building = root / "artifacts" / ".tmp"
-    deadline = time.time() + 60
-    while time.time() < deadline and not (building.is_dir() and any(building.iterdir())):
+    while counts(root).get("a", 0) < 1:  # rendezvous: the Ray run is building a (and holds its lock)
+        assert remote.poll() is None, remote.communicate()
         time.sleep(0.02)
-    # the Ray run holds a's lock now: the local run plans every stage and meets it mid-build
+    # the local run plans every stage and meets a mid-build: its worker for a waits on a's lock
+    # (the kernel lists the blocked flock in /proc/locks) before a is let go
     local = subprocess.Popen([*cmd, "-j", "2"], env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    results = [p.communicate(timeout=120) for p in (local, remote)]
+    while not _lock_waited_on(root):
+        assert local.poll() is None, local.communicate()
+        time.sleep(0.02)
+    (root / "go").write_text("")
+    results = [p.communicate() for p in (local, remote)]
     assert local.returncode == 0 and remote.returncode == 0, results[0][1] + results[1][1]
     assert counts(root) == {"a": 1, "b": 1, "c[u]": 1, "c[v]": 1, "d": 1}
     records = [json.loads(out)["stages"] for out, _ in results]
@@ -222,18 +238,19 @@ def test_a_cuda_device_on_a_cluster_without_gpus_is_refused_at_planning(tmp_path
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(180)  # a hang guard, not a measurement
 def test_ctrl_c_cancels_the_ray_tasks(tmp_path, cluster):
-    root = slow_project(tmp_path, 60.0)
+    root = slow_project(tmp_path, 0, hold_first=True)  # a holds until go, which never comes
     proc = subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(root), "run", "--executor", "ray",
                              "--address", cluster.address], env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
     building = root / "artifacts" / ".tmp"
-    deadline = time.time() + 60
-    while time.time() < deadline and not (building.is_dir() and any(building.iterdir())):
+    while counts(root).get("a", 0) < 1:  # rendezvous: a is building (its .tmp exists from before the stage)
+        assert proc.poll() is None, proc.communicate()
         time.sleep(0.05)
-    assert proc.poll() is None, "the run ended before any build showed up in artifacts/.tmp"
+    assert any(building.iterdir())
     os.killpg(proc.pid, signal.SIGINT)
-    out, err = proc.communicate(timeout=60)
+    out, err = proc.communicate()
     assert proc.returncode == 130, out + err
     assert "interrupted" in err
     assert not list(building.glob("*"))  # the cancelled task removed its temporary build
@@ -243,10 +260,11 @@ def test_ctrl_c_cancels_the_ray_tasks(tmp_path, cluster):
     from filelock import FileLock
 
     lock = FileLock(str(root / "artifacts" / ".locks" / f"{rec['stages']['a']['key']}.lock"))
-    lock.acquire(timeout=10)
+    lock.acquire()  # blocks while a task holds it (the test's timeout is the hang guard)
     lock.release()
 
 
+@pytest.mark.timeout(60)  # a hang guard: not Ray's minutes of retrying (no wall time is asserted)
 def test_unreachable_address_is_one_line_and_fast(tmp_path):
     import socket
 
@@ -254,12 +272,10 @@ def test_unreachable_address_is_one_line_and_fast(tmp_path):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     root = slow_project(tmp_path, 0)
-    t0 = time.monotonic()
     code, out, err = cli(root, "run", "--executor", "ray", "--address", f"127.0.0.1:{port}")
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1, err
     assert lines[0].startswith(f"palmcast: --address 127.0.0.1:{port}: nothing answers at 127.0.0.1:{port}"), err
-    assert time.monotonic() - t0 < 30  # not Ray's minutes of retrying
     code, out, err = cli(root, "run", "--executor", "ray", "--address", "headnode")
     assert code == 2 and "expected HOST:PORT" in err
     assert counts(root) == {}

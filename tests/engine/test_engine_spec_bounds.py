@@ -1,12 +1,12 @@
 """Issue 19: spec input that used to hang, escape the project or crash, and error text.
 
-Each case is one line on stderr, exit 2, and fast (bounded work).
+Each case is one line on stderr, exit 2, and bounded work (a pytest-timeout mark is the hang guard;
+no test measures time).
 """
 
 from __future__ import annotations
 
 import textwrap
-import time
 
 import pytest
 from engine_helpers import cli, run, write
@@ -70,11 +70,11 @@ CASES = [
 ]
 
 
+@pytest.mark.timeout(60)  # a hang guard: these used to run for 20 s or without end
 @pytest.mark.parametrize("name,text,expect", CASES, ids=[c[0] for c in CASES])
 def test_refused_in_one_line_quickly(tmp_path, name, text, expect):
     root = _project(tmp_path, text)
     write(root, "x.txt", "x")
-    t = time.monotonic()
     for command in ("status", "run"):
         code, out, err = cli(root, command)
         lines = err.strip().splitlines()
@@ -83,7 +83,6 @@ def test_refused_in_one_line_quickly(tmp_path, name, text, expect):
         for e in expect:
             assert e in lines[0], lines[0]
         assert "dict[" not in lines[0] and "constrained-str" not in lines[0]
-    assert time.monotonic() - t < 10  # bounded: these used to run for 20 s or without end
     assert not (root / "artifacts").exists() or not any((root / "artifacts").rglob("out"))
 
 

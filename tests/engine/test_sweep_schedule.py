@@ -188,17 +188,18 @@ def test_two_simultaneous_sweeps_build_each_key_once(fresh):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(240)  # a hang guard, not a measurement
 def test_ctrl_c_stops_every_point_and_leaves_no_partial_build(fresh):
     write(fresh, "stages/mid.py", HOLDING_MID)
     proc = subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(fresh), "run", "-j", "2",
                              "--sweep", "mid.m=1,2"], env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
-    deadline = time.time() + 120  # a guard against a hang, not a measurement
-    while time.time() < deadline and counts(fresh).get("mid", 0) < 2:
+    while counts(fresh).get("mid", 0) < 2:  # rendezvous: both points' mids are building (and hold)
+        assert proc.poll() is None, proc.communicate()
         time.sleep(0.05)
     assert counts(fresh).get("mid") == 2, "both points' mids should be building"
     os.killpg(proc.pid, signal.SIGINT)
-    out, err = proc.communicate(timeout=120)
+    out, err = proc.communicate()
     (fresh / "release").touch()
     assert proc.returncode == 130, out + err
     assert err.count("palmcast: interrupted") == 1

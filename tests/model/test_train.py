@@ -117,6 +117,7 @@ save_checkpoint(m, {str(out)!r})
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(300)
 def test_kill_and_resume_gives_the_same_checkpoint(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(HERE.parents[1])}
     (tmp_path / "a").mkdir()
@@ -125,8 +126,8 @@ def test_kill_and_resume_gives_the_same_checkpoint(tmp_path):
     subprocess.run(_script(tmp_path / "ref_state.pt", ref, 6), check=True, env=env, capture_output=True)
     state = tmp_path / "state.pt"
     proc = subprocess.Popen(_script(state, tmp_path / "never.pt", 6), env=env, stdout=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while not state.exists() and time.monotonic() < deadline:
+    while not state.exists():  # until the first epoch is saved (the test's timeout is the hang guard)
+        assert proc.poll() is None, "the run ended before saving its state"
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
