@@ -39,25 +39,28 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 ENGINE = "palmcast/engine"
 
-# module -> (functions to mutate, or None for all; the test files that guard it)
-GUARDS: dict[str, tuple[list[str] | None, list[str]]] = {
+# module -> (functions to mutate, or None for all; the test files that guard it; a -k expression
+# narrowing them to the tests that reach the module, or None). Narrowed by hand to keep a mutant
+# to seconds on a shared 2-core machine; --all-tests runs every tests/engine file instead.
+GUARDS: dict[str, tuple[list[str] | None, list[str], str | None]] = {
     "hashing": (["settled", "_valid_entry", "StatCache.digest", "StatCache._hit", "StatCache.tree", "StatCache.entries"],
-                ["test_engine_hardening.py", "test_engine_hashing.py", "test_engine_invalidation.py"]),
-    "keys": (["shard_key", "KeyMaker.external", "KeyMaker.closure", "KeyMaker.deps", "KeyMaker.key"], ["test_engine_invalidation.py", "test_engine_hardening.py", "test_engine_commands.py"]),
+                ["test_engine_hashing.py", "test_engine_hardening.py"], "hashing or in_place or damaged_caches"),
+    "keys": (["shard_key", "KeyMaker.external", "KeyMaker.closure", "KeyMaker.deps", "KeyMaker.key"],
+             ["test_engine_invalidation.py", "test_engine_spec_bounds.py"], None),
     "store": (["manifest_problem", "_file_list", "_valid_latest", "Store.complete", "Store.damage", "Store.lock",
-               "Store.clean_tmp", "Store.sweep_tmp", "Store.publish", "Store.latest", "Store.update_latest"], ["test_engine_hardening.py", "test_engine_commands.py", "test_engine_checked.py",
-                     "test_engine_scratch.py", "test_engine_locks.py"]),
-    "integrity": (None, ["test_engine_hardening.py", "test_engine_checked.py", "test_engine_spec_bounds.py"]),
-    "checked": (["_valid", "CheckedArtifacts.passes", "CheckedArtifacts.previous", "CheckedArtifacts.record"], ["test_engine_checked.py", "test_engine_hardening.py"]),
-    "publish": (None, ["test_engine_spec_bounds.py", "test_engine_commands.py", "test_engine_hardening.py",
-                       "test_engine_experiments.py"]),
+               "Store.clean_tmp", "Store.sweep_tmp", "Store.publish", "Store.latest", "Store.update_latest"],
+              ["test_engine_hardening.py", "test_engine_checked.py", "test_engine_scratch.py"], None),
+    "integrity": (None, ["test_engine_hardening.py", "test_engine_checked.py"], None),
+    "checked": (["_valid", "CheckedArtifacts.passes", "CheckedArtifacts.previous", "CheckedArtifacts.record"],
+                ["test_engine_checked.py"], None),
+    "publish": (None, ["test_engine_spec_bounds.py", "test_engine_hardening.py", "test_engine_commands.py"],
+                "publish or flipped"),
     "runner": (["Runner.prepare", "Runner._damage", "Runner._publish", "plan_keys"],
-               ["test_engine_hardening.py", "test_engine_spec_bounds.py", "test_engine_commands.py",
-                "test_engine_invalidation.py"]),
-    "gc": (None, ["test_engine_hardening.py", "test_engine_commands.py", "test_engine_scratch.py",
-                  "test_engine_experiments.py"]),
-    "lease": (None, ["test_engine_hardening.py", "test_engine_locks.py", "test_engine_concurrency.py"]),
-    "flock": (None, ["test_engine_locks.py", "test_engine_concurrency.py"]),
+               ["test_engine_hardening.py", "test_engine_spec_bounds.py"], None),
+    "gc": (None, ["test_engine_hardening.py", "test_engine_commands.py", "test_engine_experiments.py",
+                  "test_engine_scratch.py"], "gc or forget or scratch"),
+    "lease": (None, ["test_engine_locks.py", "test_engine_hardening.py"], "lease or gc or lock"),
+    "flock": (None, ["test_engine_locks.py"], None),
 }
 
 SWAP = {ast.Eq: ast.NotEq, ast.NotEq: ast.Eq, ast.Lt: ast.LtE, ast.LtE: ast.Lt, ast.Gt: ast.GtE, ast.GtE: ast.Gt,
@@ -186,13 +189,16 @@ def _clear_pyc(copy: Path, module: str) -> None:
         p.unlink()
 
 
-def run_tests(copy: Path, files: list[str], workers: int, timeout: float, extra: list[str]) -> tuple[str, float, str]:
+def run_tests(copy: Path, files: list[str], workers: int, timeout: float, extra: list[str],
+              select: str | None = None) -> tuple[str, float, str]:
     """('pass' | 'fail' | 'timeout', seconds, last lines)."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(copy)
     env.pop("PALMCAST_TEST_KILL_AT", None)
     cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "--timeout", str(int(timeout)),
-           *(["-n", str(workers)] if workers > 1 else []), *extra, *[f"tests/engine/{f}" for f in files]]
+           "--basetemp", str(copy / ".pytest-tmp"),  # its own: never the shared /tmp/pytest-of-<user>
+           *(["-n", str(workers)] if workers > 1 else []), *(["-k", select] if select else []), *extra,
+           *[f"tests/engine/{f}" for f in files]]
     t = time.monotonic()
     try:
         p = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, text=True, timeout=timeout + 60,
@@ -249,10 +255,12 @@ def main(argv: list[str] | None = None) -> int:
         assert probe.stdout.strip().startswith(str(copy)), f"the copy is not what imports: {probe.stdout}{probe.stderr}"
         for m, ms in plan.items():
             files = all_files if args.all_tests else GUARDS[m][1]
+            select = None if args.all_tests else GUARDS[m][2]
             target = copy / ENGINE / f"{m}.py"
             original = target.read_bytes()
-            state, secs, tail = run_tests(copy, files, args.workers, args.timeout, extra)
-            print(f"== {m}: {len(ms)} mutants against {', '.join(files)} (unmutated: {state}, {secs:.0f} s)", flush=True)
+            state, secs, tail = run_tests(copy, files, args.workers, args.timeout, extra, select)
+            print(f"== {m}: {len(ms)} mutants against {', '.join(files)}" + (f" -k {select!r}" if select else "")
+                  + f" (unmutated: {state}, {secs:.0f} s)", flush=True)
             if state != "pass":
                 print(f"the tests fail unmutated; fix that first:\n{tail}", file=sys.stderr)
                 return 2
@@ -260,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
                 target.write_bytes(original[:x.start] + x.text.encode() + original[x.end:])
                 _clear_pyc(copy, m)
                 try:
-                    state, secs, tail = run_tests(copy, files, args.workers, args.timeout, extra)
+                    state, secs, tail = run_tests(copy, files, args.workers, args.timeout, extra, select)
                 finally:
                     target.write_bytes(original)
                     _clear_pyc(copy, m)
@@ -268,6 +276,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  [{i}/{len(ms)}] {outcome:16} {secs:5.0f} s  {x.label()}", flush=True)
                 results.append({"module": m, "line": x.line, "op": x.op, "before": x.before, "after": x.after,
                                 "outcome": outcome, "seconds": round(secs, 1), "tail": tail if state != "pass" else ""})
+                if args.json:  # after every mutant: a run cut short keeps what it found
+                    args.json.write_text(json.dumps(results, indent=1))
     print("\n| module | mutants | killed | survived | score |\n|---|---|---|---|---|")
     for m in plan:
         rs = [r for r in results if r["module"] == m]

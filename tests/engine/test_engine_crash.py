@@ -38,8 +38,10 @@ def _mark(unit, step):
             return
         os.write(fd, f"{unit} {step}".encode())
         os.close(fd)
-        while True:
+        runner = os.getppid()
+        while os.getppid() == runner:  # held; a worker whose runner is gone exits (no orphan spins on)
             time.sleep(0.05)
+        os._exit(1)
 
 
 def run(ctx):
@@ -178,11 +180,13 @@ def test_random_sigkill_of_the_whole_run(tmp_path, reference, seed):
                             env={**env(), "CRASH_HOLD_AT": str(at)}, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True)
     held = root / "marks.log.held"
-    while not held.exists():  # rendezvous: a build is held at step `at`
-        assert proc.poll() is None, proc.stderr.read()
-        time.sleep(0.01)
-    time.sleep(rng.uniform(0, 0.3))  # where the rest of the run has got to: anywhere
-    os.killpg(proc.pid, signal.SIGKILL)
+    try:
+        while not held.exists():  # rendezvous: a build is held at step `at`
+            assert proc.poll() is None, proc.stderr.read()
+            time.sleep(0.01)
+        time.sleep(rng.uniform(0, 0.3))  # where the rest of the run has got to: anywhere
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
     assert proc.wait() == -signal.SIGKILL  # the runner was still running: the kill landed mid-run
     proc.stderr.close()
     unit, step = held.read_text().split()
@@ -221,15 +225,19 @@ def test_ctrl_c_stops_cleanly(tmp_path, started_ignoring, to):
                             env={**env(), "CRASH_HOLD_AT": "1"}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True, preexec_fn=_ignore_sigint if started_ignoring else None)
     held = root / "marks.log.held"
-    while not held.exists():
-        assert proc.poll() is None, proc.communicate()
-        time.sleep(0.01)
-    assert any((root / "artifacts" / ".tmp").iterdir())  # a build is in progress
-    if to == "runner":
-        os.kill(proc.pid, signal.SIGINT)
-    else:
-        os.killpg(proc.pid, signal.SIGINT)
-    out, err = proc.communicate()
+    try:
+        while not held.exists():
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.01)
+        assert any((root / "artifacts" / ".tmp").iterdir())  # a build is in progress
+        if to == "runner":
+            os.kill(proc.pid, signal.SIGINT)
+        else:
+            os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate()
+    finally:  # a failure (or the timeout) leaves no held worker behind
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130, out + err
     assert "interrupted" in err
     assert not list((root / "artifacts" / ".tmp").glob("*"))

@@ -196,7 +196,8 @@ def run(ctx):
     if "x" in ctx.inputs:  # b: say it is building, then wait for the test's go
         marks = Path(os.environ["PALMCAST_ROOT"]) / "marks"
         (marks / "b.building").write_text(str(os.getpid()))
-        while not (marks / "go").exists():
+        runner = os.getppid()
+        while not (marks / "go").exists() and os.getppid() == runner:  # (no orphan spins on)
             time.sleep(0.01)
         ctx.outputs["out"].write_text(ctx.inputs["x"].read_text() + "!")
     else:
@@ -215,7 +216,7 @@ def test_gc_during_a_run_keeps_the_runs_fresh_artifacts(tmp_path):
     marks = tmp_path / "marks"
     marks.mkdir()
     p = subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(tmp_path), "run", "-q", "--set", "p.tag=2"],
-                         env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         while not (marks / "b.building").exists():  # rendezvous: a is published, b is building
             assert p.poll() is None, p.communicate()
@@ -229,7 +230,9 @@ def test_gc_during_a_run_keeps_the_runs_fresh_artifacts(tmp_path):
         (marks / "go").write_text("")
         out, err = p.communicate()
     finally:
-        p.kill()
+        (marks / "go").write_text("")
+        if p.poll() is None:
+            os.killpg(p.pid, 9)
     assert p.returncode == 0, err
     assert cli(tmp_path, "verify")[0] == 0
     assert not list((tmp_path / "artifacts/.leases").glob("*.json"))  # released at the end

@@ -198,14 +198,17 @@ import os, signal, time
 
 def run(ctx):
     if ctx.shard.index == 0:
-        marks = os.environ["PALMCAST_ROOT"]
+        marks, runner = os.environ["PALMCAST_ROOT"], os.getppid()
         while not os.path.exists(os.path.join(marks, "queued")):  # written by the runner's queue (the test's wrapper)
+            if os.getppid() != runner:
+                os._exit(1)  # no orphan spins on
             time.sleep(0.01)
         if os.path.exists(os.path.join(marks, "to-group")):
             os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C reaches the worker too
         os.kill(os.getppid(), signal.SIGINT)  # and the runner (this test's process)
-        while True:
+        while os.getppid() == runner:
             time.sleep(0.05)
+        os._exit(1)
     ctx.outputs["out"].write_text("x")
 
 def merge(ctx):

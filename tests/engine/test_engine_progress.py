@@ -24,11 +24,13 @@ from palmcast.engine.reporter import summary_table
 SLOW = """
 import os, time
 
+RUNNER = os.getppid()  # a worker whose runner is gone stops holding (no orphan spins on)
+
 def run(ctx):
     for i in ctx.progress(range(8), desc="clips"):
         if i < 3:  # apart by more than the writer's WRITE_EVERY_S, so that the count 3 is written
             time.sleep(PAUSE)
-        while i == 3 and not os.path.exists("go"):  # until the test has seen a progress line
+        while i == 3 and not os.path.exists("go") and os.getppid() == RUNNER:  # until the test saw a progress line
             time.sleep(0.02)
     ctx.outputs["out"].write_text("x")
 """.replace("PAUSE", str(WRITE_EVERY_S + 0.05))
@@ -61,11 +63,14 @@ def test_log_gets_timestamped_progress_lines_and_a_final_table(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(tmp_path), "run"], text=True,
                             env={**env(), "PALMCAST_PROGRESS_EVERY": "0.6"}, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     lines = []
-    for ln in proc.stdout:  # the stage holds at clip 3 until a progress line has come
-        lines.append(ln.rstrip("\n"))
-        if re.fullmatch(r"\d\d:\d\d:\d\d slow clips 3/8, .*ETA \d+s \(\d+s elapsed\)", lines[-1]):
-            (tmp_path / "go").write_text("")
-    err = proc.stderr.read()
+    try:
+        for ln in proc.stdout:  # the stage holds at clip 3 until a progress line has come
+            lines.append(ln.rstrip("\n"))
+            if re.fullmatch(r"\d\d:\d\d:\d\d slow clips 3/8, .*ETA \d+s \(\d+s elapsed\)", lines[-1]):
+                (tmp_path / "go").write_text("")
+        err = proc.stderr.read()
+    finally:
+        (tmp_path / "go").write_text("")
     assert proc.wait() == 0, "\n".join(lines) + err
     assert (tmp_path / "go").exists(), lines
     assert any(re.fullmatch(r"\d\d:\d\d:\d\d running  slow  \(never built in profile 'smoke'\)", ln) for ln in lines), lines

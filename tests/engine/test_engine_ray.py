@@ -187,16 +187,18 @@ def test_concurrent_local_and_ray_runs_build_each_key_once(tmp_path, cluster):
     cmd = [sys.executable, "-m", "palmcast.engine", "-C", str(root), "run", "--json", "-q"]
     remote = subprocess.Popen([*cmd, "--executor", "ray", "--address", cluster.address], env=env(),
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    while counts(root).get("a", 0) < 1:  # rendezvous: the Ray run is building a (and holds its lock)
-        assert remote.poll() is None, remote.communicate()
-        time.sleep(0.02)
-    # the local run plans every stage and meets a mid-build: its worker for a waits on a's lock
-    # (the kernel lists the blocked flock in /proc/locks) before a is let go
-    local = subprocess.Popen([*cmd, "-j", "2"], env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    while not _lock_waited_on(root):
-        assert local.poll() is None, local.communicate()
-        time.sleep(0.02)
-    (root / "go").write_text("")
+    try:
+        while counts(root).get("a", 0) < 1:  # rendezvous: the Ray run is building a (and holds its lock)
+            assert remote.poll() is None, remote.communicate()
+            time.sleep(0.02)
+        # the local run plans every stage and meets a mid-build: its worker for a waits on a's lock
+        # (the kernel lists the blocked flock in /proc/locks) before a is let go
+        local = subprocess.Popen([*cmd, "-j", "2"], env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        while not _lock_waited_on(root):
+            assert local.poll() is None, local.communicate()
+            time.sleep(0.02)
+    finally:
+        (root / "go").write_text("")
     results = [p.communicate() for p in (local, remote)]
     assert local.returncode == 0 and remote.returncode == 0, results[0][1] + results[1][1]
     assert counts(root) == {"a": 1, "b": 1, "c[u]": 1, "c[v]": 1, "d": 1}
@@ -244,24 +246,29 @@ def test_ctrl_c_cancels_the_ray_tasks(tmp_path, cluster):
     proc = subprocess.Popen([sys.executable, "-m", "palmcast.engine", "-C", str(root), "run", "--executor", "ray",
                              "--address", cluster.address], env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
-    building = root / "artifacts" / ".tmp"
-    while counts(root).get("a", 0) < 1:  # rendezvous: a is building (its .tmp exists from before the stage)
-        assert proc.poll() is None, proc.communicate()
-        time.sleep(0.05)
-    assert any(building.iterdir())
-    os.killpg(proc.pid, signal.SIGINT)
-    out, err = proc.communicate()
-    assert proc.returncode == 130, out + err
-    assert "interrupted" in err
-    assert not list(building.glob("*"))  # the cancelled task removed its temporary build
-    rec = json.loads(sorted((root / "runs").glob("*.json"))[-1].read_text())
-    assert rec["status"] == "interrupted" and rec["stages"]["a"]["action"] == "interrupted"
-    # the task is gone, not left sleeping on the cluster: its key's lock is free again
-    from filelock import FileLock
+    try:
+        building = root / "artifacts" / ".tmp"
+        while counts(root).get("a", 0) < 1:  # rendezvous: a is building (its .tmp exists from before the stage)
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.05)
+        assert any(building.iterdir())
+        os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate()
+        assert proc.returncode == 130, out + err
+        assert "interrupted" in err
+        assert not list(building.glob("*"))  # the cancelled task removed its temporary build
+        rec = json.loads(sorted((root / "runs").glob("*.json"))[-1].read_text())
+        assert rec["status"] == "interrupted" and rec["stages"]["a"]["action"] == "interrupted"
+        # the task is gone, not left sleeping on the cluster: its key's lock is free again
+        from filelock import FileLock
 
-    lock = FileLock(str(root / "artifacts" / ".locks" / f"{rec['stages']['a']['key']}.lock"))
-    lock.acquire()  # blocks while a task holds it (the test's timeout is the hang guard)
-    lock.release()
+        lock = FileLock(str(root / "artifacts" / ".locks" / f"{rec['stages']['a']['key']}.lock"))
+        lock.acquire()  # blocks while a task holds it (the test's timeout is the hang guard)
+        lock.release()
+    finally:  # a failure leaves no task holding on the cluster
+        (root / "go").write_text("")
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
 
 
 @pytest.mark.timeout(60)  # a hang guard: not Ray's minutes of retrying (no wall time is asserted)
