@@ -44,7 +44,8 @@ ENGINE = "palmcast/engine"
 # to seconds on a shared 2-core machine; --all-tests runs every tests/engine file instead.
 GUARDS: dict[str, tuple[list[str] | None, list[str], str | None]] = {
     "hashing": (["settled", "_valid_entry", "StatCache.digest", "StatCache._hit", "StatCache.tree", "StatCache.entries"],
-                ["test_engine_hashing.py", "test_engine_hardening.py"], "hashing or in_place or damaged_caches"),
+                ["test_engine_hashing.py", "test_engine_hardening.py", "test_engine_treecache.py"],
+                "hashing or treecache or in_place or damaged_caches"),
     "keys": (["shard_key", "KeyMaker.external", "KeyMaker.closure", "KeyMaker.deps", "KeyMaker.key"],
              ["test_engine_invalidation.py", "test_engine_spec_bounds.py"], None),
     "store": (["manifest_problem", "_file_list", "_valid_latest", "Store.complete", "Store.damage", "Store.lock",

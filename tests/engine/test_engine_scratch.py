@@ -29,3 +29,19 @@ def test_scratch_survives_failure_and_goes_after_success(tmp_path: Path) -> None
     code, out, _ = cli(tmp_path, "show", "s", "--path")
     assert (Path(out.strip()) / "out").read_text() == "attempt0"  # the retry saw the first scratch
     assert not scratch[0].exists()
+
+
+def test_gc_drops_the_stat_cache_entries_of_files_that_are_gone(tmp_path: Path) -> None:
+    import json
+
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}},
+                          "stages": {"s": {"inputs": {"x": "data/in.txt"}, "outputs": ["out"]}}})
+    write(tmp_path, "data/in.txt", "x")
+    write(tmp_path, "stages/s.py", "def run(ctx):\n    ctx.outputs['out'].write_text(ctx.inputs['x'].read_text())\n")
+    assert cli(tmp_path, "run", "-q")[0] == 0
+    cache = tmp_path / ".palmcast" / "statcache.json"
+    here, gone = str(tmp_path / "data" / "in.txt"), str(tmp_path / "data" / "removed.txt")
+    cache.write_text(json.dumps({"v": 2, "entries": {here: [1, 2, 3, 4, "d"], gone: [1, 2, 3, 4, "d"]}}))
+    code, out, err = cli(tmp_path, "gc")
+    assert code == 0, err
+    assert set(json.loads(cache.read_text())["entries"]) == {here}
