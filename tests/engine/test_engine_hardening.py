@@ -297,3 +297,24 @@ def test_the_input_check_reads_each_upstream_manifest_once(tmp_path):
 
     assert snap.modified({"shard 0 out": {"key": "k", "output": "out"}}, FakeStore()) is None
     assert reads == ["k"]
+
+
+def test_gc_removes_nothing_while_a_live_runs_lease_is_unreadable(proj):
+    import fcntl
+
+    assert run(proj, "--set", "leaf.k=5")["_code"] == 0  # a named run: gc --forget drops its artifacts
+    lease = proj / "artifacts" / ".leases" / "1.unreadable.json"
+    lease.write_text("{not json")
+    fd = os.open(lease, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # held, as by a live run
+    try:
+        before = Store(proj).keys()
+        code, out, err = cli(proj, "gc", "--forget", "smoke+*")
+        assert code == 0 and "removed 0 artifacts" in out, out + err
+        assert "unreadable lease of a running plan; gc keeps everything" in err
+        assert Store(proj).keys() == before
+    finally:
+        os.close(fd)
+        lease.unlink()
+    code, out, err = cli(proj, "gc", "--forget", "smoke+*")
+    assert code == 0 and "removed 0 artifacts" not in out and len(Store(proj).keys()) < len(before), out + err
