@@ -201,16 +201,21 @@ def run(ctx):
             time.sleep(0.01)
         ctx.outputs["out"].write_text(ctx.inputs["x"].read_text() + "!")
     else:
-        ctx.outputs["out"].write_text(ctx.name + str(ctx.params["tag"]))
+        ctx.outputs["out"].write_text(ctx.name + str(ctx.params["tag"]) + str(ctx.shard))
+
+def merge(ctx):
+    ctx.outputs["out"].write_text("".join(s["out"].read_text() for s in ctx.shard_outputs))
 """
 
 
 @pytest.mark.timeout(180)
-def test_gc_during_a_run_keeps_the_runs_fresh_artifacts(tmp_path):
+@pytest.mark.parametrize("shards", [0, 2], ids=["plain", "sharded"])
+def test_gc_during_a_run_keeps_the_runs_fresh_artifacts(tmp_path, shards):
     # a --set run: its keys are in no profile's plan and it has no latest index yet, so only its
-    # lease keeps a (published, read by the running b) from gc
+    # lease keeps a (published, read by the running b; sharded: its shards too) from gc
+    a = {"entry": "stages/s.py", "params": "p", "outputs": ["out"], **({"shards": shards} if shards else {})}
     write_spec(tmp_path, {"profiles": {"smoke": {"params": {"p": {"tag": 1}}}},
-                          "stages": {"a": {"entry": "stages/s.py", "params": "p", "outputs": ["out"]},
+                          "stages": {"a": a,
                                      "b": {"entry": "stages/s.py", "params": "p", "inputs": {"x": "a.out"}, "outputs": ["out"]}}})
     write(tmp_path, "stages/s.py", HELD)
     marks = tmp_path / "marks"
@@ -223,7 +228,7 @@ def test_gc_during_a_run_keeps_the_runs_fresh_artifacts(tmp_path):
             time.sleep(0.02)
         st = Store(tmp_path)
         a_keys = st.keys()
-        assert len(a_keys) == 1, a_keys
+        assert len(a_keys) == 1 + shards, a_keys
         code, out, err = cli(tmp_path, "gc")
         assert code == 0 and "removed 0 artifacts" in out, out + err
         assert st.keys() == a_keys
