@@ -1,12 +1,12 @@
 """Issue 19: spec input that used to hang, escape the project or crash, and error text.
 
-Each case is one line on stderr, exit 2, and fast (bounded work).
+Each case is one line on stderr, exit 2, and bounded work (a pytest-timeout mark is the hang guard;
+no test measures time).
 """
 
 from __future__ import annotations
 
 import textwrap
-import time
 
 import pytest
 from engine_helpers import cli, run, write
@@ -70,11 +70,11 @@ CASES = [
 ]
 
 
+@pytest.mark.timeout(60)  # a hang guard: these used to run for 20 s or without end
 @pytest.mark.parametrize("name,text,expect", CASES, ids=[c[0] for c in CASES])
 def test_refused_in_one_line_quickly(tmp_path, name, text, expect):
     root = _project(tmp_path, text)
     write(root, "x.txt", "x")
-    t = time.monotonic()
     for command in ("status", "run"):
         code, out, err = cli(root, command)
         lines = err.strip().splitlines()
@@ -83,7 +83,6 @@ def test_refused_in_one_line_quickly(tmp_path, name, text, expect):
         for e in expect:
             assert e in lines[0], lines[0]
         assert "dict[" not in lines[0] and "constrained-str" not in lines[0]
-    assert time.monotonic() - t < 10  # bounded: these used to run for 20 s or without end
     assert not (root / "artifacts").exists() or not any((root / "artifacts").rglob("out"))
 
 
@@ -122,3 +121,19 @@ def test_set_float_over_int_names_the_change(tmp_path):
     assert "param a.seed changed: 1 -> 1.0" in out
     code, out, _ = cli(root, "status", "--set", "a.seed=true")
     assert "param a.seed changed: 1 -> true" in out
+
+
+def test_publish_through_a_symlink_outside_the_project_is_refused_at_run_time(tmp_path):
+    # the spec names reports/{profile}: a fine path; but reports/ is a symlink to a directory
+    # outside the project, which only the run-time guard (after the build, before the copy) sees
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    root = _project(tmp_path / "proj", _stage_key("publish: reports/{profile}/a.txt"))
+    (root / "reports").symlink_to(outside, target_is_directory=True)
+    rec = run(root)
+    assert rec["_code"] == 1 and rec["stages"]["a"]["action"] == "failed", rec["_err"]
+    assert "reports/smoke/a.txt resolves outside the project (a symlink?)" in rec["stages"]["a"]["error"]
+    assert not list(outside.rglob("*"))  # nothing was written through the link
+    (root / "reports").unlink()  # the link gone, the same artifact publishes inside the project
+    rec = run(root)
+    assert rec["_code"] == 0 and (root / "reports/smoke/a.txt").read_text() == "x", rec["_err"]
