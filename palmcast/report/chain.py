@@ -6,7 +6,7 @@ from typing import Any
 
 
 def _pct(v: float | None) -> str:
-    return "–" if v is None else f"{100 * v:.0f}%"
+    return "–" if v is None else f"{100 * v:.1f}%"  # one decimal: 29.8% is not the 30% target
 
 
 def markdown(rec: dict[str, Any], pretext: dict[str, Any] | None = None) -> str:
