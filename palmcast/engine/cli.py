@@ -89,6 +89,8 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     r.add_argument("--retries", type=int, default=None, metavar="N", help="with --executor ray: retry a unit whose worker died up to N times (default 2)")
     r.add_argument("--name", default=None, help="a named run: publish under NAME, not the profile (default with --set: named after the overrides)")
     r.add_argument("--sweep", action="append", default=[], metavar="KEY=V1,V2", help="run the grid of these values as named runs and compare them")
+    r.add_argument("--pull", action="store_true", help="first fetch from the remote what the plan lacks (verified), then build the rest")
+    r.add_argument("-r", "--remote", default=None, metavar="NAME", help="with --pull: this remote (default: the default remote)")
     kernels(r)
 
     rs = sub.add_parser("runs", help="run records, newest first, with their headline metrics")
@@ -109,6 +111,32 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     common(s)
     s.add_argument("--explain", action="store_true", help="the whole chain of causes")
     s.add_argument("--json", action="store_true", help="print each stage's state and causes as JSON")
+    s.add_argument("--remote", nargs="?", const="", default=None, metavar="NAME",
+                   help="also say which stale stages the remote (default: the default remote) can supply (asks the remote)")
+
+    def transfer(sp: argparse.ArgumentParser, verb: str) -> None:
+        sp.add_argument("stages", nargs="*", help=f"stages to {verb} with their upstream (globs); default: the whole plan")
+        common(sp)
+        sp.add_argument("--until", default=None, help="everything up to and including this stage")
+        sp.add_argument("-r", "--remote", default=None, metavar="NAME", help="the remote (default: the default remote)")
+
+    ps = sub.add_parser("push", help="upload the plan's built artifacts to a remote (objects first, each manifest last)")
+    transfer(ps, "push")
+    pl = sub.add_parser("pull", help="fetch what the plan lacks from a remote, each file verified against its manifest")
+    transfer(pl, "pull")
+    pl.add_argument("--all", action="store_true", help="also the shards of stages fetched whole (default: only what a run needs)")
+
+    rm = sub.add_parser("remote", help="the remotes of this clone: add, list, remove")
+    acts = rm.add_subparsers(dest="action", required=True, parser_class=_Parser) if only in (None, "remote") else None
+    if acts is not None:
+        ra = acts.add_parser("add", help="add a remote: a directory, or s3://bucket/prefix")
+        ra.add_argument("name")
+        ra.add_argument("url", help="a directory (/path, file:///path) or s3://bucket[/prefix] (any fsspec URL)")
+        ra.add_argument("--default", action="store_true", help="make it the default remote (the first one added is)")
+        ra.add_argument("--endpoint-url", default=None, metavar="URL", help="an S3-compatible server that is not AWS, e.g. http://127.0.0.1:9000")
+        acts.add_parser("list", help="list the remotes (* marks the default)")
+        rr = acts.add_parser("remove", help="forget a remote (deletes nothing on it)")
+        rr.add_argument("name")
 
     d = sub.add_parser("dag", help="print the stage graph, each stage marked up to date or stale")
     common(d)
@@ -132,6 +160,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
                    help="keep only what this profile uses (repeatable); default: what every profile uses")
     g.add_argument("--dry-run", "-n", action="store_true", help="only say what would be removed")
     g.add_argument("--forget", action="append", default=[], metavar="NAME", help="drop these named runs (globs) first; their artifacts go unless a profile or another run needs them")
+    g.add_argument("--remote", default=None, metavar="NAME", help="collect this remote instead of the local store: remove what no run record of this project names")
     return p
 
 
@@ -197,6 +226,11 @@ def cmd_status(args: argparse.Namespace) -> int:
     keyed = project.keymaker.keys(plan, names)
     report = explain_all(plan, keyed, project.store)
     project.save_caches()
+    supply = ""
+    if args.remote is not None:  # only when asked: a plain status makes no remote call
+        from palmcast.engine.cli_remote import mark_supplied
+
+        supply = mark_supplied(project, args.remote or None, report, keyed)
     lines = []
     if args.json:
         lines.append(json.dumps({"profile": plan.profile, "stages": report}, indent=1))
@@ -205,11 +239,14 @@ def cmd_status(args: argparse.Namespace) -> int:
             if r["state"] == "up-to-date":
                 lines.append(f"up to date  {n}")
             else:
-                lines.append(f"stale       {n}  ({summary(r['causes'])})")
+                can = f"; {supply}" if r.get("remote") else ""
+                lines.append(f"stale       {n}  ({summary(r['causes'])}{can})")
                 if args.explain:
                     lines.append("\n".join(chain(report, plan, n, depth=2)))
     out = "".join(line + "\n" for line in lines)
     sys.stdout.write(out)
+    if args.remote is not None:
+        return 0  # the remote's answer may change with nothing here changing: no stamp
     from palmcast.engine import evidence
 
     evidence.offer(project.root, out)  # the next identical status may be answered from a stamp (fastpath.py)
@@ -300,6 +337,10 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 
 def cmd_gc(args: argparse.Namespace) -> int:
+    if args.remote is not None:
+        from palmcast.engine.cli_remote import gc_remote
+
+        return gc_remote(args)
     from palmcast.engine.gc import collect
 
     if args.keep_last < 1:
@@ -317,8 +358,17 @@ def cmd_gc(args: argparse.Namespace) -> int:
     return 0
 
 
+def _remote_cmd(name: str) -> Any:
+    def cmd(args: argparse.Namespace) -> int:
+        from palmcast.engine import cli_remote  # loaded only by the remote commands
+
+        return getattr(cli_remote, name)(args)
+    return cmd
+
+
 COMMANDS = {"run": cmd_run, "status": cmd_status, "dag": cmd_dag, "show": cmd_show, "verify": cmd_verify, "gc": cmd_gc,
-            "runs": cmd_runs, "diff": cmd_diff}
+            "runs": cmd_runs, "diff": cmd_diff, "push": _remote_cmd("cmd_push"), "pull": _remote_cmd("cmd_pull"),
+            "remote": _remote_cmd("cmd_remote")}
 
 
 def _command(argv: list[str]) -> str | None:

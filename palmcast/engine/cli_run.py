@@ -27,6 +27,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(f"run: {'--address' if args.address is not None else '--retries'} applies to --executor ray only")
     if args.retries is not None and args.retries < 0:
         raise UsageError(f"run: --retries must be >= 0, got {args.retries}")
+    if args.remote is not None and not args.pull:
+        raise UsageError("run: -r/--remote applies to --pull only")
+    if args.pull and (args.sweep or args.dry_run):
+        raise UsageError(f"run: --pull does not combine with {'--sweep' if args.sweep else '--dry-run'} "
+                         "(`palmcast status --remote` says what the remote can supply)")
+    if args.pull:
+        from palmcast.engine.cli_remote import run_pull
+
+        run_pull(args)  # what the remote has, verified, enters the store; the run builds the rest
     from palmcast.engine.kernels import apply
 
     apply(args.kernels)  # before any worker (or a local Ray instance) loads numpy or torch

@@ -47,3 +47,9 @@ class ExecutorError(EngineError):
     """The executor cannot run the plan (Ray missing or unreachable, a stage no node can place)."""
 
     exit_code = 2
+
+
+class RemoteError(EngineError):
+    """A remote cannot be reached, refuses the credentials, or holds something unexpected."""
+
+    exit_code = 1
