@@ -116,6 +116,10 @@ class Relay:
 
     def kill(self) -> None:
         self.alive = False
+        try:
+            self.srv.shutdown(socket.SHUT_RDWR)  # wakes the blocked accept (close alone does not, on Linux)
+        except OSError:
+            pass
         self.srv.close()
         with self.lock:
             for s in self.conns:
