@@ -59,6 +59,8 @@ def test_profile_on_every_subcommand():
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     for name, sp in sub.choices.items():
+        if name == "remote":  # add/list/remove a remote of this clone: no plan, so no profile
+            continue
         flags = {f for a in sp._actions for f in a.option_strings}
         assert "--profile" in flags, name
 
