@@ -196,7 +196,7 @@ def main() -> None:
             for tool in order:
                 if tool == "palmcast":
                     dt, out = palmcast(study, "push", "--profile", a.profile, "-r", name)
-                    m = re.search(r"pushed (\d+) artifacts \((\d+) new files, ([\d.]+) MB\)", out)
+                    m = re.search(r"pushed (\d+) artifacts \((\d+) new objects, ([\d.]+) MB\)", out)
                     rows.setdefault("palmcast push", []).append(dt)
                     counts["palmcast push"] = (int(m.group(2)), float(m.group(3))) if m else (0, 0.0)
                 elif dvc_src is not None:

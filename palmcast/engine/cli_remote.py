@@ -68,7 +68,7 @@ def cmd_push(args: argparse.Namespace) -> int:
     s = push(project, open_backend(spec), labels, _say)
     project.save_caches()
     dt = time.monotonic() - t0
-    print(f"pushed {s['entries']} artifacts ({s['objects']} new files, {_mb(s['bytes'])}) to {spec.describe()} in "
+    print(f"pushed {s['entries']} artifacts ({s['objects']} new objects, {_mb(s['bytes'])}) to {spec.describe()} in "
           f"{dt:.2f} s; {s['already']} already there" + (f"; {s['not_built']} not built here" if s["not_built"] else ""))
     return 0
 

@@ -31,6 +31,9 @@ from typing import TYPE_CHECKING, Any
 import blake3
 
 from palmcast.engine.keys import shard_key
+from palmcast.engine.remote_pack import Mismatch, index_problem, unpack
+from palmcast.engine.remote_pack import build as build_pack
+from palmcast.engine.remote_pack import plan as pack_plan
 from palmcast.engine.store import make_read_only, manifest_problem, rmtree
 
 if TYPE_CHECKING:
@@ -73,30 +76,36 @@ def manifest_files(m: dict[str, Any]) -> dict[str, tuple[int, str]]:
     return out
 
 
-def envelope(key: str, manifest: bytes) -> bytes:
-    text = manifest.decode()
-    return json.dumps({"format": ENTRY_FORMAT, "key": key, "blake3": blake3.blake3(manifest).hexdigest(),
-                       "manifest": text}).encode()
+def _sealed(manifest: bytes, packs: dict[str, Any]) -> str:
+    """The entry's own digest: over the manifest's bytes and the packs' index."""
+    return blake3.blake3(manifest + b"\0" + json.dumps(packs, sort_keys=True).encode()).hexdigest()
 
 
-def open_envelope(key: str, raw: bytes) -> tuple[bytes, dict[str, Any]] | str:
-    """(the manifest's bytes, the manifest), or what is wrong with the entry."""
+def envelope(key: str, manifest: bytes, packs: dict[str, Any]) -> bytes:
+    return json.dumps({"format": ENTRY_FORMAT, "key": key, "blake3": _sealed(manifest, packs),
+                       "manifest": manifest.decode(), "packs": packs}).encode()
+
+
+def open_envelope(key: str, raw: bytes) -> tuple[bytes, dict[str, Any], dict[str, Any]] | str:
+    """(the manifest's bytes, the manifest, the packs' index), or what is wrong with the entry."""
     try:
         e = json.loads(raw)
         text = e["manifest"].encode()
+        packs = e.get("packs", {})
         ok = e.get("format") == ENTRY_FORMAT and e.get("key") == key and isinstance(e.get("blake3"), str)
+        sealed = ok and _sealed(text, packs) == e["blake3"]
     except (ValueError, KeyError, TypeError, AttributeError, UnicodeError):
         return "the entry is not a palmcast remote entry (truncated or damaged)"
     if not ok:
         return "the entry names another key or format"
-    if blake3.blake3(text).hexdigest() != e["blake3"]:
+    if not sealed:
         return "the entry's manifest differs from its digest (damaged)"
     try:
         m = json.loads(text)
     except ValueError:
         return "the entry's manifest is not JSON"
-    problem = manifest_problem(m, key)
-    return problem and f"the entry's manifest is malformed ({problem})" or (text, m)
+    problem = manifest_problem(m, key) or index_problem(packs, manifest_files(m))
+    return f"the entry is malformed ({problem})" if problem else (text, m, packs)
 
 
 def entry_keys(listing: dict[str, Any]) -> set[str]:
@@ -142,23 +151,42 @@ def push(project: Project, be: Any, labels: dict[str, str], say: Callable[[str],
     stats["already"] = len(local) - len(todo)
     if not todo:
         return stats
-    remote_objects = be.list("objects/")
+    remote_objects = {**be.list("objects/"), **be.list("packs/")}
     manifests: dict[str, bytes] = {}
-    send: dict[str, tuple[str, int]] = {}  # digest -> (local path, size)
+    packs: dict[str, dict[str, Any]] = {}  # key -> its entry's index of packs
+    bad: set[str] = set()  # keys with a file whose bytes differ from the manifest: never pushed
+    send: dict[str, tuple[str, int]] = {}  # loose digest -> (local path, size)
+    pending: dict[str, bytes] = {}  # packs built, not yet sent
     for k in todo:
         raw = (store.path(k) / "manifest.json").read_bytes()
         manifests[k] = raw
-        for rel, (size, dg) in manifest_files(json.loads(raw)).items():
+        files = manifest_files(json.loads(raw))
+        base = os.fspath(store.path(k))
+        packs[k] = {}
+        try:
+            for group in pack_plan(files):
+                name, data, index = build_pack(base, group, files)
+                packs[k][name] = index
+                if name not in remote_objects and name not in pending:
+                    pending[name] = data
+        except Mismatch:
+            bad.add(k)
+            continue
+        packed = {r for idx in packs[k].values() for r, _o, _s in idx}
+        for rel, (size, dg) in files.items():
             on = remote_objects.get(object_name(dg))
-            if (on is None or on[0] != size) and dg not in send:  # a truncated remote copy is sent again
-                send[dg] = (os.path.join(store.path(k), rel), size)
-    bad: set[str] = set()
+            if rel not in packed and (on is None or on[0] != size) and dg not in send:  # a truncated copy is sent again
+                send[dg] = (os.path.join(base, rel), size)
+        if sum(len(b) for b in pending.values()) > BATCH_BYTES:
+            _send(be, pending, stats)
+    _send(be, pending, stats)
+    bad_digests: set[str] = set()
     items = sorted(send.items(), key=lambda t: t[1][0])
     for dg, (path, size) in [t for t in items if t[1][1] > LARGE]:
         from palmcast.engine.hashing import hash_file
 
         if hash_file(path, size) != dg:
-            bad.add(dg)
+            bad_digests.add(dg)
             continue
         be.put_file(object_name(dg), path)
         stats["objects"] += 1
@@ -169,7 +197,7 @@ def push(project: Project, be: Any, labels: dict[str, str], say: Callable[[str],
             with open(path, "rb") as f:
                 b = f.read()
             if blake3.blake3(b).hexdigest() != dg:  # never upload bytes under a digest they do not have
-                bad.add(dg)
+                bad_digests.add(dg)
                 continue
             data[object_name(dg)] = b
         be.put_many(data)
@@ -177,14 +205,22 @@ def push(project: Project, be: Any, labels: dict[str, str], say: Callable[[str],
         stats["bytes"] += sum(len(b) for b in data.values())
     entries: dict[str, bytes] = {}
     for k in todo:
-        if bad and any(dg in bad for _s, dg in manifest_files(json.loads(manifests[k])).values()):
+        if k in bad or (bad_digests and any(dg in bad_digests for _s, dg in manifest_files(json.loads(manifests[k])).values())):
             say(f"palmcast: warning: not pushing {labels[k]}: a file differs from its manifest digest "
                 "(`palmcast verify` names it)")
             continue
-        entries[entry_name(k)] = envelope(k, manifests[k])
+        entries[entry_name(k)] = envelope(k, manifests[k], packs[k])
     be.put_many(entries)  # last: only now are these artifacts visible on the remote
     stats["entries"] = len(entries)
     return stats
+
+
+def _send(be: Any, pending: dict[str, bytes], stats: dict[str, int]) -> None:
+    if pending:
+        be.put_many(pending)
+        stats["objects"] += len(pending)
+        stats["bytes"] += sum(len(b) for b in pending.values())
+        pending.clear()
 
 
 # ------------------------------------------------------------------ pull
@@ -215,7 +251,7 @@ def pull(project: Project, be: Any, keys: list[str], labels: dict[str, str],
     if not keys:
         return stats
     raw = be.get_many([entry_name(k) for k in keys])
-    ok: dict[str, tuple[bytes, dict[str, Any]]] = {}
+    ok: dict[str, tuple[bytes, dict[str, Any], dict[str, Any]]] = {}
     for k in keys:
         r = raw.get(entry_name(k))
         if r is None:
@@ -228,7 +264,7 @@ def pull(project: Project, be: Any, keys: list[str], labels: dict[str, str],
     tmps = {k: store.new_tmp(k) for k in ok}
     try:
         _fetch_objects(be, ok, tmps, stats, labels, say)
-        for k, (text, m) in ok.items():
+        for k, (text, m, _packs) in ok.items():
             if k in stats["refused"]:
                 continue
             _finish(tmps[k], text, m)
@@ -249,16 +285,10 @@ def _refuse(stats: dict[str, Any], say: Callable[[str], None], be: Any, labels: 
     say(f"palmcast: {be.spec.describe()}: refused {labels.get(key, key)} ({key[:12]}): {why}; building it locally")
 
 
-def _fetch_objects(be: Any, ok: dict[str, tuple[bytes, dict[str, Any]]], tmps: dict[str, Path],
+def _fetch_objects(be: Any, ok: dict[str, tuple[bytes, dict[str, Any], dict[str, Any]]], tmps: dict[str, Path],
                    stats: dict[str, Any], labels: dict[str, str], say: Callable[[str], None]) -> None:
     first: dict[str, tuple[str, str, int]] = {}  # digest -> (key, rel, size): fetched once
     copies: list[tuple[str, str, str]] = []  # (key, rel, digest) of later files with the same bytes
-    for k, (_t, m) in ok.items():
-        for rel, (size, dg) in manifest_files(m).items():
-            if dg in first:
-                copies.append((k, rel, dg))
-            else:
-                first[dg] = (k, rel, size)
     dirs: set[str] = set()
 
     def dest(k: str, rel: str) -> str:
@@ -269,6 +299,16 @@ def _fetch_objects(be: Any, ok: dict[str, tuple[bytes, dict[str, Any]]], tmps: d
             dirs.add(d)
         return p
 
+    _fetch_packs(be, ok, stats, labels, say, dest)
+    for k, (_t, m, packs) in ok.items():
+        packed = {r for idx in packs.values() for r, _o, _s in idx}
+        for rel, (size, dg) in manifest_files(m).items():
+            if rel in packed:
+                continue
+            if dg in first:
+                copies.append((k, rel, dg))
+            else:
+                first[dg] = (k, rel, size)
     items = sorted(first.items(), key=lambda t: (t[1][0], t[1][1]))
     for dg, (k, rel, size) in [t for t in items if t[1][2] > LARGE]:
         from palmcast.engine.hashing import hash_file
@@ -303,6 +343,35 @@ def _fetch_objects(be: Any, ok: dict[str, tuple[bytes, dict[str, Any]]], tmps: d
         elif k not in stats["refused"]:
             shutil.copyfile(os.path.join(tmps[src_k], src_rel), dest(k, rel))
             stats["files"] += 1
+
+
+def _fetch_packs(be: Any, ok: dict[str, tuple[bytes, dict[str, Any], dict[str, Any]]], stats: dict[str, Any],
+                 labels: dict[str, str], say: Callable[[str], None], dest: Callable[[str, str], str]) -> None:
+    """Every pack the entries name, fetched once, each file in it checked against the manifest."""
+    users: dict[str, list[str]] = {}  # pack -> the keys whose entries name it
+    sizes: dict[str, int] = {}
+    for k, (_t, _m, packs) in ok.items():
+        for name, idx in packs.items():
+            users.setdefault(name, []).append(k)
+            sizes[name] = sum(e[2] for e in idx)
+    for batch in _batches(sorted(users), lambda n: sizes[n]):
+        got = be.get_many(batch)
+        for name in batch:
+            data = got[name]
+            for k in users[name]:
+                if data is None:
+                    _refuse(stats, say, be, labels, k, f"{name.rsplit('/', 1)[1][:12]}: pack is missing on the remote")
+                    continue
+                m, packs = ok[k][1], ok[k][2]
+                for rel, b in unpack(data, packs[name], manifest_files(m)):
+                    if b is None:
+                        _refuse(stats, say, be, labels, k, f"{rel}: the remote's bytes differ from the manifest digest")
+                    if k in stats["refused"]:
+                        break
+                    with open(dest(k, rel), "wb") as f:
+                        f.write(b)
+                    stats["files"] += 1
+                    stats["bytes"] += len(b)
 
 
 def _finish(tmp: Path, text: bytes, m: dict[str, Any]) -> None:

@@ -48,8 +48,10 @@ def remote_collect(project: Project, be: Any, dry_run: bool) -> dict[str, Any]:
         if isinstance(got, str):
             unreadable += 1  # its objects cannot be told: keep every object (below) rather than guess
             continue
-        referenced.update(object_name(dg) for _s, dg in manifest_files(got[1]).values())
-    objects = be.list("objects/")
+        packed = {r for idx in got[2].values() for r, _o, _s in idx}
+        referenced.update(object_name(dg) for r, (_s, dg) in manifest_files(got[1]).items() if r not in packed)
+        referenced.update(got[2])
+    objects = {**be.list("objects/"), **be.list("packs/")}
     now = time.time()
     orphans = [] if unreadable or keep_all else sorted(
         n for n, (_size, mtime) in objects.items() if n not in referenced and now - mtime > GRACE_S)

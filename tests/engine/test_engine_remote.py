@@ -92,7 +92,7 @@ def test_push_then_fresh_clone_run_pull_builds_nothing(proj: Path, tmp_path: Pat
     assert "pushed 9 artifacts" in out  # 7 stages and the 2 shards of shardy
     n_obj = len(_objects(r))
     code, out, _ = cli(proj, "push")
-    assert "pushed 0 artifacts (0 new files" in out and "9 already there" in out
+    assert "pushed 0 artifacts (0 new objects" in out and "9 already there" in out
     assert len(_objects(r)) == n_obj  # nothing sent twice
 
     c = _cloned(proj, tmp_path, r)
@@ -276,3 +276,57 @@ def test_gc_remote_removes_only_what_no_record_names(proj: Path, tmp_path: Path,
     assert rec["_code"] == 0 and counts(c) == {} and "refused" not in rec["_err"]  # this project's all there
     assert cli(proj, "gc", "-n")[0] == 0  # a plain gc never touches the remote
     assert len(_entries(r)) == 9
+
+
+def _many_files_project(root: Path) -> Path:
+    """One stage writing 40 small files (they travel in a pack) and one of 300 KB (a loose object)."""
+    from engine_helpers import write_spec
+
+    root.mkdir()
+    write_spec(root, {"profiles": {"smoke": {"params": {"many": {"n": 40}}}},
+                      "stages": {"many": {"params": "many", "outputs": ["files"]}, "after": {"inputs": {"x": "many.files"}, "outputs": ["n"]}}})
+    write(root, "stages/many.py", """
+        def run(ctx):
+            d = ctx.outputs["files"]
+            (d / "sub").mkdir(parents=True)
+            for i in range(ctx.params["n"]):
+                (d / "sub" / f"{i}.txt").write_text(f"file {i}\\n" * (i + 1))
+            (d / "big.bin").write_bytes(bytes(range(256)) * 1200)
+        """)
+    write(root, "stages/after.py", """
+        def run(ctx):
+            ctx.outputs["n"].write_text(str(sum(1 for p in ctx.inputs["x"].rglob("*") if p.is_file())))
+        """)
+    assert run(root)["_code"] == 0
+    return root
+
+
+@pytest.mark.parametrize("damage", [None, "flip-in-pack", "pack-gone", "truncate-pack"])
+def test_small_files_travel_in_packs(tmp_path: Path, damage: str | None) -> None:
+    src = _many_files_project(tmp_path / "src")
+    r = _remote(src, tmp_path)
+    code, out, err = cli(src, "push")
+    assert code == 0 and "pushed 2 artifacts (3 new objects" in out, (out, err)  # a pack, big.bin, after's n
+    packs = sorted(p for p in (r / "packs").rglob("*") if p.is_file())
+    assert len(packs) == 1
+    if damage == "flip-in-pack":
+        b = packs[0].read_bytes()
+        packs[0].write_bytes(b[:100] + bytes([b[100] ^ 1]) + b[101:])
+    elif damage == "pack-gone":
+        packs[0].unlink()
+    elif damage == "truncate-pack":
+        packs[0].write_bytes(packs[0].read_bytes()[:-5])
+    c = _cloned(src, tmp_path, r)
+    rec = run(c, "--pull")
+    assert rec["_code"] == 0, rec["_err"]
+    built_here = {n for n, s in rec["stages"].items() if s["action"] == "built"}
+    if damage is None:
+        assert built_here == set() and "refused" not in rec["_err"]
+    else:
+        lines = [ln for ln in rec["_err"].splitlines() if ln.startswith("palmcast:") and "refused many" in ln]
+        why = "pack is missing on the remote" if damage == "pack-gone" else "the remote's bytes differ from the manifest digest"
+        assert len(lines) == 1 and why in lines[0], rec["_err"]
+        assert built_here == {"many"}
+    assert tree_bytes(c / "artifacts" / "latest" / "smoke" / "many" / "files") == \
+        tree_bytes(src / "artifacts" / "latest" / "smoke" / "many" / "files")
+    assert cli(c, "verify")[0] == 0

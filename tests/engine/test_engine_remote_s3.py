@@ -77,7 +77,7 @@ def test_push_pull_run_pull_against_s3(proj: Path, tmp_path: Path, server: S3Ser
     entries = _keys(server, bucket, "entries/")
     assert len(entries) == 9
     code, out, _ = cli(proj, "push")
-    assert "pushed 0 artifacts (0 new files" in out
+    assert "pushed 0 artifacts (0 new objects" in out
     c = _cloned(proj, tmp_path, bucket, server.url)
     code, out, _ = cli(c, "status", "--remote")
     assert sum("remote 's3' can supply it" in line for line in out.splitlines()) == len(ALL)
