@@ -148,6 +148,8 @@ def main() -> None:
     ap.add_argument("--dir", type=Path, default=Path("/tmp/palmcast-remote-bench"))
     ap.add_argument("--dvc", default=os.environ.get("PALMCAST_BENCH_DVC") or shutil.which("dvc"))
     ap.add_argument("--status-repeat", type=int, default=7)
+    ap.add_argument("--dvc-repeat", type=int, default=None, metavar="N",
+                    help="dvc push/pull in the first N repeats only (default: every repeat; DVC is slow on many files)")
     ap.add_argument("--synthetic", type=int, default=0, metavar="N",
                     help="instead of --study: a one-stage project in --dir writing N files of --size bytes (many small files)")
     ap.add_argument("--size", type=int, default=2048)
@@ -199,7 +201,7 @@ def main() -> None:
                     m = re.search(r"pushed (\d+) artifacts \((\d+) new objects, ([\d.]+) MB\)", out)
                     rows.setdefault("palmcast push", []).append(dt)
                     counts["palmcast push"] = (int(m.group(2)), float(m.group(3))) if m else (0, 0.0)
-                elif dvc_src is not None:
+                elif dvc_src is not None and (a.dvc_repeat is None or r < a.dvc_repeat):
                     sh([a.dvc, "remote", "add", "-f", "-d", "s3", f"s3://bench/dvc{r}"], cwd=dvc_src)
                     sh([a.dvc, "remote", "modify", "s3", "endpointurl", url], cwd=dvc_src)
                     dt, _ = sh([a.dvc, "push", "-q"], cwd=dvc_src)
@@ -212,7 +214,7 @@ def main() -> None:
                     m = re.search(r"pulled (\d+) artifacts \((\d+) files, ([\d.]+) MB\)", out)
                     rows.setdefault("palmcast pull", []).append(dt)
                     counts["palmcast pull"] = (int(m.group(2)), float(m.group(3))) if m else (0, 0.0)
-                elif dvc_src is not None:
+                elif dvc_src is not None and (a.dvc_repeat is None or r < a.dvc_repeat):
                     dc = work / "dvc-clone"
                     if dc.exists():
                         shutil.rmtree(dc)
@@ -261,7 +263,7 @@ def main() -> None:
         server.kill()
         server.wait()
     load1 = os.getloadavg()
-    print(f"\nmedians over {a.repeat} repeats (status: {a.status_repeat}), wall seconds:")
+    print(f"\nmedians over {a.repeat} repeats (dvc: {a.dvc_repeat or a.repeat}, status: {a.status_repeat}), wall seconds:")
     for label, xs in rows.items():
         extra = ""
         tool = label.split(" ")[0]

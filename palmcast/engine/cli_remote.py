@@ -82,7 +82,8 @@ def pull_plan(project: Any, args: argparse.Namespace, everything: bool) -> dict[
     keyed, labels = _plan_labels(project, args)
     t0 = time.monotonic()
     be = open_backend(spec)
-    missing = [k for k in labels if not project.store.complete(k)]
+    # nothing to ask when every stage is here (a run needs no shard of a stage it has; --all does)
+    missing = [k for k in (labels if everything else [k.key for k in keyed.values()]) if not project.store.complete(k)]
     if not missing:
         return {"spec": spec, "pulled": [], "refused": {}, "files": 0, "bytes": 0, "absent": 0, "s": 0.0}
     be.check()

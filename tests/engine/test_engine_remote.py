@@ -106,6 +106,10 @@ def test_push_then_fresh_clone_run_pull_builds_nothing(proj: Path, tmp_path: Pat
     assert cli(c, "verify")[0] == 0
     # only what the run needs: shardy came whole, so its shards stayed on the remote
     assert not any((c / "artifacts").glob("*/*/out/0.txt"))
+    r.rename(r.with_name("away"))  # every stage is here: pull asks the remote nothing (shards are not needed)
+    code, out, err = cli(c, "pull")
+    assert code == 0 and out.startswith("pulled 0 artifacts"), err
+    r.with_name("away").rename(r)
     code, out, _ = cli(c, "pull", "--all")
     assert "pulled 2 artifacts" in out
     # the remote is never named in a key, manifest or run record
