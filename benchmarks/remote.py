@@ -136,6 +136,23 @@ def cpu_model() -> str:
     return "unknown CPU"
 
 
+class _Rows(dict):
+    """The timings, each printed as it is taken (a long benchmark on a loaded machine shows progress)."""
+
+    def setdefault(self, label: str, default: list[float] | None = None) -> list[float]:  # type: ignore[override]
+        xs = super().setdefault(label, [])
+        return _Printing(label, xs)
+
+
+class _Printing:
+    def __init__(self, label: str, xs: list[float]) -> None:
+        self.label, self.xs = label, xs
+
+    def append(self, x: float) -> None:
+        self.xs.append(x)
+        print(f"  {time.strftime('%H:%M:%S')} {self.label}: {x:.3f} s", flush=True)
+
+
 def med(xs: list[float]) -> float:
     return statistics.median(xs) if xs else float("nan")
 
@@ -186,7 +203,7 @@ def main() -> None:
         sh(["git", "init", "-q"], cwd=dvc_src)
         sh([a.dvc, "init", "-q"], cwd=dvc_src)
         sh([a.dvc, "add", "-q", "data"], cwd=dvc_src)
-    rows: dict[str, list[float]] = {}
+    rows: dict[str, list[float]] = _Rows()
     counts: dict[str, tuple[int, float]] = {}
     remotes_added: list[str] = []
     try:
