@@ -150,32 +150,60 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_runs(args: argparse.Namespace) -> int:
     import fnmatch
 
-    from palmcast.engine.runs import load_records, runs_table
+    from palmcast.engine.runs import load_records, resolved_names, runs_table
 
     project = _project(args)
-    recs = [r for r in load_records(project.root) if (args.profile is None or r.get("profile") == args.profile)
+    if args.profile is not None:
+        project.check_profile(args.profile)
+    every = load_records(project.root)
+    recs = [r for r in every if (args.profile is None or r.get("profile") == args.profile)
             and (args.name is None or fnmatch.fnmatchcase(r.get("name") or "", args.name))]
     recs = recs[: args.limit] if args.limit > 0 else recs
     if args.json:
         print(json.dumps(recs, indent=1, sort_keys=True))
     elif recs:
         print(runs_table(recs))
+        for line in resolved_names(every, recs):
+            print(line)
+    elif every:
+        which = " and ".join(w for w in (f"--profile {args.profile}" if args.profile else "",
+                                          f"--name {args.name}" if args.name else "") if w)
+        print(f"no run matches {which} ({len(every)} runs recorded; `palmcast runs` lists them)")
     else:
         print("no runs recorded (runs/ is empty)")
     return 0
 
 
 def cmd_diff(args: argparse.Namespace) -> int:
-    from palmcast.engine.diff import compare, markdown, side
+    from palmcast.engine.diff import check_comparable, compare, markdown, sides
 
     project = _project(args)
-    d = compare(side(project, args.a, args.profile), side(project, args.b, args.profile), args.all)
+    if args.profile is not None:
+        project.check_profile(args.profile)
+    a, b = sides(project, args.a, args.b, args.profile)
+    check_comparable(a, b)  # a side never built is one line and exit 1, not a table of dashes
+    d = compare(a, b, args.all)
     project.save_caches()
+    for line in d.get("notes", []):
+        print(f"palmcast: diff: {line}", file=sys.stderr)
     print(json.dumps(d, indent=1, sort_keys=True) if args.json else markdown(d))
     return 0
 
 
-def _match(plan: Plan, pattern: str) -> list[str]:
+def _command_line(args: argparse.Namespace, command: str, stage: str) -> str:
+    """``palmcast run 'train[goal]' --profile tiny --set a=1``: the command that builds ``stage`` with
+    the settings of this one (profile and overrides), to paste."""
+    import shlex
+
+    parts = ["palmcast", command, shlex.quote(stage)]
+    if getattr(args, "profile", None):
+        parts += ["--profile", shlex.quote(args.profile)]
+    for s in getattr(args, "sets", None) or []:
+        parts += ["--set", shlex.quote(s)]
+    return " ".join(parts)
+
+
+def _match(plan: Plan, pattern: str, option: str | None = None) -> list[str]:
     import fnmatch
 
     from palmcast.engine.spec import suggest
@@ -183,7 +211,8 @@ def _match(plan: Plan, pattern: str) -> list[str]:
     esc = pattern.replace("[", "[[]")
     hits = [n for n, i in plan.instances.items() if n == pattern or i.template == pattern or fnmatch.fnmatchcase(n, esc)]
     if not hits:
-        raise SpecError(f"unknown stage '{pattern}' in profile '{plan.profile}'" + suggest(pattern, set(plan.instances)))
+        opt = f"{option} {pattern}: " if option else ""
+        raise SpecError(f"{opt}unknown stage '{pattern}' in profile '{plan.profile}'" + suggest(pattern, set(plan.instances) | {i.template for i in plan.instances.values()}))
     return hits
 
 
@@ -194,8 +223,11 @@ def cmd_status(args: argparse.Namespace) -> int:
     project = _project(args)
     plan = project.plan(args.profile, args.sets)
     names = select(plan, args.stages)
-    keyed = project.keymaker.keys(plan, names)
-    report = explain_all(plan, keyed, project.store)
+    # a stage whose external input does not exist yet (the paper data before FrankMocap ran) waits for it
+    keyed, waiting = project.keymaker.keys_or_waiting(plan, names)
+    known = explain_all(plan, keyed, project.store)
+    report = {n: known[n] if n in known else {"state": "waiting", "key": None, "causes": [waiting[n]]}
+              for n in plan.instances if n in known or n in waiting}
     project.save_caches()
     lines = []
     if args.json:
@@ -204,6 +236,8 @@ def cmd_status(args: argparse.Namespace) -> int:
         for n, r in report.items():
             if r["state"] == "up-to-date":
                 lines.append(f"up to date  {n}")
+            elif r["state"] == "waiting":
+                lines.append(f"waiting     {n}  ({summary(r['causes'])})")
             else:
                 lines.append(f"stale       {n}  ({summary(r['causes'])})")
                 if args.explain:
@@ -248,7 +282,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     if args.path:
         missing = [n for n in names if not out[n]["built"]]
         if missing:
-            raise EngineError(f"stage {missing[0]} has no current output (run `palmcast run {missing[0]}` first)")
+            raise EngineError(f"stage {missing[0]} has no current output (run `{_command_line(args, 'run', missing[0])}` first)")
         for n in names:
             print(project.store.path(out[n]["key"]))
         return 0
@@ -284,7 +318,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
     if args.recompute:
         plan = project.plan(args.profile, args.sets)
         for pat in args.recompute:
-            for n in _match(plan, pat):
+            for n in _match(plan, pat, "--recompute"):
                 diffs = recompute(project, plan, n)
                 results["recompute"][n] = diffs
                 if diffs:
@@ -307,6 +341,14 @@ def cmd_gc(args: argparse.Namespace) -> int:
     project = _project(args)
     for prof in args.profiles or []:
         project.check_profile(prof)
+    if args.forget:
+        from palmcast.engine.gc import forgotten
+
+        for pat in args.forget:
+            if not forgotten(project, [pat]):
+                named = sorted(n for n in project.store.latest_profiles() if n not in project.spec.profiles)
+                raise UsageError(f"gc: --forget {pat}: no named run matches" + (f" (named runs: {', '.join(named[:8])}"
+                                 + (", ..." if len(named) > 8 else "") + ")" if named else " (there are no named runs)"))
     removed, kept, scratch = collect(project, args.keep_last, args.dry_run, profiles=args.profiles, forget=args.forget)
     verb = "would remove" if args.dry_run else "removed"
     for k in removed:

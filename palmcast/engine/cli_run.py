@@ -34,7 +34,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     project.executor = args.executor  # plans for building: a requested GPU the builder lacks stops them (issue 17)
     if args.sweep:
         return _sweep(args, project)
-    return _run_plan(args, project, project.plan(args.profile, args.sets, args.name))[1]
+    plan = project.plan(args.profile, args.sets, args.name)
+    _check_name(args, project, plan)
+    return _run_plan(args, project, plan)[1]
+
+
+def _check_name(args: argparse.Namespace, project: Project, plan: Plan) -> None:
+    """A named run may not publish over a name whose current run had other settings (runs.py)."""
+    if plan.name and not args.dry_run:
+        from palmcast.engine.runs import check_unclaimed
+
+        check_unclaimed(project.root, plan.name, plan.profile, plan.overrides, args.name is not None)
 
 
 def _sweep(args: argparse.Namespace, project: Project) -> int:
@@ -45,6 +55,8 @@ def _sweep(args: argparse.Namespace, project: Project) -> int:
     from palmcast.engine.sweep import comparison, parse_axes, plan_points, write_comparison
 
     prefix, plans = plan_points(project, args.profile, args.sets, args.sweep, args.name)  # all checked before any work
+    for plan in plans:
+        _check_name(args, project, plan)
     t0, started = time.monotonic(), utc_iso_ms()
     stream = sys.stderr if args.json else sys.stdout
     rep: Any = PlainReporter(stream, args.quiet)
@@ -109,7 +121,7 @@ def _runner(args: argparse.Namespace, project: Project, plan: Plan, rep: Any, ex
     names = select(plan, args.stages, args.until)
     forced: set[str] = set()
     for f in args.force:
-        forced.update(_match(plan, f))
+        forced.update(_match(plan, f, "--force"))
     keyed = project.keymaker.keys(plan, names)
     runner = Runner(project, plan, keyed, RunOptions(jobs, args.keep_going, args.force, args.dry_run), rep, executor)
     runner.prepare(forced)

@@ -18,8 +18,8 @@ import math
 import re
 from typing import TYPE_CHECKING, Any
 
-from palmcast.engine.errors import UsageError
-from palmcast.engine.runs import find_record, fmt_value, is_rate, rates
+from palmcast.engine.errors import StoreError, UsageError
+from palmcast.engine.runs import fmt_value, is_rate, known_names, rates, resolve_name
 
 if TYPE_CHECKING:
     from palmcast.engine.project import Project
@@ -87,26 +87,57 @@ def _from_plan(project: Project, profile: str | None, sets: list[str], label: st
         built = project.store.complete(k.key)
         stages[n] = {"key": k.key, "metrics": project.store.manifest(k.key).get("metrics", {}) if built else {},
                      "built": built}
-    return {"label": label, "profile": plan.profile, "params": plan.params, "stages": stages}
+    return {"label": label, "profile": plan.profile, "params": plan.params, "stages": stages, "kind": "plan",
+            "sets": [s.split("=", 1) for s in sets]}
 
 
 def side(project: Project, ref: str, profile: str | None) -> dict[str, Any]:
-    """One side of a diff (see the module docstring)."""
+    """One side of a diff (see the module docstring); ``profile``: the one ``KEY=VALUE`` is set against."""
     if ref in project.spec.profiles:
         return _from_plan(project, ref, [], ref)
-    rec = find_record(project.root, ref)  # a run's name may hold '=' (smoke+k=2): records first
+    rec, note = resolve_name(project.root, ref)  # a run's name may hold '=' (smoke+k=2): records first
     if rec is None and "=" in ref:
         return _from_plan(project, profile, [s.strip() for s in _SPLIT.split(ref)], ref)
     if rec is None:
-        raise UsageError(f"palmcast diff: '{ref}' is no run id, run name, profile or KEY=VALUE expression "
-                         "(see `palmcast runs`)")
+        from palmcast.engine.spec import suggest
+
+        raise UsageError(f"diff: '{ref}' is no run id, run name, profile or KEY=VALUE expression"
+                         + suggest(ref, set(project.spec.profiles) | known_names(project.root))
+                         + "; `palmcast runs` lists the runs")
     params = rec.get("params")
     if params is None:  # a record from before params were recorded: its profile's plan plus its overrides
         params = project.plan(rec.get("profile"), dict(rec.get("overrides") or {})).params
     label = rec["id"] + (f" ({rec['name']})" if rec.get("name") else "")
-    return {"label": label, "profile": rec.get("profile"), "params": params,
+    return {"label": label, "profile": rec.get("profile"), "params": params, "note": note, "kind": "run",
             "stages": {n: {"key": s.get("key"), "metrics": s.get("metrics", {}), "built": "metrics" in s}
                        for n, s in rec.get("stages", {}).items()}}
+
+
+def sides(project: Project, a: str, b: str, profile: str | None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Both sides. A ``KEY=VALUE`` side is set against ``profile``, else against the other side's
+    profile (``diff tiny train.train.epochs=2`` compares within tiny), else the default profile."""
+    def expr(ref: str) -> bool:
+        return ref not in project.spec.profiles and "=" in ref and resolve_name(project.root, ref)[0] is None
+
+    if profile is not None or not (expr(a) or expr(b)) or (expr(a) and expr(b)):
+        return side(project, a, profile), side(project, b, profile)
+    if expr(b):
+        sa = side(project, a, profile)
+        return sa, side(project, b, sa["profile"])
+    sb = side(project, b, profile)
+    return side(project, a, sb["profile"]), sb
+
+
+def check_comparable(a: dict[str, Any], b: dict[str, Any]) -> None:
+    """A plan side (a profile, ``KEY=VALUE``) none of whose stages that differ from the other side's is in
+    the store was never built: nothing to compare, so one line naming it and the command that builds it."""
+    for tag, s, o in (("A", a, b), ("B", b, a)):
+        differ = {n: v for n, v in s["stages"].items() if v["key"] != o["stages"].get(n, {}).get("key")}
+        if s.get("kind") == "plan" and differ and not any(v["built"] for v in differ.values()):
+            how = f"palmcast run --profile {s['profile']}" + "".join(f" --set {k}={v}" for k, v in s.get("sets", []))
+            raise StoreError(f"diff: {tag} = {s['label']} was never built: none of the {len(differ)} stages that differ "
+                             f"from {'B' if tag == 'A' else 'A'} is in the store (build them with `{how}`, or name a run "
+                             "from `palmcast runs`)")
 
 
 def compare(a: dict[str, Any], b: dict[str, Any], everything: bool = False) -> dict[str, Any]:
@@ -138,7 +169,13 @@ def compare(a: dict[str, Any], b: dict[str, Any], everything: bool = False) -> d
             overlap = None if ia is None or ib is None else not (ia[0] > ib[1] or ib[0] > ia[1])
             cells.append({"stage": stage, "cell": cell or "all", "a": list(ka) if ka else None, "b": list(kb) if kb else None,
                           "a_interval": ia, "b_interval": ib, "overlap": overlap, "paired": paired(ma, mb, cell)})
-    return {"a": a["label"], "b": b["label"], "params": params, "metrics": metrics, "rates": cells}
+    notes = [n for n in (a.get("note"), b.get("note")) if n]
+    for tag, s in (("A", a), ("B", b)):
+        missing = [n for n, v in s["stages"].items() if not v["built"]]
+        if s.get("kind") == "plan" and missing:
+            notes.append(f"{tag} = {s['label']}: {len(missing)} of {len(s['stages'])} stages not built "
+                         f"({', '.join(missing[:4])}{', ...' if len(missing) > 4 else ''}): their metrics show as –")
+    return {"a": a["label"], "b": b["label"], "params": params, "metrics": metrics, "rates": cells, "notes": notes}
 
 
 def _v(v: Any) -> str:

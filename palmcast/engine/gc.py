@@ -50,10 +50,13 @@ def live_keys(project: Project, keep_last: int, profiles: list[str] | None = Non
         if not valid_record(rec):
             warn(r, "damaged run record ignored by gc")
             continue
-        prof = rec.get("name") or rec.get("profile", "")
+        label = rec.get("name") or rec.get("profile", "")
         if profiles is not None and rec.get("profile", "") not in profiles:
             continue
-        if per_profile.get(prof, 0) >= keep_last or prof in forget:
+        # the last N runs of each name *and settings*: runs that shared a name with other overrides (before
+        # names carried their settings) each keep what their record needs
+        prof = label + "\0" + json.dumps(rec.get("overrides") or {}, sort_keys=True, default=str)
+        if per_profile.get(prof, 0) >= keep_last or label in forget:
             continue
         per_profile[prof] = per_profile.get(prof, 0) + 1
         for st in rec["stages"].values():

@@ -76,7 +76,13 @@ class KeyMaker:
             shown = prefix if prefix.is_absolute() else self.root / prefix
             return (shown if shown.is_dir() else shown.parent), digest_json(entries)
         if not base.exists():
-            raise SpecError(f"{inst.at('inputs', name)}: stage {inst.name}: input '{name}': {pattern} does not exist (create it, or bind the input to another path in the profile)")
+            where = inst.bound.get(name)
+            if where is not None:  # bound by the profile (or --set): name the binding, the line to change
+                raise MissingInput(f"{where}: {pattern} does not exist (input '{name}' of stage {inst.name}; create it, "
+                                   "or bind the input to another path)", inst.name, name, pattern, where)
+            raise MissingInput(f"{inst.at('inputs', name)}: stage {inst.name}: input '{name}': {pattern} does not exist "
+                               "(create it, or bind the input to another path in the profile)", inst.name, name, pattern,
+                               inst.at('inputs', name))
         return base, self.stat.path_digest(base)
 
     def closure(self, inst: Instance) -> CodeClosure:
@@ -148,6 +154,13 @@ class KeyMaker:
 
     def keys(self, plan: Plan, names: list[str] | None = None) -> dict[str, Keyed]:
         """Keys of ``names`` (default: all instances) and of everything upstream of them."""
+        return self.keys_or_waiting(plan, names, tolerate=False)[0]
+
+    def keys_or_waiting(self, plan: Plan, names: list[str] | None = None,
+                        tolerate: bool = True) -> tuple[dict[str, Keyed], dict[str, str]]:
+        """Keys as ``keys`` gives them, and the instances that cannot be keyed yet because an external
+        input that the profile (or ``--set``) binds does not exist (``tolerate``): ``{instance: why}``, its
+        dependants waiting on it (``status`` of the paper profile before FrankMocap has run)."""
         want: set[str] = set(plan.instances) if names is None else set()
         todo = list(names or [])
         while todo:
@@ -156,10 +169,29 @@ class KeyMaker:
                 want.add(n)
                 todo.extend(plan.instances[n].upstream)
         out: dict[str, Keyed] = {}
+        waiting: dict[str, str] = {}
         for n, inst in plan.instances.items():  # topological order
-            if n in want:
+            if n not in want:
+                continue
+            blocked = [u for u in inst.upstream if u in waiting]
+            if blocked:
+                waiting[n] = f"waiting for {blocked[0]}"
+                continue
+            try:
                 out[n] = self.key(inst, {u: out[u].key for u in inst.upstream})
-        return out
+            except MissingInput as e:
+                if not tolerate or e.input_name not in inst.bound:  # a stage's own path stays an error
+                    raise
+                waiting[n] = f"waiting for input '{e.input_name}': {e.path} does not exist yet (bound at {e.where})"
+        return out, waiting
+
+
+class MissingInput(SpecError):
+    """An external input that does not exist (yet): ``status`` shows its stage as waiting for it."""
+
+    def __init__(self, msg: str, stage: str, input_name: str, path: str, where: str) -> None:
+        super().__init__(msg)
+        self.stage, self.input_name, self.path, self.where = stage, input_name, path, where
 
 
 def _walk(p: Path) -> list[tuple[str, os.stat_result]]:

@@ -116,8 +116,15 @@ def resolve(spec: Spec, profile: str | None, overrides: list[str] | dict[str, An
         params = deep_merge(params, spec.profiles[p]["params"])
         bindings.update(spec.profiles[p]["inputs"])
     ov: dict[str, Any] = dict(overrides) if isinstance(overrides, dict) else dict(parse_override(o) for o in overrides)
+    bound_at = {k: f"{spec.path.name}:{spec.line('profiles', p, 'inputs', k)}: profiles.{p}.inputs.{k}"
+                for p in chain for k in spec.profiles[p]["inputs"]}
+    leaves = None if not ov else {p for p in _leaf_paths(params) if not isinstance(get_path(params, p)[1], dict)}
     for key, value in ov.items():
         found, current = get_path(params, key)
+        if not found and _set_binding(spec, name, params, key, value):
+            bindings[key] = value  # --set STAGE.INPUT=PATH: an external input bound for this run (docs/data.md)
+            bound_at[key] = f"--set {key}"
+            continue
         if not found:
             raise SpecError(f"--set {key}: profile '{name}' has no parameter '{key}'" + suggest(key, set(_leaf_paths(params))))
         if isinstance(current, dict):
@@ -135,7 +142,7 @@ def resolve(spec: Spec, profile: str | None, overrides: list[str] | dict[str, An
 
         if run_name is not None:
             check_name(spec, run_name)
-        run_name = run_name or derived_name(name, ov)
+        run_name = run_name or derived_name(name, ov, leaves)
     plan = Plan(spec, name, params, ov, name=run_name)
 
     templates = {t: s for t, s in spec.stages.items() if s.get("profiles") is None or name in s["profiles"]}
@@ -169,7 +176,11 @@ def resolve(spec: Spec, profile: str | None, overrides: list[str] | dict[str, An
     for t, s in templates.items():
         for variant, vparams in (variants[t] or {None: {}}).items():  # type: ignore[dict-item]
             iname = t if variant is None else f"{t}[{variant}]"
-            plan.instances[iname] = _instance(spec, plan, t, s, variant, vparams, bindings, used_bindings, templates, variants, all_names)
+            inst = plan.instances[iname] = _instance(spec, plan, t, s, variant, vparams, bindings, used_bindings, templates, variants, all_names)
+            for inp in s["inputs"]:
+                for key in (f"{t}.{inp}", f"{t}[{variant}].{inp}"):
+                    if key in bound_at and key in bindings and inp in inst.inputs:
+                        inst.bound[inp] = bound_at[key]
     for b in bindings:
         if b not in used_bindings:
             m = BIND_RE.match(b)
@@ -215,6 +226,22 @@ def substitute(template: str, names: dict[str, str]) -> str | None:
     if any("{" in p or "}" in p for p in parts[::2]):
         return None
     return "".join(parts)
+
+
+def _set_binding(spec: Spec, profile: str, params: dict[str, Any], key: str, value: Any) -> bool:
+    """Whether ``--set key=value`` binds an external input (``clip.epic=/datasets/EPIC``): ``key`` is no
+    parameter but ``STAGE.INPUT`` of a stage that declares that input; the value must be a path
+    under ``data/`` or an absolute one (a dataset mounted elsewhere), never code or a stage output."""
+    m = BIND_RE.match(key)
+    if m is None or m["var"] is not None or m["stage"] not in spec.stages or m["inp"] not in spec.stages[m["stage"]]["inputs"]:
+        return False
+    if not isinstance(value, str) or not value.startswith(("data/", "/")):
+        raise SpecError(f"--set {key}: input '{m['inp']}' of stage {m['stage']} takes a path under data/ or an "
+                        f"absolute path, got {value!r}")
+    problem = path_problem(value, absolute_ok=True)
+    if problem:
+        raise SpecError(f"--set {key}: {problem}")
+    return True
 
 
 def _binding_owner(spec: Spec, chain: list[str], b: str) -> str:

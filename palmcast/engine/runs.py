@@ -33,19 +33,86 @@ def check_name(spec: Spec, name: str) -> None:
         raise SpecError(f"--name {name}: '{name}' is a profile; a named run must not publish over a profile's results")
 
 
-def derived_name(profile: str, overrides: dict[str, Any]) -> str:
-    """``tiny+epochs=2+beta=0.05`` (each key's last component, or the full key where two share it)."""
-    lasts = [k.rpartition(".")[2] for k in overrides]
-    parts = []
-    for k, v in sorted(overrides.items()):
-        short = k.rpartition(".")[2]
-        text = json.dumps(v, separators=(",", ":")) if not isinstance(v, str) else v
-        parts.append(f"{short if lasts.count(short) == 1 else k}={text}")
-    name = "+".join([profile, *parts])
-    if NAME_RE.match(name):
+_PLAIN = re.compile(r"[A-Za-z_][A-Za-z0-9_.-]*")
+_YAML_WORDS = {"true", "false", "yes", "no", "on", "off", "y", "n", "null", "~"}
+
+
+def _value_text(v: Any) -> str:
+    """A value as it appears in a name: a plain string as is, anything else as JSON (so a string that
+    reads as another type, ``"2"`` or ``"true"``, is quoted, which no name admits: the digest form)."""
+    if isinstance(v, str) and _PLAIN.fullmatch(v) and v.lower() not in _YAML_WORDS:
+        return v
+    return json.dumps(v, separators=(",", ":"))
+
+
+def short_key(key: str, leaves: set[str]) -> str | None:
+    """The shortest dotted tail of ``key`` that ends no other parameter path in ``leaves``
+    (``train.train.epochs`` -> ``epochs`` when no other path ends in ``epochs``; ``train.train.seed``
+    -> ``train.seed`` beside ``calibrate.seed``); None when ``key`` is not in ``leaves`` and is itself
+    a tail of one of them (it could be read as that parameter's short form)."""
+    if key not in leaves:
+        return None if any(p == key or p.endswith("." + key) for p in leaves) else key
+    parts = key.split(".")
+    for i in range(len(parts) - 1, -1, -1):
+        tail = ".".join(parts[i:])
+        if not any(p != key and (p == tail or p.endswith("." + tail)) for p in leaves):
+            return tail
+    return key
+
+
+def derived_name(profile: str, overrides: dict[str, Any], leaves: set[str] | None = None) -> str:
+    """The name of a run with ``--set`` overrides and no ``--name``: ``tiny+epochs=2+beta=0.05``.
+
+    Each key is shortened to the shortest tail that no other parameter path of the profile
+    (``leaves``) ends in, so two runs with different overrides never share a name
+    (``calibrate.seed=1`` and ``train.train.seed=1`` are ``tiny+calibrate.seed=1`` and
+    ``tiny+train.seed=1``). A value that is no plain word or number, or a key that could be read as
+    another's short form, gives ``tiny+set-<digest of the overrides>``. Without ``leaves`` a key is
+    shortened to its last component where no other override shares it."""
+    if leaves is None:
+        lasts = [k.rpartition(".")[2] for k in overrides]
+        shorts: dict[str, str | None] = {k: k.rpartition(".")[2] if lasts.count(k.rpartition(".")[2]) == 1 else k
+                                         for k in overrides}
+    else:
+        shorts = {k: short_key(k, leaves) for k in overrides}
+    texts = {k: _value_text(v) for k, v in overrides.items()}
+    clean = all(s is not None for s in shorts.values()) and not any(c in t for t in texts.values() for c in "+=,")
+    name = "+".join([profile, *(f"{shorts[k]}={texts[k]}" for k in sorted(overrides))])
+    if clean and NAME_RE.match(name):
         return name
     blob = json.dumps(sorted(overrides.items()), sort_keys=True, default=str).encode()
     return f"{profile}+set-{digest_bytes(blob)[:8]}"
+
+
+def param_leaves(params: Any, prefix: str = "") -> set[str]:
+    """Every dotted path of ``params`` that holds a value, not a mapping (what ``--set`` can set)."""
+    if not isinstance(params, dict) or not params:
+        return {prefix} if prefix else set()
+    out: set[str] = set()
+    for k, v in params.items():
+        out |= param_leaves(v, f"{prefix}.{k}" if prefix else str(k))
+    return out
+
+
+def same_settings(rec: dict[str, Any], profile: str, overrides: dict[str, Any]) -> bool:
+    """Whether a run record ran ``profile`` with exactly these overrides."""
+    return (rec.get("profile") == profile
+            and json.dumps(rec.get("overrides") or {}, sort_keys=True) == json.dumps(overrides, sort_keys=True))
+
+
+def check_unclaimed(root: Path, name: str, profile: str, overrides: dict[str, Any], explicit: bool) -> None:
+    """Refuse to publish under a name whose current run (``artifacts/latest/<name>.json`` exists)
+    ran other settings: one name, one set of settings, so its results are never overwritten or
+    collected by gc without a word."""
+    if not (root / "artifacts" / "latest" / f"{name}.json").exists():
+        return
+    rec = next((r for r in load_records(root) if r.get("name") == name), None)
+    if rec is None or same_settings(rec, profile, overrides):
+        return
+    ov = ",".join(f"{k}={_value_text(v)}" for k, v in sorted((rec.get("overrides") or {}).items())) or "no --set"
+    opt = "--name " if explicit else "run name "
+    raise UsageError(f"{opt}{name}: already holds run {rec['id']} of profile '{rec.get('profile')}' with other settings "
+                     f"({ov}); choose another --name, or drop the old one first: palmcast gc --forget '{name}'")
 
 
 def is_rate(metrics: dict[str, Any], name: str) -> bool:
@@ -84,17 +151,48 @@ def load_records(root: Path) -> list[dict[str, Any]]:
 
 def find_record(root: Path, ref: str) -> dict[str, Any] | None:
     """A run by id (or a unique id prefix) or by name (its newest successful run); None if neither."""
+    return resolve_name(root, ref)[0]
+
+
+def resolve_name(root: Path, ref: str) -> tuple[dict[str, Any] | None, str | None]:
+    """(the run ``ref`` means, a note saying which run it resolved to when several match, or None).
+
+    ``ref`` is a run id, a unique id prefix or a run name (its newest successful run)."""
     records = load_records(root)
     exact = [r for r in records if r["id"] == ref]
     if exact:
-        return exact[0]
-    named = [r for r in records if r.get("name") == ref and r.get("status") == "ok"]
+        return exact[0], None
+    named_all = [r for r in records if r.get("name") == ref]
+    named = [r for r in named_all if r.get("status") == "ok"]
     if named:
-        return named[0]
+        if len(named_all) == 1:
+            return named[0], None
+        return named[0], (f"'{ref}' names {len(named_all)} runs; using the newest successful one, {named[0]['id']} "
+                          f"(started {(named[0].get('started') or '?')[:19]}); name another by its id")
+    if named_all:
+        raise UsageError(f"run '{ref}' has no successful run ({len(named_all)} recorded: "
+                         + ", ".join(f"{r['id']} {r.get('status', '?')}" for r in named_all[:3]) + "); name one by its id")
     pre = [r for r in records if r["id"].startswith(ref)]
     if len(pre) > 1:
         raise UsageError(f"run '{ref}' is ambiguous: {len(pre)} run ids start with it ({pre[0]['id']}, {pre[1]['id']}, ...)")
-    return pre[0] if pre else None
+    return (pre[0], None) if pre else (None, None)
+
+
+def known_names(root: Path) -> set[str]:
+    """Every run name in the records (for suggestions)."""
+    return {r["name"] for r in load_records(root) if isinstance(r.get("name"), str)}
+
+
+def resolved_names(every: list[dict[str, Any]], shown: list[dict[str, Any]]) -> list[str]:
+    """For each name of the listed runs that several records share: which run it means (``diff NAME``)."""
+    lines = []
+    for name in sorted({r.get("name") for r in shown if r.get("name")}):
+        same = [r for r in every if r.get("name") == name]
+        ok = [r for r in same if r.get("status") == "ok"]
+        if len(same) > 1:
+            means = f"means {ok[0]['id']}, the newest successful one" if ok else "means no run (none succeeded)"
+            lines.append(f"name {name}: {len(same)} runs; `palmcast diff {name} ...` {means}")
+    return lines
 
 
 def fmt_value(v: Any) -> str:

@@ -118,6 +118,7 @@ class Instance:
         self.spec_name = spec_name
         self.key_lines = key_lines if key_lines is not None else {}  # "inputs.x", "deps.0" -> line in the spec
         self._resources = resources  # the validated `resources:` mapping until first asked for
+        self.bound: dict[str, str] = {}  # input -> where the profile (or --set) bound it: "pipeline.yaml:9: profiles.p.inputs.s.x"
 
     @property
     def resources(self) -> Resources:

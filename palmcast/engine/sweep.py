@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 from palmcast.engine.errors import SpecError
 from palmcast.engine.resolve import parse_override
-from palmcast.engine.runs import derived_name, fmt_value, rates
+from palmcast.engine.runs import derived_name, fmt_value, param_leaves, rates
 
 if TYPE_CHECKING:
     from palmcast.engine.project import Project
@@ -62,12 +62,22 @@ def plan_points(project: Project, profile: str | None, sets: list[str], sweeps: 
     clash = [k for k, _ in axes if k in base]
     if clash:
         raise SpecError(f"--sweep {clash[0]}: also given with --set; sweep it or set it, not both")
-    profile_name = project.plan(profile, base).profile
-    prefix = name or f"{profile_name}-sweep"
+    base_plan = project.plan(profile, base)
+    leaves = param_leaves(base_plan.params)
+    # a --set beside the sweep is part of every point's name (tiny-sweep+epochs=2+train.seed=0), so two
+    # sweeps with other settings never share point names
+    prefix = name or (derived_name(f"{base_plan.profile}-sweep", base, leaves) if base else f"{base_plan.profile}-sweep")
     plans = []
     for values in itertools.product(*(v for _, v in axes)):
         point = dict(zip((k for k, _ in axes), values, strict=True))
-        plans.append(project.plan(profile, {**base, **point}, derived_name(prefix, point)))
+        try:
+            plans.append(project.plan(profile, {**base, **point}, derived_name(prefix, point, leaves)))
+        except SpecError as e:  # the swept key is wrong: name --sweep, not --set
+            msg = str(e)
+            for k in point:
+                if msg.startswith(f"--set {k}:"):
+                    raise SpecError("--sweep" + msg[len("--set"):]) from None
+            raise
     return prefix, plans
 
 

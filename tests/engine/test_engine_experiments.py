@@ -193,10 +193,10 @@ def test_a_sweep_over_seeds_reports_mean_and_range(exp):
 
 
 @pytest.mark.parametrize(("sweep", "message"), [
-    ("leaf.k=1,abc", "palmcast: --set leaf.k: expected int in [0, 10], got 'abc' (str)"),
-    ("leaf.k=1,11", "palmcast: --set leaf.k: expected int in [0, 10], got 11 (int)"),
+    ("leaf.k=1,abc", "palmcast: --sweep leaf.k: expected int in [0, 10], got 'abc' (str)"),
+    ("leaf.k=1,11", "palmcast: --sweep leaf.k: expected int in [0, 10], got 11 (int)"),
     ("leaf.k", "palmcast: --sweep 'leaf.k': expected KEY=V1,V2,... e.g. --sweep train.train.seed=0,1,2"),
-    ("leaf.kk=1,2", "palmcast: --set leaf.kk: profile 'smoke' has no parameter 'leaf.kk' (did you mean 'leaf.k' or"),
+    ("leaf.kk=1,2", "palmcast: --sweep leaf.kk: profile 'smoke' has no parameter 'leaf.kk' (did you mean 'leaf.k' or"),
 ])
 def test_every_bad_sweep_value_is_one_line_before_any_work(exp, sweep, message):
     code, out, err = cli(exp, "run", "-q", "--sweep", "mid.m=1,2", "--sweep", sweep)
