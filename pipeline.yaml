@@ -165,13 +165,16 @@ profiles:
   # The real study: EPIC-KITCHENS-100 videos + FrankMocap outputs under data/ (docs/data.md), on a GPU.
   paper:
     extends: common
+    sized_for_gpu: true       # `palmcast run --profile paper` says so on a machine where torch sees no GPU
     params:
       clip:
         verbs: [open, close, move, put, take]          # EPIC verb keys of the ten tasks
         nouns: [drawer, cupboard, door, oven, bowl]    # EPIC noun keys (the CSV `noun` column)
         source: [videos, rgb_frames]                   # each video from the first that holds it (mixed downloads)
         image_size: [456, 256]
-      labels: {max_step_xy: 0.35}
+      labels:
+        max_step_xy: 0.35
+        image_size: null      # [W, H] of the images FrankMocap saw, if not the clips' own (docs/data.md)
       features: {input_size: [224, 224]}
       train:
         model: {d_model: 512, n_heads: 8, n_enc_layers: 3, n_dec_layers: 3, dropout: 0.1,
@@ -244,6 +247,7 @@ stages:
       max_step_xy: float > 0
       max_step_log_scale: float > 0
       max_step_deg: float > 0
+      image_size: list[int >= 1] len 2 | null
 
   label_preview:
     params: label_preview

@@ -19,6 +19,7 @@ import numpy as np
 
 from palmcast.engine import StageContext
 from palmcast.hands import LabelConfig, LabelError, label_clips, quality, read_index
+from palmcast.hands.labels import missing_line
 from palmcast.hands.truth_errors import truth_errors
 
 REJECTION_COLUMNS = ("reason", "clip_id", "video_id", "detail")
@@ -38,9 +39,13 @@ def run(ctx: StageContext) -> None:
     rows = read_index(clips_dir / "index.csv")
     labels = label_clips(rows, Path(ctx.inputs["hands"]), clips_dir, cfg, ctx.progress)
     summary = quality(labels, len(rows))
+    missing = missing_line(labels)
+    if missing:
+        print(f"labels: {missing}")  # the stage log
     if not labels.rows:
         first = labels.rejections[0].detail if labels.rejections else "the clip index is empty"
-        raise LabelError(f"labels: no clip kept a trajectory ({summary['rejections']}); first: {first}")
+        raise LabelError(f"labels: no clip kept a trajectory ({summary['rejections']}); first: {first}"
+                         + (f"; {missing}" if missing else ""))
     trajectories = np.stack(labels.trajectories).astype(np.float32)  # (N, T, 8)
     valid = np.stack(labels.detected)  # (N, T)
     if "truth" in ctx.inputs:

@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from palmcast.config import build, one_of
-from palmcast.data.epic import Segment, VideoInfo, frame_to_time
+from palmcast.data.epic import VIDEO_INFO_FILE, Segment, VideoInfo, frame_to_time
 from palmcast.data.video import BACKENDS, SOURCES, VideoError, find_source, open_reader
 from palmcast.errors import PalmcastError
 
@@ -272,6 +272,10 @@ def cut_video(plans: Sequence[ClipPlan], epic_root: Path, out_dir: Path, cfg: Cl
         result.rejections.extend(Rejection("unreadable_video", p.clip_id, seg.video_id, str(e)) for p in plans)
         return result
     try:
+        wrong = rate_mismatch(reader, plans[0].info, path, cfg.seconds)
+        if wrong is not None:  # every frame number and timestamp of this video would be off
+            result.rejections.extend(Rejection("fps_mismatch", p.clip_id, seg.video_id, wrong) for p in plans)
+            return result
         for plan in sorted(plans, key=lambda p: p.frame_numbers):
             if plan.frame_numbers[-1] > reader.num_frames:
                 result.rejections.append(Rejection("past_end", plan.clip_id, seg.video_id,
@@ -295,6 +299,28 @@ def cut_video(plans: Sequence[ClipPlan], epic_root: Path, out_dir: Path, cfg: Cl
     for vid, frames in result.hand_frames.items():
         result.hand_frames[vid] = sorted(set(frames))
     return result
+
+
+FPS_TOLERANCE = 0.01  # relative; EPIC's 59.9400599 against a container's 60000/1001 is 1e-8
+
+
+def rate_mismatch(reader: object, info: VideoInfo, path: Path, seconds: float) -> str | None:
+    """Why ``info.fps`` (EPIC_100_video_info.csv) is not this video's rate, or None.
+
+    A video's container rate must agree within 1%; an ``rgb_frames`` tar or folder holding every frame
+    1..N must hold duration x fps frames within 1% (at least 3 frames): the annotations' frame numbers
+    are at the declared rate, so a wrong one cuts clips of the wrong length at the wrong times."""
+    fps = getattr(reader, "container_fps", None)
+    if fps is not None and abs(fps - info.fps) > FPS_TOLERANCE * info.fps:
+        return (f"{path}: the video runs at {fps:.4g} fps but {VIDEO_INFO_FILE} declares {info.fps:.4g} for "
+                f"{info.video_id}: its clips would span {seconds * info.fps / fps:.3g} s, not {seconds:g} s; correct "
+                f"the fps in {VIDEO_INFO_FILE} (or use the video it describes)")
+    n, want = getattr(reader, "num_frames", 0), info.num_frames
+    if fps is None and getattr(reader, "dense", False) and abs(n - want) > max(3, FPS_TOLERANCE * want):
+        return (f"{path}: holds {n} frames but {VIDEO_INFO_FILE} gives {info.video_id} {info.duration:g} s at "
+                f"{info.fps:.4g} fps = {want} frames (the frames imply {n / info.duration:.4g} fps); correct the fps "
+                f"in {VIDEO_INFO_FILE} (or use the frames it describes)")
+    return None
 
 
 def hand_frames(frame_numbers: Iterable[int], margin: int, num_frames: int) -> list[int]:

@@ -120,7 +120,7 @@ def _read_rows(path: Path, required: tuple[str, ...]) -> tuple[list[str], list[d
     if not path.is_file():
         raise EpicError(f"{path}: file not found")
     try:
-        with path.open(newline="", encoding="utf-8") as f:
+        with path.open(newline="", encoding="utf-8-sig") as f:  # -sig: a spreadsheet's byte-order mark is no column name
             reader = csv.DictReader(f)
             header = list(reader.fieldnames or [])
             missing = [c for c in required if c not in header]
@@ -253,7 +253,7 @@ def count_rows(path: Path) -> int:
     path = Path(path)
     if not path.is_file():
         return 0
-    with path.open(newline="", encoding="utf-8") as f:
+    with path.open(newline="", encoding="utf-8-sig") as f:
         return max(0, sum(1 for _ in csv.reader(f)) - 1)
 
 

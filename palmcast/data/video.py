@@ -95,6 +95,7 @@ class AvVideoReader(_Closing):
             raise VideoError(f"{self.path}: has no video stream")
         self._stream = self._container.streams.video[0]
         rate = self._stream.average_rate or self._stream.guessed_rate
+        self.container_fps: float | None = float(rate) if rate else None  # checked against video_info (clips.py)
         self.rate = Fraction(rate) if rate else Fraction(fps or 0).limit_denominator(1001)
         if self.rate <= 0:
             raise VideoError(f"{self.path}: frame rate unknown; give fps from video_info")
@@ -168,6 +169,7 @@ class Cv2VideoReader(_Closing):
         if not self._cap.isOpened():
             raise VideoError(f"{self.path}: cannot open video")
         self.num_frames = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        self.container_fps: float | None = float(self._cap.get(cv2.CAP_PROP_FPS)) or None
         self.max_forward = max_forward
         self._next_index = 0
 
@@ -222,6 +224,8 @@ class TarFramesReader(_Closing):
         if not self._members:
             raise VideoError(f"{self.path}: no frame_%010d.jpg members")
         self.num_frames = max(self._members)
+        self.container_fps: float | None = None  # frames carry no rate: their count is checked instead
+        self.dense = len(self._members) == self.num_frames  # every frame 1..N present (not a partial extraction)
 
     def read(self, frames: Sequence[int]) -> list[np.ndarray]:
         self._check(frames)
@@ -253,6 +257,8 @@ class FolderFramesReader(_Closing):
         if not numbers:
             raise VideoError(f"{self.path}: no frame_%010d.jpg files")
         self.num_frames = max(numbers)
+        self.container_fps: float | None = None
+        self.dense = len(set(numbers)) == self.num_frames
 
     def read(self, frames: Sequence[int]) -> list[np.ndarray]:
         self._check(frames)

@@ -36,6 +36,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         return _sweep(args, project)
     plan = project.plan(args.profile, args.sets, args.name)
     _check_name(args, project, plan)
+    if args.executor == "local":
+        from palmcast.engine.devices import cpu_only_note
+
+        note = cpu_only_note(project.spec, plan.profile, plan.params)
+        if note:
+            print(f"palmcast: {note}", file=sys.stderr)
     return _run_plan(args, project, plan)[1]
 
 

@@ -106,6 +106,30 @@ def local_cuda() -> tuple[int, str]:
     return int(info["count"]), f"torch {info['torch']}, CUDA {info['cuda']}"
 
 
+def cpu_only_note(spec: Any, profile: str, params: Any) -> str | None:
+    """The note ``run`` prints when a profile marked ``sized_for_gpu`` (itself or a profile it extends)
+    is planned on a machine where torch sees no CUDA device and some ``device`` parameter is ``auto``."""
+    chain, p = [], profile
+    while p is not None and p in spec.profiles and p not in chain:
+        chain.append(p)
+        p = spec.profiles[p].get("extends")
+    marked = next((spec.profiles[q].get("sized_for_gpu") for q in chain if spec.profiles[q].get("sized_for_gpu") is not None), None)
+    if not marked or not _has_auto(params):
+        return None
+    count, torch_is = local_cuda()
+    if count:
+        return None
+    return (f"note: profile '{profile}' is sized for a GPU (sized_for_gpu in pipeline.yaml) but torch sees no CUDA "
+            f"device here ({torch_is}): its device: auto stages run on the CPU, many times slower "
+            "(docs/model.md, \"Devices\")")
+
+
+def _has_auto(params: Any, key: str = "") -> bool:
+    if isinstance(params, dict):
+        return any(_has_auto(v, k) for k, v in params.items())
+    return key == "device" and normal(params) == "auto"
+
+
 def local_problem(value: str) -> str | None:
     """Why this machine cannot give the requested device (None: it can, or no GPU was asked for)."""
     if not needs_gpu(value):

@@ -74,6 +74,7 @@ class ProfileSpec(Strict):
     extends: Name | None = None
     params: dict[str, Any] = Field(default_factory=dict)
     inputs: dict[str, str | None] = Field(default_factory=dict)  # "stage.input" or "stage[variant].input"
+    sized_for_gpu: bool | None = None  # `run` notes, on a machine without a CUDA device, that it will be slow
 
 
 class PipelineSpec(Strict):

@@ -113,6 +113,7 @@ class ClipLabel:
     detail: str = ""
     missing_pickles: int = 0
     from_neighbours: int = 0
+    missing_names: tuple[str, ...] = ()  # the sampled frames' pickles that are not there (file names)
     # (T, 2, 8): each frame's right and left hand box, wrist and knuckle (see hand_boxes); NaN: not detected
     boxes: np.ndarray | None = None
     still_pairs: int = 0  # frame pairs without a homography, taken as a still camera
@@ -129,6 +130,8 @@ class LabelSet:
     rejections: list[ClipLabel] = field(default_factory=list)
     naming: dict[str, str | None] = field(default_factory=dict)  # video_id -> naming
     missing_pickles: int = 0
+    missing_by_video: dict[str, list[str]] = field(default_factory=dict)  # video -> missing sampled pickles
+    sampled_by_video: dict[str, int] = field(default_factory=dict)  # video -> sampled frames asked for
     from_neighbours: int = 0
     frames: int = 0
     still_pairs: int = 0
@@ -211,10 +214,12 @@ def label_clip(row: dict[str, str], hands_root: Path, clips_dir: Path, naming: s
     numbers = [int(n) for n in row["frame_numbers"].split(";")]
     frames: list[FrameHands] = []
     missing = 0
+    absent: list[str] = []
     for n in numbers:
         path = pickle_path(hands_root, vid, n, naming)
         if not path.is_file():
             missing += 1
+            absent.append(path.name)
             frames.append(FrameHands(None, None))
             continue
         try:
@@ -264,8 +269,12 @@ def label_clip(row: dict[str, str], hands_root: Path, clips_dir: Path, naming: s
         boxes = mirror_boxes(boxes)
     track = build_track(poses, known, cfg.trajectory())
     track = replace(track, detected=detected)
-    return ClipLabel(cid, vid, track, hand, naming, track.reason, track.detail, missing,
-                     int((known & ~detected).sum()), boxes, len(causes))
+    detail = track.detail
+    if track.reason is not None and absent:  # say what is missing, not only what the gaps then caused
+        detail += (f"; {len(absent)} of {len(numbers)} sampled frames have no pickle in {mocap_dir(hands_root, vid)} "
+                   f"({', '.join(absent[:3])}{', ...' if len(absent) > 3 else ''})")
+    return ClipLabel(cid, vid, track, hand, naming, track.reason, detail, missing,
+                     int((known & ~detected).sum()), tuple(absent), boxes, len(causes))
 
 
 def mirror_boxes(boxes: np.ndarray) -> np.ndarray:
@@ -305,6 +314,9 @@ def label_clips(rows: list[dict[str, str]], hands_root: Path, clips_dir: Path, c
             out.naming[vid] = detect_naming(mocap_dir(hands_root, vid))
         lab = label_clip(row, hands_root, clips_dir, out.naming[vid], cfg)
         out.missing_pickles += lab.missing_pickles
+        out.sampled_by_video[vid] = out.sampled_by_video.get(vid, 0) + len(row["frame_numbers"].split(";"))
+        if lab.missing_names:
+            out.missing_by_video.setdefault(vid, []).extend(lab.missing_names)
         out.from_neighbours += lab.from_neighbours
         out.still_pairs += lab.still_pairs
         out.still_clips += lab.still_pairs > 0
@@ -322,6 +334,26 @@ def label_clips(rows: list[dict[str, str]], hands_root: Path, clips_dir: Path, c
     return out
 
 
+def missing_by_video(labels: LabelSet) -> dict[str, dict]:
+    """``{video: {"missing": n, "sampled": m, "first": [file names]}}`` of the sampled frames without a
+    pickle (a FrankMocap run that stopped part-way, or was run on other frames)."""
+    out = {}
+    for vid, names in sorted(labels.missing_by_video.items()):
+        unique = sorted(set(names))
+        out[vid] = {"missing": len(unique), "sampled": labels.sampled_by_video.get(vid, 0), "first": unique[:5]}
+    return out
+
+
+def missing_line(labels: LabelSet) -> str:
+    """One line naming the videos whose sampled frames lack pickles, or ''."""
+    per = missing_by_video(labels)
+    if not per:
+        return ""
+    shown = "; ".join(f"{v}: {e['missing']} of {e['sampled']} (e.g. {e['first'][0]})" for v, e in list(per.items())[:4])
+    more = f"; +{len(per) - 4} more videos" if len(per) > 4 else ""
+    return f"sampled frames without a FrankMocap pickle: {shown}{more} (quality.json -> missing_pickles_by_video)"
+
+
 def quality(labels: LabelSet, n_in: int) -> dict:
     """Label-quality summary: counts, rejections by reason, namings, detection rates."""
     det = np.array(labels.detected) if labels.detected else np.zeros((0, 0), bool)
@@ -334,6 +366,7 @@ def quality(labels: LabelSet, n_in: int) -> dict:
         "frames_detected_fraction": float(det.mean()) if det.size else 0.0,
         "frames_interpolated": int((~det).sum()) if det.size else 0,
         "missing_pickles": labels.missing_pickles,
+        "missing_pickles_by_video": missing_by_video(labels),
         "frames_from_neighbours": labels.from_neighbours,
         "egomotion_failures": {"clips_rejected": sum(r.reason == "egomotion_failed" for r in labels.rejections),
                                "clips_treated_still": labels.still_clips, "pairs_treated_still": labels.still_pairs},
