@@ -121,7 +121,7 @@ def resolve(spec: Spec, profile: str | None, overrides: list[str] | dict[str, An
     leaves = None if not ov else {p for p in _leaf_paths(params) if not isinstance(get_path(params, p)[1], dict)}
     for key, value in ov.items():
         found, current = get_path(params, key)
-        if not found and _set_binding(spec, name, params, key, value):
+        if not found and _set_binding(spec, key, value):
             bindings[key] = value  # --set STAGE.INPUT=PATH: an external input bound for this run (docs/data.md)
             bound_at[key] = f"--set {key}"
             continue
@@ -228,7 +228,7 @@ def substitute(template: str, names: dict[str, str]) -> str | None:
     return "".join(parts)
 
 
-def _set_binding(spec: Spec, profile: str, params: dict[str, Any], key: str, value: Any) -> bool:
+def _set_binding(spec: Spec, key: str, value: Any) -> bool:
     """Whether ``--set key=value`` binds an external input (``clip.epic=/datasets/EPIC``): ``key`` is no
     parameter but ``STAGE.INPUT`` of a stage that declares that input; the value must be a path
     under ``data/`` or an absolute one (a dataset mounted elsewhere), never code or a stage output."""
