@@ -26,6 +26,7 @@ if TYPE_CHECKING:
 
 Z95 = 1.959963984540054
 _SPLIT = re.compile(r",(?=\s*[A-Za-z_][A-Za-z0-9_.-]*=)")
+_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_-]*(\.[A-Za-z_][A-Za-z0-9_-]*)*=")  # KEY=VALUE, not a run name
 
 
 def wilson(k: int, n: int) -> tuple[float, float]:
@@ -96,7 +97,7 @@ def side(project: Project, ref: str, profile: str | None) -> dict[str, Any]:
     if ref in project.spec.profiles:
         return _from_plan(project, ref, [], ref)
     rec, note = resolve_name(project.root, ref)  # a run's name may hold '=' (smoke+k=2): records first
-    if rec is None and "=" in ref:
+    if rec is None and "=" in ref and all(_KEY.match(s.strip()) for s in _SPLIT.split(ref)):
         return _from_plan(project, profile, [s.strip() for s in _SPLIT.split(ref)], ref)
     if rec is None:
         from palmcast.engine.spec import suggest
@@ -117,7 +118,8 @@ def sides(project: Project, a: str, b: str, profile: str | None) -> tuple[dict[s
     """Both sides. A ``KEY=VALUE`` side is set against ``profile``, else against the other side's
     profile (``diff tiny train.train.epochs=2`` compares within tiny), else the default profile."""
     def expr(ref: str) -> bool:
-        return ref not in project.spec.profiles and "=" in ref and resolve_name(project.root, ref)[0] is None
+        return (ref not in project.spec.profiles and "=" in ref and resolve_name(project.root, ref)[0] is None
+                and all(_KEY.match(x.strip()) for x in _SPLIT.split(ref)))
 
     if profile is not None or not (expr(a) or expr(b)) or (expr(a) and expr(b)):
         return side(project, a, profile), side(project, b, profile)

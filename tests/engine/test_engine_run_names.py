@@ -154,3 +154,9 @@ def test_error_lines_name_the_option_and_the_whole_command(exp):
     assert code == 2 and err.strip() == "palmcast: gc: --forget nosuch: no named run matches (there are no named runs)"
     code, _, err = cli(exp, "show", "lef")
     assert code == 2 and "(did you mean 'leaf'" in err
+
+
+def test_diff_of_a_run_name_never_run_says_so(exp):
+    assert run(exp)["_code"] == 0
+    code, _, err = cli(exp, "diff", "smoke", "smoke+k=7")
+    assert code == 2 and err.startswith("palmcast: diff: 'smoke+k=7' is no run id, run name, profile or KEY=VALUE"), err
