@@ -31,7 +31,7 @@ def as_tiny(line: str) -> list[str]:
     line = line.replace("smoke", "tiny").replace("epochs=40", "epochs=2")
     words = shlex.split(line)
     if words[:2] == ["palmcast", "run"]:  # the README's run is of the default profile, smoke
-        words += ["--profile", "tiny", "-j", "2", "-q"]
+        words += ["--profile", "tiny", "-j", "2"]
     return words
 
 
