@@ -60,7 +60,7 @@ def test_the_walkthrough_runs_as_the_readme_says(study_copy):
     for i in (2, 3):  # by name, and by KEY=VALUE set against tiny (not smoke): the one parameter differs
         assert out[i].startswith("# diff: A = tiny, B = ") and "| train.train.epochs | 3 | 2 |" in out[i], out[i][:800]
         params = out[i].split("## Parameters")[1].split("## Metrics")[0]
-        assert params.count("\n| ") == 3, params  # header, rule, one row
+        assert params.count("\n| ") == 2, params  # the header and one row (the rule starts "|---")
     runs = out[4].splitlines()
     assert len(runs) == 1 and "tiny+epochs=2" in runs[0] and "train.train.epochs=2" in runs[0]
     assert re.search(r"^would remove \w+$", out[5], re.M) and "would remove" in out[5].splitlines()[-1]
