@@ -20,7 +20,14 @@ from pathlib import Path
 import numpy as np
 
 from palmcast.features import load_backbone, read_rgb
-from palmcast.features.clip_tokens import clip_frames, clip_image, hand_boxes, hand_joints, mirrored_rows, read_csv
+from palmcast.features.clip_tokens import (
+    clip_frames,
+    clip_image,
+    hand_boxes,
+    hand_joints,
+    mirrored_rows,
+    read_csv,
+)
 from palmcast.features.hand_removal import remove_hands
 from palmcast.forecast.evaluation import hand_free_frames
 from palmcast.probes.chain import HANDLE_NOUNS, cell_centres, chain, part_maps
@@ -92,8 +99,8 @@ def readout_ceiling(robot: dict, views: Path, canvas: tuple[int, int]) -> None:
     import cv2
 
     from palmcast.pretrain.corpus import fit_sample
-    from palmcast.probes.chain import PartReadout, cell_features, mean_error
     from palmcast.pretrain.labels import IGNORE, PARTS
+    from palmcast.probes.chain import PartReadout, cell_features, mean_error
 
     with (views / "views.csv").open(newline="", encoding="utf-8") as f:
         rows = list(csv.DictReader(f))

@@ -3,6 +3,7 @@ scratch directories (``artifacts/.scratch/<key>``) of builds that no profile wou
 
 from __future__ import annotations
 
+import json
 from typing import TYPE_CHECKING, Any
 
 from palmcast.engine.jsonio import is_str_map, read_file, warn

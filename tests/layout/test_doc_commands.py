@@ -46,8 +46,14 @@ def _options(command: str) -> list[list[str]]:
     from palmcast.engine.cli import build_parser
 
     parser = build_parser(command)
-    sub = next(a for a in parser._actions if a.dest == "command").choices[command]  # noqa: SLF001
-    return [a.option_strings for a in sub._actions if a.option_strings and a.dest != "help"]  # noqa: SLF001
+    todo = [next(a for a in parser._actions if a.dest == "command").choices[command]]  # noqa: SLF001
+    out = []
+    while todo:  # a command with verbs of its own (remote add/list/remove): their options too
+        sub = todo.pop()
+        out += [a.option_strings for a in sub._actions if a.option_strings and a.dest != "help"]  # noqa: SLF001
+        todo += [p for a in sub._actions if a.choices and isinstance(a.choices, dict)  # noqa: SLF001
+                 for p in a.choices.values() if hasattr(p, "_actions")]
+    return out
 
 
 def _synopsis() -> dict[str, str]:
@@ -94,7 +100,7 @@ ENGINE_LINES = {
     "palmcast: --set train.train.epochs: expected int >= 1, got 'abc' (str)": ["status", "--set", "train.train.epochs=abc"],
     "palmcast: --set features.device: expected device (auto, cpu, cuda or cuda:N), got 'gpu' (str)":
         ["status", "--set", "features.device=gpu"],
-    "palmcast: --profile smok: unknown profile 'smok' (did you mean 'smoke'?)": ["status", "--profile", "smok"],
+    "palmcast: --profile smok: unknown profile 'smok' (did you mean 'smoke' or 'sim'?)": ["status", "--profile", "smok"],
 }
 
 

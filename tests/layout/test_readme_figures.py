@@ -27,41 +27,47 @@ def _sweep_p(sweep: str, method: str, against: str = "random") -> list[float]:
     return group["metrics"][f"report: {method}.p_vs_{against}"]["values"]
 
 
-def _table_row(label: str, after_marker: bool) -> str:
+MARKERS = ("| *before the world backbone", "| *ablation")  # the results table's blocks: sim, smoke before, ablation
+
+
+def _table_row(label: str, block: int) -> str:
     rows = [ln for ln in (ROOT / "README.md").read_text().splitlines() if ln.startswith("| ")]
-    marker = next(i for i, ln in enumerate(rows) if ln.startswith("| *ablation"))
-    part = rows[marker + 1:] if after_marker else rows[:marker]
-    return next(ln for ln in part if ln.split("|")[1].strip() == label)
+    cuts = [0] + [next(i for i, ln in enumerate(rows) if ln.startswith(m)) for m in MARKERS] + [len(rows)]
+    return next(ln for ln in rows[cuts[block]:cuts[block + 1]] if ln.split("|")[1].strip() == label)
 
 
-@pytest.mark.parametrize(("label", "sweep", "method", "ablation"), [
-    ("unconditional", "smoke-sweep", "uncond", False),
-    ("unconditional, 30% of the data", "smoke-sweep", "uncond-30", False),
-    ("goal-conditioned", "smoke-sweep", "goal", False),
-    ("goal-conditioned, 30% of the data", "smoke-sweep", "goal-30", False),
-    ("the unconditional model trained without images (blind ablation)", "smoke-sweep", "blind", False),
-    ("unconditional", "smoke-ego-locked-sweep", "uncond", True),
-    ("goal-conditioned", "smoke-ego-locked-sweep", "goal", True),
-    ("the model trained without images", "smoke-ego-locked-sweep", "blind", True),
+@pytest.mark.parametrize(("label", "sweep", "method", "block"), [
+    ("unconditional", "sim-sweep", "uncond", 0),
+    ("unconditional, 30% of the data", "sim-sweep", "uncond-30", 0),
+    ("goal-conditioned", "sim-sweep", "goal", 0),
+    ("goal-conditioned, 30% of the data", "sim-sweep", "goal-30", 0),
+    ("the unconditional model trained without images (blind ablation)", "sim-sweep", "blind", 0),
+    ("unconditional", "smoke-sweep", "uncond", 1),
+    ("unconditional, 30% of the data", "smoke-sweep", "uncond-30", 1),
+    ("goal-conditioned", "smoke-sweep", "goal", 1),
+    ("goal-conditioned, 30% of the data", "smoke-sweep", "goal-30", 1),
+    ("the unconditional model trained without images (blind ablation)", "smoke-sweep", "blind", 1),
+    ("unconditional", "smoke-ego-locked-sweep", "uncond", 2),
+    ("goal-conditioned", "smoke-ego-locked-sweep", "goal", 2),
+    ("the model trained without images", "smoke-ego-locked-sweep", "blind", 2),
 ])
-def test_results_table_p_values_are_the_sweeps_to_two_significant_figures(label, sweep, method, ablation):
-    cell = _table_row(label, ablation).split("|")[4].strip()
+def test_results_table_p_values_are_the_sweeps_to_two_significant_figures(label, sweep, method, block):
+    cell = _table_row(label, block).split("|")[4].strip()
     assert cell.startswith(", ".join(two_significant(p) for p in _sweep_p(sweep, method))), (label, cell)
 
 
 def test_blind_comparisons_quoted_in_the_text_are_the_sweeps():
     text = readme()
-    for method in ("uncond", "goal"):
-        ps = ", ".join(two_significant(p) for p in _sweep_p("smoke-sweep", method, "blind"))
-        assert f"`{method}` against it p = {ps}" in text or f"`{method}` p = {ps}" in text, (method, ps)
+    ps = ", ".join(two_significant(p) for p in _sweep_p("sim-sweep", "uncond", "blind"))
+    assert f"`uncond` against `blind`, one-sided p = {ps}" in text, ps
 
 
 def test_contact_error_ranges_are_the_committed_reports():
-    forecast = json.loads((ROOT / "reports/smoke/results.json").read_text())["forecast"]
+    forecast = json.loads((ROOT / "reports/sim/results.json").read_text())["forecast"]
     model = [v["robot_contact_error"] for v in forecast.values()]
     constant = [v["robot_contact_error_constant"] for v in forecast.values()]
-    quoted = (f"They put it {min(model):.2f}–{max(model):.2f} from the oracle's on the trials' own images, "
-              f"where a constant gets {min(constant):.2f}–{max(constant):.2f}")
+    quoted = (f"the models put the contact {min(model):.2f}–{max(model):.2f} from the oracle's on the trials' own "
+              f"images, where a constant gets {min(constant):.2f}–{max(constant):.2f}")
     assert quoted in readme(), quoted
 
 
