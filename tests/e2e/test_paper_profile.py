@@ -69,7 +69,8 @@ def test_paper_profile_on_a_real_format_download(tmp_path: Path) -> None:
     good.write_bytes(malicious_pickle(tmp_path / "pwned"))
     proc = palmcast(root, "run", "labels", "-q")
     assert proc.returncode == 1 and not (tmp_path / "pwned").exists()
-    assert proc.stderr.splitlines() == [proc.stderr.strip()], proc.stderr  # exactly one line
+    failure = [ln for ln in proc.stderr.splitlines() if not ln.startswith("palmcast: note:")]  # (the CPU-only note)
+    assert len(failure) == 1, proc.stderr  # exactly one line
     assert "00009_prediction_result.pkl: refuses to load global posix.system" in proc.stderr
     assert "stale" in palmcast(root, "status", "labels").stdout
     good.write_bytes(saved)

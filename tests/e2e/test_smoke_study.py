@@ -49,8 +49,8 @@ def test_one_training_parameter_reruns_exactly_its_dependants(study_copy: tuple[
     assert dry.returncode == 0, dry.stderr
     latest = (root / "artifacts" / "latest" / "tiny.json").read_text()
     changed = run_json(root, "--set", "train.train.epochs=2")
-    assert (root / "artifacts" / "latest" / "tiny.json").read_text() == latest  # a named run: tiny+epochs=2
-    assert changed["name"] == "tiny+epochs=2" and (root / "reports" / "tiny+epochs=2" / "report.md").is_file()
+    assert (root / "artifacts" / "latest" / "tiny.json").read_text() == latest  # a named run: tiny+train.epochs=2
+    assert changed["name"] == "tiny+train.epochs=2" and (root / "reports" / "tiny+train.epochs=2" / "report.md").is_file()
     expected = ({f"train[{v}]" for v in MODEL_VARIANTS} | {f"evaluate[{v}]" for v in MODEL_VARIANTS}
                 | {f"trials[{v}]" for v in MODEL_VARIANTS} | {"report"}
                 | {"recordings[uncond]", "recordings[goal]"}  # the replays read the models too
@@ -69,11 +69,11 @@ def test_a_seed_sweep_shares_the_upstream_and_leaves_the_profile_alone(study_cop
     assert proc.returncode == 0, proc.stderr[-3000:]
     cmp = json.loads(proc.stdout)
     records = {p["name"]: json.loads((root / "runs" / f"{p['run']}.json").read_text()) for p in cmp["points"]}
-    diff = palmcast(root, "diff", "e2e-seeds+seed=0", "e2e-seeds+seed=1", "--json")
+    diff = palmcast(root, "diff", "e2e-seeds+train.seed=0", "e2e-seeds+train.seed=1", "--json")
     bad = palmcast(root, "run", "--profile", "tiny", "--sweep", "train.train.seed=0,x", *targets)
     assert (root / "artifacts" / "latest" / "tiny.json").read_text() == latest_before
     assert (root / "reports" / "tiny" / "report.md").read_text() == report_before
-    seed0, seed1 = records["e2e-seeds+seed=0"], records["e2e-seeds+seed=1"]
+    seed0, seed1 = records["e2e-seeds+train.seed=0"], records["e2e-seeds+train.seed=1"]
     assert built(seed0) == set()  # seed 0 is the profile's own setting: every artifact is the study's
     assert built(seed1) == {"train[uncond]", "evaluate[uncond]", "trials[uncond]"}  # the upstream is shared
     for name in ("synthesize", "clip", "labels", "features", "calibrate"):

@@ -132,7 +132,8 @@ def test_publish_through_a_symlink_outside_the_project_is_refused_at_run_time(tm
     (root / "reports").symlink_to(outside, target_is_directory=True)
     rec = run(root)
     assert rec["_code"] == 1 and rec["stages"]["a"]["action"] == "failed", rec["_err"]
-    assert "reports/smoke/a.txt resolves outside the project (a symlink?)" in rec["stages"]["a"]["error"]
+    err = rec["stages"]["a"]["error"]  # publish refuses the link on the way (issue 34's check of every component)
+    assert "not published to reports/smoke/a.txt" in err and "reports is a symlink" in err, err
     assert not list(outside.rglob("*"))  # nothing was written through the link
     (root / "reports").unlink()  # the link gone, the same artifact publishes inside the project
     rec = run(root)

@@ -7,7 +7,7 @@ Cheap checks, run in a copy of the repository without a store or data (nothing i
   produce is what the command prints, line for line;
 - docs/dag.md is what `palmcast dag --mermaid` prints in a fresh clone, for smoke and paper;
 - `show trian` suggests `train` first, as docs/engine.md says.
-The walkthrough and the table's commands on a built study: tests/e2e/test_doc_commands.py.
+The walkthrough and the table's commands on a built study: tests/e2e/test_doc_walkthrough.py.
 """
 
 from __future__ import annotations

@@ -295,7 +295,8 @@ def test_the_pipelines_device_params_reach_the_stages(tmp_path, tiny_study):  # 
     from stages import train as train_stage
 
     plan = resolve(load_spec(REPO / "pipeline.yaml", None), "tiny", [
-        "features.remove_hands=false", "features.align_goal=false", "features.shards=1", "features.input_size=[64, 64]",
+        "features.backbone=imagenet", "features.remove_hands=false", "features.align_goal=false", "features.shards=1",
+        "features.input_size=[64, 64]",
         "train.train.epochs=1", "train.model.d_model=16", "train.model.cvae_hidden=16", "evaluate.figures=0"])
     params = {name: plan.instances[name].params for name in ("features", "train[goal]", "evaluate[goal]")}
     assert {params["features"]["device"], params["train[goal]"]["device"], params["evaluate[goal]"]["device"]} == {"auto"}

@@ -38,7 +38,7 @@ def as_tiny(line: str) -> list[str]:
 def test_the_walkthrough_runs_as_the_readme_says(study_copy):
     root, _ = study_copy
     lines = walkthrough()
-    assert [ln.split()[:2] for ln in lines] == [["palmcast", "run"], ["ls", "reports/smoke+epochs=40/report.md"],
+    assert [ln.split()[:2] for ln in lines] == [["palmcast", "run"], ["ls", "reports/smoke+train.epochs=40/report.md"],
                                                 ["palmcast", "diff"], ["palmcast", "diff"], ["palmcast", "runs"],
                                                 ["palmcast", "gc"], ["palmcast", "gc"], ["rm", "-r"]]
     out: dict[int, str] = {}
@@ -55,18 +55,18 @@ def test_the_walkthrough_runs_as_the_readme_says(study_copy):
         proc = palmcast(root, *words[1:])
         assert proc.returncode == 0, (words, proc.stderr[-2000:])
         out[i] = proc.stdout
-    assert re.search(r"ok: \d+ built, \d+ reused in [\d.]+ s \(record runs/\S+\.json; published as 'tiny\+epochs=2'\)",
+    assert re.search(r"ok: \d+ built, \d+ reused in [\d.]+ s \(record runs/\S+\.json; published as 'tiny\+train\.epochs=2'\)",
                      out[0]), out[0][-500:]
     for i in (2, 3):  # by name, and by KEY=VALUE set against tiny (not smoke): the one parameter differs
         assert out[i].startswith("# diff: A = tiny, B = ") and "| train.train.epochs | 3 | 2 |" in out[i], out[i][:800]
         params = out[i].split("## Parameters")[1].split("## Metrics")[0]
         assert params.count("\n| ") == 2, params  # the header and one row (the rule starts "|---")
     runs = out[4].splitlines()
-    assert len(runs) == 1 and "tiny+epochs=2" in runs[0] and "train.train.epochs=2" in runs[0]
+    assert len(runs) == 1 and "tiny+train.epochs=2" in runs[0] and "train.train.epochs=2" in runs[0]
     assert re.search(r"^would remove \w+$", out[5], re.M) and "would remove" in out[5].splitlines()[-1]
     assert out[6].splitlines()[-1].startswith("removed ")
-    assert not (root / "artifacts/latest/tiny+epochs=2.json").exists()
-    proc = palmcast(root, "diff", "tiny", "tiny+epochs=2", "--json")  # the name still resolves to its record
+    assert not (root / "artifacts/latest/tiny+train.epochs=2.json").exists()
+    proc = palmcast(root, "diff", "tiny", "tiny+train.epochs=2", "--json")  # the name still resolves to its record
     assert proc.returncode == 0 and json.loads(proc.stdout)["params"], proc.stderr
 
 
