@@ -86,7 +86,7 @@ def test_a_seed_sweep_shares_the_upstream_and_leaves_the_profile_alone(study_cop
     assert [p["status"] for p in cmp["points"]] == ["ok", "ok"]
     assert diff.returncode == 0 and [p["parameter"] for p in json.loads(diff.stdout)["params"]] == ["train.train.seed"]
     assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
-        "palmcast: --set train.train.seed: expected int >= 0, got 'x' (str)"]
+        "palmcast: --sweep train.train.seed: expected int >= 0, got 'x' (str)"]  # the swept value is blamed on --sweep (issue 35)
 
 
 def test_a_sweep_builds_its_shared_upstream_once_and_a_failing_point_leaves_the_other_published(
