@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         "raw (hand in view)": lambda i, im: im,
         "hand-free render (truth)": None,
     }
-    robot = robot_side(views, feats)
+    robot = robot_side(views, backbone)
     canvas = tuple(backbone.config.input_size)
     print(f"{len(keep)} clips with a labelled contact and a hand-free render; {len(robot['contacts'])} robot views\n")
     print("| first frames | handle within 0.05 (handle clips) | in-domain gain | transfer gain | read-out weights (handle, object, centre) |")

@@ -13,6 +13,7 @@ import json
 from pathlib import Path
 
 from palmcast.engine import StageContext
+from palmcast.features import load_backbone
 from palmcast.probes.chain import chain
 from palmcast.probes.chain_inputs import human_side, robot_side
 from palmcast.report.chain import markdown
@@ -24,9 +25,9 @@ def run(ctx: StageContext) -> None:
     p = dict(ctx.params.get("chain") or {})
     row, radius = int(p.get("row", 3)), float(p.get("radius", 0.05))
     pin_threads(int(p.get("threads", 2)))
-    fdir = Path(ctx.inputs["features"])
-    human = human_side(Path(ctx.inputs["clips"]), Path(ctx.inputs["labels"]), fdir, features, row)
-    rec = chain(human, robot_side(Path(ctx.inputs["robot_views"]), fdir), radius)
+    backbone = load_backbone(Path(ctx.inputs["features"]) / "backbone.json")  # once, for both sides
+    human = human_side(Path(ctx.inputs["clips"]), Path(ctx.inputs["labels"]), backbone, features, row)
+    rec = chain(human, robot_side(Path(ctx.inputs["robot_views"]), backbone), radius)
     rec["row"] = row
     out = Path(ctx.outputs["chain"])
     out.mkdir(parents=True, exist_ok=True)

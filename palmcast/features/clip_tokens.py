@@ -103,6 +103,14 @@ def backbone_config(params: dict[str, Any], checkpoint_dir: str | Path | None, o
     return BackboneConfig.from_dict({**cfg, "arch": WORLD_ARCH, "weights": str(out / WORLD_CHECKPOINT)})
 
 
+def frame_as_encoded(path: Path, mirrored: bool, hands: np.ndarray | None = None, pad: float = 0.25,
+                     joints: np.ndarray | None = None) -> np.ndarray:
+    """One clip frame as the features stage encodes it: mirrored when its labels are, and with
+    ``hands`` (K, 8) removed (tightly around ``joints`` (K, 21, 2) where given)."""
+    img = clip_image(path, mirrored)
+    return img if hands is None else remove_hands(img, hands, pad, joints=joints)
+
+
 def encode_clips(backbone: Backbone, frames: list[list[Path]], rows: list[int], hands: np.ndarray | None,
                  pad: float, align: bool, progress: Callable[..., Iterable[Any]],
                  mirrored: np.ndarray | None = None,
@@ -120,8 +128,8 @@ def encode_clips(backbone: Backbone, frames: list[list[Path]], rows: list[int], 
         return remove_hands(img, hands[i, t], pad, joints=None if joints is None else joints[i, t])
 
     def image(i: int, t: int) -> np.ndarray:
-        img = clip_image(frames[i][t], bool(flip[i]))
-        return img if hands is None else clean(img, i, t)
+        return frame_as_encoded(frames[i][t], bool(flip[i]), None if hands is None else hands[i, t], pad,
+                                None if joints is None else joints[i, t])
 
     def goal_image(j: int) -> np.ndarray:
         i = rows[j]

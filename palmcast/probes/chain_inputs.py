@@ -10,16 +10,15 @@ from typing import Any
 import cv2
 import numpy as np
 
-from palmcast.features import load_backbone
+from palmcast.features import Backbone
 from palmcast.features.clip_tokens import (
     clip_frames,
-    clip_image,
+    frame_as_encoded,
     hand_boxes,
     hand_joints,
     mirrored_rows,
     read_csv,
 )
-from palmcast.features.hand_removal import remove_hands
 from palmcast.probes.chain import HANDLE_KINDS, HANDLE_NOUNS, cell_centres, part_maps
 from palmcast.tasks import TASK_OBJECT
 
@@ -31,17 +30,11 @@ def first_frames(clips: Path, labels: Path, features: dict[str, Any]) -> list[np
     boxes = hand_boxes(labels, len(ids)) if features.get("remove_hands", False) else None
     joints = hand_joints(labels, boxes) if boxes is not None and features.get("hand_mask", "box") == "joints" else None
     pad = float(features.get("hand_pad", 0.25))
-    out = []
-    for i in range(len(ids)):
-        img = clip_image(frames[i][0], bool(flip[i]))
-        if boxes is not None:
-            img = remove_hands(img, boxes[i, 0], pad, joints=None if joints is None else joints[i, 0])
-        out.append(img)
-    return out
+    return [frame_as_encoded(frames[i][0], bool(flip[i]), None if boxes is None else boxes[i, 0], pad,
+                             None if joints is None else joints[i, 0]) for i in range(len(ids))]
 
 
-def human_side(clips: Path, labels: Path, features_dir: Path, features: dict[str, Any], row: int) -> dict[str, np.ndarray]:
-    backbone = load_backbone(features_dir / "backbone.json")
+def human_side(clips: Path, labels: Path, backbone: Backbone, features: dict[str, Any], row: int) -> dict[str, np.ndarray]:
     rows = read_csv(labels / "clips.csv")
     traj, valid = np.load(labels / "trajectories.npy"), np.load(labels / "valid.npy")
     keep = valid[:, row - 1] & np.isfinite(traj[:, row - 1, :2]).all(1)
@@ -56,8 +49,7 @@ def human_side(clips: Path, labels: Path, features_dir: Path, features: dict[str
             "train": np.array([rows[i]["split"] == "train" for i in idx])}
 
 
-def robot_side(views: Path, features_dir: Path) -> dict[str, np.ndarray]:
-    backbone = load_backbone(features_dir / "backbone.json")
+def robot_side(views: Path, backbone: Backbone) -> dict[str, np.ndarray]:
     with (views / "views.csv").open(newline="", encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
     images = [cv2.cvtColor(cv2.imread(str(views / r["image"])), cv2.COLOR_BGR2RGB) for r in rows]
