@@ -48,7 +48,7 @@ SETTINGS: dict[str, dict[str, str]] = {
     # what an AVX-512 CPU would be told to run this machine's (AVX2 + FMA) kernels: here, no change expected
     "cap=X86_V3": {"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR", "OPENBLAS_CORETYPE": "Haswell",
                    "ATEN_CPU_CAPABILITY": "avx2", "MKL_ENABLE_INSTRUCTIONS": "AVX2", "ONEDNN_MAX_CPU_ISA": "AVX2",
-                   "OPENCV_CPU_DISABLE": "AVX512_SKX,AVX512_CLX,AVX_VNNI", "LP_NATIVE_VECTOR_WIDTH": "256"},
+                   "OPENCV_CPU_DISABLE": "AVX512-SKX,AVX512-CLX,AVX_VNNI", "LP_NATIVE_VECTOR_WIDTH": "256"},
 }
 
 

@@ -28,7 +28,7 @@ X86_64_V3 = {
     "ATEN_CPU_CAPABILITY": "avx2",  # torch's ATen kernels
     "MKL_ENABLE_INSTRUCTIONS": "AVX2",  # torch's BLAS
     "ONEDNN_MAX_CPU_ISA": "AVX2",  # torch's convolutions (oneDNN's JIT)
-    "OPENCV_CPU_DISABLE": "AVX512_SKX,AVX512_CLX,AVX_VNNI",  # OpenCV's dispatched loops
+    "OPENCV_CPU_DISABLE": "AVX512-SKX,AVX512-CLX,AVX_VNNI",  # OpenCV's dispatched loops (its names: AVX512_SKX is ignored)
     "LP_NATIVE_VECTOR_WIDTH": "256",  # llvmpipe (EGL rendering)
 }
 NEEDS = frozenset({"avx2", "fma"})

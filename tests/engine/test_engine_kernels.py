@@ -94,6 +94,7 @@ def test_verify_recompute_rebuilds_under_the_same_cap(tmp_path):
 LIBRARIES = """
 import ctypes, glob, json, os
 
+import cv2
 import numpy
 import torch
 from numpy._core._multiarray_umath import __cpu_features__
@@ -115,13 +116,15 @@ def run(ctx):
         "torch": torch.backends.cpu.get_cpu_capability(),
         "openblas": _openblas_core(),
         "numpy": {k: bool(__cpu_features__.get(k)) for k in ("AVX2", "FMA3", "AVX512F", "AVX512_SKX", "AVX512_ICL")},
+        # OpenCV marks a dispatch target it will not use with "?": "*AVX512-SKX?"
+        "opencv": [f.lstrip("*") for f in cv2.getCPUFeaturesLine().split() if not f.endswith("?")],
     }))
 """
 AVX512 = AVX2 and "avx512f" in cpuinfo()[1]
 
 
 def _libraries(root: Path, *args: str) -> dict:
-    """What torch, numpy and numpy's OpenBLAS say of their own kernels inside a build (a fresh
+    """What torch, numpy, numpy's OpenBLAS and OpenCV say of their own kernels inside a build (a fresh
     worker process: the variables act only when a library loads)."""
     root.mkdir()
     write_spec(root, {"default_profile": "smoke", "profiles": {"smoke": {"params": {}}},
@@ -145,10 +148,12 @@ def test_the_libraries_themselves_run_avx2_kernels_under_the_cap(tmp_path):
     assert capped["openblas"] == "Haswell", capped
     assert capped["numpy"]["AVX2"] and capped["numpy"]["FMA3"], capped
     assert not capped["numpy"]["AVX512_SKX"] and not capped["numpy"]["AVX512_ICL"], capped
+    assert "AVX2" in capped["opencv"] and not any(f.startswith("AVX512") for f in capped["opencv"]), capped
     if AVX512:  # here the cap is what makes the difference: natively each library takes AVX-512
         assert native["torch"] == "AVX512", native
         assert native["openblas"] != "Haswell", native
         assert native["numpy"]["AVX512_SKX"], native
+        assert "AVX512-SKX" in native["opencv"], native
 
 
 def test_the_command_line_offers_exactly_the_modes():
