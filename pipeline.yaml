@@ -141,7 +141,9 @@ profiles:
       corpus: {scenes: 200, views: 4, seed: 1000003, canvas: [160, 224], varied: 0.6, thin: 0.5, hand: 0.4, shards: 2}
       pretrain: {init: imagenet, freeze: 7, epochs: 8, batch_size: 16, lr: 0.002, weight_decay: 0.0001,
                  part_weight: 6.0, depth_weight: 0.5, holdout: 0.15, seed: 0, threads: 2}
-      features: {backbone: world, input_size: [160, 224]}
+      # the 10 x 14 map pooled to 8 x 8 tokens: attention over 64 (goal models 128) instead of 140 (280)
+      # holds smoke's 10 minutes; `sim` keeps the full map
+      features: {backbone: world, input_size: [160, 224], grid: 8}
       report: {profile: smoke}
     inputs:
       features.backbone: pretrain.backbone
@@ -168,6 +170,7 @@ profiles:
     params:
       corpus: {scenes: 600}
       pretrain: {epochs: 14}
+      features: {grid: null}
       report: {profile: sim}
 
   # The backbone ablation: the same world and trials with the ImageNet features (what pretraining on
@@ -175,7 +178,7 @@ profiles:
   smoke-imagenet:
     extends: smoke
     params:
-      features: {backbone: imagenet, input_size: [160, 224]}
+      features: {backbone: imagenet, input_size: [160, 224], grid: null}   # its 5 x 7 map as it is
       report: {profile: smoke-imagenet}
     inputs:
       features.backbone: null
