@@ -19,8 +19,13 @@ from palmcast.features.clip_tokens import (
     mirrored_rows,
     read_csv,
 )
-from palmcast.probes.chain import HANDLE_KINDS, HANDLE_NOUNS, cell_centres, part_maps
+from palmcast.pretrain.labels import KINDS
+from palmcast.probes.chain import HANDLE_KINDS, HANDLE_NOUNS, cell_centres, dense_maps
+from palmcast.synth.vocabulary import TASKS
 from palmcast.tasks import TASK_OBJECT
+
+# an EPIC noun key -> the object kind it names in this world ("cupboard" -> door, "board:chopping" -> veggies)
+NOUN_KIND = {noun: t.kind for t in TASKS for noun in t.all_nouns}
 
 
 def first_frames(clips: Path, labels: Path, features: dict[str, Any]) -> list[np.ndarray]:
@@ -40,11 +45,13 @@ def human_side(clips: Path, labels: Path, backbone: Backbone, features: dict[str
     keep = valid[:, row - 1] & np.isfinite(traj[:, row - 1, :2]).all(1)
     images = first_frames(clips, labels, features)
     idx = np.flatnonzero(keep)
-    maps = part_maps(backbone, [images[i] for i in idx])
+    # the object the clip acts on, from its noun; a noun this world does not know: the background's id
+    kinds = [KINDS.index(NOUN_KIND[rows[i]["noun"]]) if rows[i]["noun"] in NOUN_KIND else 0 for i in idx]
+    maps, kind = dense_maps(backbone, [images[i] for i in idx], kinds)
     canvas = tuple(backbone.config.input_size)
     centres = np.stack([cell_centres(canvas, maps.shape[2:], (int(rows[i]["width"]), int(rows[i]["height"])))
                         for i in idx])
-    return {"maps": maps, "centres": centres, "contacts": traj[idx, row - 1, :2].astype(np.float64),
+    return {"maps": maps, "kind": kind, "centres": centres, "contacts": traj[idx, row - 1, :2].astype(np.float64),
             "handle": np.array([rows[i]["noun"] in HANDLE_NOUNS for i in idx]),
             "train": np.array([rows[i]["split"] == "train" for i in idx])}
 
@@ -53,9 +60,9 @@ def robot_side(views: Path, backbone: Backbone) -> dict[str, np.ndarray]:
     with (views / "views.csv").open(newline="", encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
     images = [cv2.cvtColor(cv2.imread(str(views / r["image"])), cv2.COLOR_BGR2RGB) for r in rows]
-    maps = part_maps(backbone, images)
+    maps, kind = dense_maps(backbone, images, [KINDS.index(TASK_OBJECT[r["task"]]) for r in rows])
     canvas = tuple(backbone.config.input_size)
     centres = np.stack([cell_centres(canvas, maps.shape[2:], (im.shape[1], im.shape[0])) for im in images])
-    return {"maps": maps, "centres": centres,
+    return {"maps": maps, "kind": kind, "centres": centres,
             "contacts": np.array([[float(r["contact_x"]), float(r["contact_y"])] for r in rows]),
             "handle": np.array([TASK_OBJECT[r["task"]] in HANDLE_KINDS for r in rows])}

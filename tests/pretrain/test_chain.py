@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from palmcast.pretrain.labels import BODY, HANDLE, PARTS
+from palmcast.pretrain.labels import BODY, HANDLE, KNOB, PARTS
 from palmcast.probes.chain import PartReadout, cell_centres, cell_features, chain, handle_hits
 from palmcast.report.chain import markdown
 
@@ -62,3 +62,40 @@ def test_chain_record_and_its_table() -> None:
     md = markdown(rec, {"heldout": {"handle_iou": 0.5, "mean_part_iou": 0.6},
                         "robot_views": {"handle_iou": 0.4, "mean_part_iou": 0.5}})
     assert "| 4. transfer" in md and md.count("| yes |") == 3
+
+
+def _two_handles(n: int, seed: int) -> dict[str, np.ndarray]:
+    """Scenes with two handles, the clip's own object's at the contact and another object's elsewhere."""
+    rng = np.random.default_rng(seed)
+    contacts = rng.uniform(0.2, 0.8, (n, 2))
+    other = np.clip(1 - contacts + rng.normal(0, 0.05, (n, 2)), 0.1, 0.9)
+    maps, centres = _maps(contacts)
+    flat = maps.reshape(n, len(PARTS), -1)
+    kind = np.zeros((n, flat.shape[2]))
+    for i in range(n):
+        own = np.nan_to_num(np.linalg.norm(centres[i] - contacts[i], axis=1), nan=9) < 0.04
+        near = np.nan_to_num(np.linalg.norm(centres[i] - other[i], axis=1), nan=9) < 0.04
+        flat[i, HANDLE, near], flat[i, 0, near] = 0.9, 0.1
+        kind[i, own] = 0.95
+    return {"maps": maps, "centres": centres, "contacts": contacts, "handle": np.ones(n, bool),
+            "kind": kind.reshape(n, *maps.shape[2:])}
+
+
+def test_told_the_object_the_readout_picks_its_handle_among_two() -> None:
+    human, robot = _two_handles(60, 2), _two_handles(30, 3)
+    human["train"] = np.arange(60) < 45
+    rec = chain(human, robot)
+    assert rec["in_domain"]["gain"] < 2  # one point between two handles: the scene does not say which
+    told = rec["told_object"]
+    assert told["in_domain"]["gain"] > 2 and told["transfer"]["gain"] > 2
+    md = markdown(rec)
+    assert "told the clip's object" in md and "told the trial's object" in md
+
+
+def test_a_dial_is_not_a_handle() -> None:
+    contacts = np.array([[0.5, 0.5]])
+    maps, centres = _maps(contacts)
+    flat = maps.reshape(1, len(PARTS), -1)
+    flat[:, KNOB], flat[:, HANDLE] = flat[:, HANDLE], 0.0  # the same blob, labelled a dial
+    assert not handle_hits(maps, centres, contacts).any()
+    assert cell_features(maps, centres)[..., 0].max() == 0.0
