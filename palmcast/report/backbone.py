@@ -24,5 +24,5 @@ def backbone_section(inputs: Mapping[str, Path], out_dir: Path) -> str:
         parts.append("![predicted parts: four held-out renders, then four robot trial views](backbone_parts.png)")
     if "chain" in inputs and (Path(inputs["chain"]) / "chain.json").is_file():
         rec = json.loads((Path(inputs["chain"]) / "chain.json").read_text(encoding="utf-8"))
-        parts += ["### The localisation chain, link by link", "", chain_markdown(rec, card["pretext"]).strip()]
+        parts += ["### The localisation chain, link by link", chain_markdown(rec, card["pretext"]).strip()]
     return "## The world backbone\n\n" + "\n\n".join(parts) + "\n"

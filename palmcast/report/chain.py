@@ -28,12 +28,22 @@ def markdown(rec: dict[str, Any], pretext: dict[str, Any] | None = None) -> str:
         f"| 3. in-domain: read-out fitted on {ind['train_clips']} training clips, {ind['validation_clips']} "
         f"validation clips (constant {ind['constant']:.3f}) | {ind['error']:.3f} ({ind['gain']:.2f}×) | ≥ 2× | "
         f"{ok(ind['gain'] >= 2)} |",
-        f"| 4. transfer: the same read-out on {tr['robot_views']} robot views (constant {tr['constant']:.3f}) | "
-        f"{tr['error']:.3f} ({tr['gain']:.2f}×) | ≥ 2× | {ok(tr['gain'] >= 2)} |",
     ]
+    told = rec.get("told_object")  # the same links, the read-out told which object the clip acts on
+    if told:
+        ti = told["in_domain"]
+        rows.append(f"| 3. in-domain, told the clip's object (its noun; a probe) | {ti['error']:.3f} "
+                    f"({ti['gain']:.2f}×) | – | |")
+    rows.append(f"| 4. transfer: the same read-out on {tr['robot_views']} robot views (constant {tr['constant']:.3f}) | "
+                f"{tr['error']:.3f} ({tr['gain']:.2f}×) | ≥ 2× | {ok(tr['gain'] >= 2)} |")
+    if told:
+        tt = told["transfer"]
+        rows.append(f"| 4. transfer, told the trial's object (its task; a probe) | {tt['error']:.3f} "
+                    f"({tt['gain']:.2f}×) | – | |")
     w = rec["readout_weights"]
     return ("| link | measured | target | holds |\n|---|---|---|---|\n" + "\n".join(rows) + "\n\n"
             f"Read-out weights: handle {w['handle']:.2f}, object {w['object']:.2f}, distance to centre "
             f"{w['centre_distance']:.2f}. On the robot's views a predicted handle lies within {rec['radius']:g} of "
             f"the contact in {_pct(hr['robot_handle_within_radius'])} of {hr['robot_handle_views']} handle views; "
-            f"the read-out fitted on the robot views themselves reaches {tr['robot_fitted_error']:.3f}.\n")
+            f"the read-out fitted on the robot views themselves reaches {tr['robot_fitted_error']:.3f}"
+            + (f" ({told['transfer']['robot_fitted_error']:.3f} told the object)" if told else "") + ".\n")
