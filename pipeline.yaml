@@ -62,7 +62,7 @@ profiles:
         compile: false        # torch.compile the model (CUDA: faster steps after a minute of compiling)
       evaluate: {num_samples: 20, seed: 0, figures: 4, device: auto, contact_row: 3}
       # the gate before a policy is trusted: frozen human-clip tokens -> robot-view contact (docs/model.md)
-      localisation: {row: 3, scenes_per_cell: 4, seed: 1000, width: 320, height: 240, min_gain: 2.0}
+      localisation: {row: 3, min_gain: 2.0}   # scored on the robot_views stage's views
       # the world backbone's localisation chain, link by link (palmcast.probes.chain)
       chain: {row: 3, radius: 0.05, threads: 2}
       robot_views:
@@ -194,7 +194,6 @@ profiles:
       train:
         train: {epochs: 3}
       evaluate: {num_samples: 5}
-      localisation: {scenes_per_cell: 1}
       calibrate: {views: 10}
       trials: {trials_per_cell: 1, table3_trials: 1}
       robot_views: {views_per_cell: 2}
@@ -411,14 +410,10 @@ stages:
 
   localisation:
     params: localisation
-    inputs: {features: features.features, labels: labels.labels}
+    inputs: {features: features.features, labels: labels.labels, robot_views: robot_views.views}
     outputs: [gate]
     types:
       row: int >= 1
-      scenes_per_cell: int >= 1
-      seed: int >= 0
-      width: int >= 32
-      height: int >= 32
       min_gain: float > 0
       threads: int >= 1
 

@@ -33,8 +33,8 @@ from palmcast.features.clip_tokens import clip_image
 from palmcast.features.extract import preprocess
 from palmcast.features.hand_removal import remove_hands
 from palmcast.probes import contact as cp
-from palmcast.probes.localisation import robot_contact_views
 from palmcast.report.tables import OPEN_TOLERANCE
+from palmcast.trials.views import contact_views
 
 
 def stride16(model: nn.Module, arch: str, finetune: bool) -> tuple[nn.Module, nn.Module | None]:
@@ -130,7 +130,8 @@ def main(argv: list[str] | None = None) -> int:
             vy += got[1]
         sets["validation hand-free renders, moved"] = (maps_of(trunk, vi, backbone.config), np.array(vy))
     if args.robot_trials > 0:
-        imgs, contacts = robot_contact_views(args.robot_trials, 320, 240, 0)  # the trials' own seeds
+        views = list(contact_views(args.robot_trials, 0, {"width": 320, "height": 240}))  # the trials' own seeds
+        imgs, contacts = [rgb for _, _, rgb, _ in views], np.array([h[0, :2] for _, _, _, h in views])
         sets["robot initial images (oracle contact)"] = (maps_of(trunk, imgs, backbone.config), contacts)
     model = cp.fit_localiser(xtr, ytr, args.head, blocks, args.epochs, args.seed)
     const = ytr.mean(0).numpy()

@@ -1,9 +1,10 @@
 """Stage `localisation`: the gate before a trained policy is trusted (palmcast.probes.localisation).
 
-Inputs: ``features`` (first.npy, backbone.json), ``labels`` (trajectories.npy, valid.npy). A ridge
-regression on the human clips' frozen first-frame tokens is fitted to the labelled contact
-h_row and scored on robot initial images (rendered here, own seeds) against the oracle's
-contact pixel. Output ``gate``: ``gate.json`` (errors, constants, ``passed``), ``gate.md``.
+Inputs: ``features`` (first.npy, backbone.json), ``labels`` (trajectories.npy, valid.npy),
+``robot_views`` (the trials' initial images and the oracle's contact pixel, stage ``robot_views``).
+A ridge regression on the human clips' frozen first-frame tokens is fitted to the labelled
+contact h_row and scored on the robot views against the oracle's contact pixel. Output ``gate``:
+``gate.json`` (errors, constants, ``passed``), ``gate.md``.
 Params: ``palmcast.probes.localisation.GateParams`` (``threads``: torch, OpenCV and OpenBLAS
 threads, pinned so the gate's bytes do not depend on the worker). A failed gate is recorded, not raised:
 the study still runs, and the report says the policies' localisation is not to be trusted.
@@ -18,8 +19,9 @@ import numpy as np
 
 from palmcast.engine import StageContext
 from palmcast.features import encode_images, load_backbone
-from palmcast.probes.localisation import GateError, GateParams, gate, markdown, robot_contact_views
+from palmcast.probes.localisation import GateError, GateParams, gate, markdown
 from palmcast.runtime.threads import pin_threads
+from palmcast.trials.views import read_views
 
 
 def run(ctx: StageContext) -> None:
@@ -33,7 +35,7 @@ def run(ctx: StageContext) -> None:
     if not 1 <= p.row <= traj.shape[1]:
         raise GateError(f"localisation.row={p.row}: the labels have rows 1..{traj.shape[1]}")
     keep = valid[:, p.row - 1] & np.isfinite(traj[:, p.row - 1, :2]).all(1)
-    images, contacts = robot_contact_views(p.scenes_per_cell, p.width, p.height, p.seed)
+    _, images, contacts = read_views(Path(ctx.inputs["robot_views"]))
     robot = encode_images(load_backbone(features / "backbone.json"), images)
     rec = gate(first[keep], traj[keep, p.row - 1, :2].astype(np.float64), robot, contacts, p.min_gain)
     rec["row"] = p.row

@@ -3,11 +3,9 @@ and the robot's trial views, each with its part maps, cell centres and labelled 
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from palmcast.features import Backbone
@@ -21,6 +19,7 @@ from palmcast.features.clip_tokens import (
 )
 from palmcast.probes.chain import HANDLE_KINDS, HANDLE_NOUNS, cell_centres, part_maps
 from palmcast.tasks import TASK_OBJECT
+from palmcast.trials.views import read_views
 
 
 def first_frames(clips: Path, labels: Path, features: dict[str, Any]) -> list[np.ndarray]:
@@ -50,12 +49,9 @@ def human_side(clips: Path, labels: Path, backbone: Backbone, features: dict[str
 
 
 def robot_side(views: Path, backbone: Backbone) -> dict[str, np.ndarray]:
-    with (views / "views.csv").open(newline="", encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))
-    images = [cv2.cvtColor(cv2.imread(str(views / r["image"])), cv2.COLOR_BGR2RGB) for r in rows]
+    rows, images, contacts = read_views(views)
     maps = part_maps(backbone, images)
     canvas = tuple(backbone.config.input_size)
     centres = np.stack([cell_centres(canvas, maps.shape[2:], (im.shape[1], im.shape[0])) for im in images])
-    return {"maps": maps, "centres": centres,
-            "contacts": np.array([[float(r["contact_x"]), float(r["contact_y"])] for r in rows]),
+    return {"maps": maps, "centres": centres, "contacts": contacts,
             "handle": np.array([TASK_OBJECT[r["task"]] in HANDLE_KINDS for r in rows])}

@@ -5,10 +5,11 @@ yes to: a **ridge regression** on the frozen tokens of the human clips' first fr
 features stage's ``first.npy``, hands inpainted), fitted to the labelled contact h_K (``row``,
 1-based; 3 is the contact in the smoke world's 2 s clips) in o_1's normalised image
 coordinates, then applied to the robot's initial images (encoded by the same backbone and
-preprocessing) and scored against the oracle's contact pixel. The robot scenes are drawn like
-the trials' Tables 1-2 scenes but with their own seed (``seed``), so nothing here is fitted or
-chosen on a trial scene. The ridge penalty is chosen by 5-fold cross-validation on the human
-clips alone.
+preprocessing) and scored against the oracle's contact pixel. The robot images are the
+``robot_views`` stage's (`palmcast.trials.views`: the first scenes of every Table 1-2 cell,
+seeded as the trials seed them), so the gate scores the scenes the policies will meet; the
+probe is fitted on human clips only, and its ridge penalty is chosen by 5-fold
+cross-validation on the human clips alone.
 
 Scores: mean distance in (x/W, y/H). The gate **passes** when the probe's error is at most
 half the best constant's (``min_gain`` 2): the robot contacts' own mean, the strictest
@@ -35,15 +36,10 @@ class GateError(PalmcastError, ValueError):
 
 @dataclass(frozen=True)
 class GateParams:
-    """``localisation.*``: which pose is the contact, robot scenes per Table 1-2 cell, their seed,
-    image size (the trials' scene size), the gain over the best constant needed to pass, and the
-    compute threads (pinned: the ridge and the encoding give the same bytes in any worker)."""
+    """``localisation.*``: which pose is the contact, the gain over the best constant needed to pass,
+    and the compute threads (pinned: the ridge and the encoding give the same bytes in any worker)."""
 
     row: int = 3
-    scenes_per_cell: int = 4
-    seed: int = 1000
-    width: int = 320
-    height: int = 240
     min_gain: float = 2.0
     threads: int = 1
 
@@ -54,10 +50,8 @@ class GateParams:
         if bad:
             raise GateError(f"localisation.{bad[0]}: unknown parameter; valid: {', '.join(sorted(known))}")
         p = cls(**params)
-        if p.row < 1 or p.scenes_per_cell < 1 or p.width < 32 or p.height < 32 or p.min_gain <= 0:
-            raise GateError(f"localisation: row {p.row}, scenes_per_cell {p.scenes_per_cell}, size "
-                            f"{p.width}x{p.height}, min_gain {p.min_gain}: need row >= 1, scenes >= 1, "
-                            "size >= 32 and min_gain > 0")
+        if p.row < 1 or p.min_gain <= 0:
+            raise GateError(f"localisation: row {p.row}, min_gain {p.min_gain}: need row >= 1 and min_gain > 0")
         if not isinstance(p.threads, int) or isinstance(p.threads, bool) or p.threads < 1:
             raise GateError(f"localisation.threads: {p.threads!r} must be an int >= 1")
         return p
@@ -109,18 +103,6 @@ def cv_alpha(x: np.ndarray, y: np.ndarray, seed: int = 0, alphas: tuple[float, .
         scores.append(sum(errs) / len(x))
     best = int(np.argmin(scores))
     return float(alphas[best]), float(scores[best])
-
-
-def robot_contact_views(scenes_per_cell: int, width: int, height: int, seed: int) -> tuple[list[np.ndarray], np.ndarray]:
-    """Initial RGB renders of Tables 1-2-style robot scenes (trial seeds from ``seed``) and the
-    oracle's contact pixel (its h_1, normalised) in each: the robot-view contact ground truth."""
-    from palmcast.trials.views import contact_views
-
-    images, contacts = [], []
-    for _, _, rgb, h in contact_views(scenes_per_cell, seed, {"width": width, "height": height}):
-        images.append(rgb)  # each scene (a compiled model and its renderer) is dropped as the loop moves on
-        contacts.append(h[0, :2])
-    return images, np.asarray(contacts, np.float64)
 
 
 def gate(human_tokens: np.ndarray, human_contact: np.ndarray, robot_tokens: np.ndarray,

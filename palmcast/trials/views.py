@@ -13,7 +13,8 @@ rotation as a camera-frame rotation vector, ``image``, ``goal_image``, ``parts``
 PNGs under ``images/``; ``parts`` names each view's part map (a PNG of `palmcast.pretrain.labels`
 part ids, from MuJoCo's segmentation render: labels for scoring the pretrained backbone on the
 robot's views, never for training). Nothing here reads a model; `palmcast.forecast.robot_view`
-scores forecasts on it.
+scores forecasts on it, and the localisation gate (`palmcast.probes.localisation`) and chain read
+it back with :func:`read_views`.
 """
 
 from __future__ import annotations
@@ -63,7 +64,8 @@ def contact_views(views_per_cell: int, seed: int, scene: dict[str, Any],
                   ) -> Iterator[tuple[TrialSpec, RobotScene, np.ndarray, np.ndarray]]:
     """Each Table 1-2 scene seeded as the trials seed them from ``seed``: (spec, scene, its initial
     RGB, the oracle's trajectory from the true camera, whose row 1 is the contact). The one renderer
-    of robot views: this stage, the localisation gate (own seeds) and scripts/contact_probe.py."""
+    of robot views: this stage (whose output the localisation gate and chain read) and
+    scripts/contact_probe.py."""
     params = SceneParams(**{"randomize_camera": False, **scene})
     for spec in progress(plan("oracle", views_per_cell, 1, seed, ("table1", "table2"))):
         s = RobotScene.make(spec.task, spec.seed, params, preset=spec.cell.scene)
@@ -101,3 +103,22 @@ def render_views(cfg: ViewsConfig, out: Path,
 def _write_png(path: Path, rgb: np.ndarray) -> None:
     if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
         raise TrialsError(f"{path}: cannot write the robot view")
+
+
+def read_views(views: Path) -> tuple[list[dict[str, str]], list[np.ndarray], np.ndarray]:
+    """The rows of ``views/views.csv``, each view's initial RGB image, and the oracle's contact
+    (n, 2) in x/W, y/H: what :func:`render_views` wrote."""
+    path = views / "views.csv"
+    try:
+        with path.open(newline="", encoding="utf-8") as f:
+            rows = list(csv.DictReader(f))
+        contacts = np.array([[float(r["contact_x"]), float(r["contact_y"])] for r in rows], np.float64).reshape(-1, 2)
+    except (OSError, KeyError, ValueError) as exc:
+        raise TrialsError(f"{path}: cannot read the robot views ({exc})") from None
+    images = []
+    for r in rows:
+        bgr = cv2.imread(str(views / r["image"]))
+        if bgr is None:
+            raise TrialsError(f"{views / r['image']}: cannot read robot view {r['view']}")
+        images.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+    return rows, images, contacts

@@ -132,9 +132,10 @@ def test_script_prints_the_table_and_refuses_bad_rows(tmp_path, capsys):
 
 def test_robot_views_pair_each_initial_render_with_the_oracle_contact():
     # what the script scores on: the trials' own seeds
-    from palmcast.probes.localisation import robot_contact_views
+    from palmcast.trials.views import contact_views
 
-    images, contacts = robot_contact_views(1, 320, 240, 0)
+    views = list(contact_views(1, 0, {"width": 320, "height": 240}))
+    images, contacts = [rgb for _, _, rgb, _ in views], np.array([h[0, :2] for _, _, _, h in views])
     assert len(images) == len(contacts) == 11  # Tables 1 and 2, one scene per cell
     assert images[0].shape == (240, 320, 3) and images[0].dtype == np.uint8
     assert ((0 < contacts) & (contacts < 1)).all()

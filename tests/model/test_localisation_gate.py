@@ -52,13 +52,3 @@ def test_bad_parameters_and_inputs_are_named() -> None:
         GateParams.from_params({"min_gain": 0})
     with pytest.raises(GateError, match="at least 5"):
         gate(np.zeros((3, 2, 2)), np.zeros((3, 2)), np.zeros((9, 2, 2)), np.zeros((9, 2)))
-
-
-@pytest.mark.slow
-def test_robot_views_come_with_the_oracles_contact_inside_the_image() -> None:
-    from palmcast.probes.localisation import robot_contact_views
-
-    images, contacts = robot_contact_views(1, 96, 72, seed=1000)
-    assert len(images) == len(contacts) == 11  # Tables 1-2: 5 + 6 cells
-    assert images[0].shape == (72, 96, 3) and images[0].dtype == np.uint8
-    assert ((contacts > 0) & (contacts < 1)).all()

@@ -82,9 +82,12 @@ def test_evaluate_is_byte_identical_at_1_and_2_threads(tmp_path, trained):
 
 
 def test_localisation_is_byte_identical_at_1_and_2_threads(tmp_path, trained):
+    from palmcast.trials.views import ViewsConfig, render_views
+
     tmp, _, labels = trained
-    inputs = {"features": tmp / "features", "labels": labels}
-    params = {"row": 3, "scenes_per_cell": 1, "seed": 1000, "width": 64, "height": 48}
+    render_views(ViewsConfig(views_per_cell=1, scene={"width": 64, "height": 48}), tmp_path / "views")
+    inputs = {"features": tmp / "features", "labels": labels, "robot_views": tmp_path / "views"}
+    params = {"row": 3}
     one = run_with_threads(1, "localisation", params, inputs, "gate", tmp_path / "t1")
     two = run_with_threads(2, "localisation", params, inputs, "gate", tmp_path / "t2")
     assert set(one) == {"gate.json", "gate.md"} and one == two
