@@ -13,7 +13,13 @@ from pathlib import Path
 
 from palmcast.data.clip_output import counts_line, merge_shards, require_clips, write_output
 from palmcast.data.clips import ClipConfig, SegmentCounts, cut_clips, plan_clips, write_hand_frames
-from palmcast.data.epic import SPLIT_FILES, VIDEO_INFO_FILE, count_rows, read_annotations, read_video_info
+from palmcast.data.epic import (
+    SPLIT_FILES,
+    VIDEO_INFO_FILE,
+    count_rows,
+    read_annotations,
+    read_video_info,
+)
 from palmcast.engine import StageContext
 
 
