@@ -119,6 +119,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         common(sp)
         sp.add_argument("--until", default=None, help="everything up to and including this stage")
         sp.add_argument("-r", "--remote", default=None, metavar="NAME", help="the remote (default: the default remote)")
+        sp.add_argument("--sweep", action="append", default=[], metavar="KEY=V1,V2", help="every point of this grid (as run --sweep)")
 
     ps = sub.add_parser("push", help="upload the plan's built artifacts to a remote (objects first, each manifest last)")
     transfer(ps, "push")

@@ -46,14 +46,15 @@ def cmd_remote(args: argparse.Namespace) -> int:
     return 0
 
 
-def _plan_labels(project: Any, args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, str]]:
+def _labels(points: list[dict[str, Any]]) -> dict[str, str]:
+    """Every unit key of the points' plans -> its name (the first point's, for a shared key)."""
     from palmcast.engine.remote import unit_labels
-    from palmcast.engine.resolve import select
 
-    plan = project.plan(args.profile, args.sets)
-    names = select(plan, args.stages, getattr(args, "until", None))
-    keyed = project.keymaker.keys(plan, names)
-    return keyed, unit_labels(keyed)
+    labels: dict[str, str] = {}
+    for keyed in points:
+        for k, label in unit_labels(keyed).items():
+            labels.setdefault(k, label)
+    return labels
 
 
 def cmd_push(args: argparse.Namespace) -> int:
@@ -63,7 +64,7 @@ def cmd_push(args: argparse.Namespace) -> int:
 
     project = _project(args)
     spec = rc.get(project.cache_dir, args.remote)
-    _keyed, labels = _plan_labels(project, args)
+    labels = _labels(_points(project, args))
     t0 = time.monotonic()
     s = push(project, open_backend(spec), labels, _say)
     project.save_caches()
@@ -73,25 +74,40 @@ def cmd_push(args: argparse.Namespace) -> int:
     return 0
 
 
+def _points(project: Any, args: argparse.Namespace) -> list[dict[str, Any]]:
+    """The keyed plan of a push or pull, or with ``--sweep`` the keyed plan of every grid point."""
+    from palmcast.engine.resolve import select
+
+    if getattr(args, "sweep", None):
+        from palmcast.engine.sweep import plan_points
+
+        plans = plan_points(project, args.profile, args.sets, args.sweep, None)[1]
+    else:
+        plans = [project.plan(args.profile, args.sets)]
+    return [project.keymaker.keys(plan, select(plan, args.stages, getattr(args, "until", None))) for plan in plans]
+
+
 def pull_plan(project: Any, args: argparse.Namespace, everything: bool) -> dict[str, Any]:
     from palmcast.engine import remote_config as rc
     from palmcast.engine.remote import entry_keys, pull, wanted
     from palmcast.engine.remote_fs import open_backend
 
     spec = rc.get(project.cache_dir, args.remote)
-    keyed, labels = _plan_labels(project, args)
+    points = _points(project, args)
+    labels = _labels(points)
     t0 = time.monotonic()
     be = open_backend(spec)
     # nothing to ask when every stage is here (a run needs no shard of a stage it has; --all does)
-    missing = [k for k in (labels if everything else [k.key for k in keyed.values()]) if not project.store.complete(k)]
+    missing = [k for k in (labels if everything else [k.key for keyed in points for k in keyed.values()])
+               if not project.store.complete(k)]
     if not missing:
         return {"spec": spec, "pulled": [], "refused": {}, "files": 0, "bytes": 0, "absent": 0, "s": 0.0}
     be.check()
     on_remote = entry_keys(be.list("entries/"))
-    keys = wanted(project, keyed, on_remote, everything)
+    keys = list(dict.fromkeys(k for keyed in points for k in wanted(project, keyed, on_remote, everything)))
     s = pull(project, be, keys, labels, _say)
     project.save_caches()
-    absent = sum(1 for k in keyed.values() if not project.store.complete(k.key))
+    absent = len({k.key for keyed in points for k in keyed.values() if not project.store.complete(k.key)})
     return {**s, "spec": spec, "absent": absent, "s": time.monotonic() - t0}
 
 
@@ -105,10 +121,22 @@ def cmd_pull(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_pull(args: argparse.Namespace) -> int:
+def run_pull(args: argparse.Namespace) -> _RunPullLease:
     """``run --pull``: the pull, in a child process (an object store's client leaves an event-loop
     thread behind, and the runner forks its workers). A remote that cannot be reached is a
-    warning: the run builds what it must. A usage error (no such remote) stops the run."""
+    warning: the run builds what it must. A usage error (no such remote) stops the run.
+
+    Returns the holder of a lease on the plan's keys (every point's with ``--sweep``), taken
+    before the pull: keep it until the run has taken its own, so that a ``gc`` between the pull
+    and the run cannot remove what was pulled."""
+    from palmcast.engine.lease import take_lease
+    from palmcast.engine.runner import plan_keys
+
+    project = _project(args)
+    keys = set().union(*(plan_keys(keyed) for keyed in _points(project, args)))
+    project.save_caches()  # the child keys the plan from what this one hashed
+    holder = _RunPullLease()
+    holder.release = take_lease(holder, project.store, keys)
     argv = [sys.executable, "-m", "palmcast.engine", "-C", args.root, "pull", *args.stages]
     if args.profile is not None:
         argv += ["--profile", args.profile]
@@ -118,6 +146,8 @@ def run_pull(args: argparse.Namespace) -> int:
         argv += ["--until", args.until]
     if args.remote is not None:
         argv += ["-r", args.remote]
+    for s in args.sweep:
+        argv += ["--sweep", s]
     stream = sys.stderr if args.json else sys.stdout
     p = subprocess.run(argv, capture_output=True, text=True)
     if p.stdout:
@@ -129,7 +159,13 @@ def run_pull(args: argparse.Namespace) -> int:
         print(err, file=sys.stderr)
     if p.returncode != 0:
         print("palmcast: warning: run --pull: nothing more pulled; building what is missing locally", file=sys.stderr)
-    return p.returncode
+    return holder
+
+
+class _RunPullLease:
+    """Holds ``run --pull``'s lease (``release``: drop it; dropped too when this goes)."""
+
+    release: Any = None
 
 
 def mark_supplied(project: Any, name: str | None, report: dict[str, Any], keyed: dict[str, Any]) -> str:

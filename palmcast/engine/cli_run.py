@@ -29,13 +29,24 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(f"run: --retries must be >= 0, got {args.retries}")
     if args.remote is not None and not args.pull:
         raise UsageError("run: -r/--remote applies to --pull only")
-    if args.pull and (args.sweep or args.dry_run):
-        raise UsageError(f"run: --pull does not combine with {'--sweep' if args.sweep else '--dry-run'} "
+    if args.pull and args.dry_run:
+        raise UsageError("run: --pull does not combine with --dry-run "
                          "(`palmcast status --remote` says what the remote can supply)")
+    pulled = None
     if args.pull:
         from palmcast.engine.cli_remote import run_pull
 
-        run_pull(args)  # what the remote has, verified, enters the store; the run builds the rest
+        # what the remote has (every point's, with --sweep), verified, enters the store; the run
+        # builds the rest; ``pulled`` leases the plan's keys until this returns
+        pulled = run_pull(args)
+    try:
+        return _run(args)
+    finally:
+        if pulled is not None:
+            pulled.release()
+
+
+def _run(args: argparse.Namespace) -> int:
     from palmcast.engine.kernels import apply
 
     apply(args.kernels)  # before any worker (or a local Ray instance) loads numpy or torch

@@ -17,7 +17,9 @@ Pull fetches the entries of the keys a plan still needs, then their objects, and
 file's size and digest against the manifest before the artifact enters the store: into
 ``artifacts/.tmp/``, then published with one rename under the key's lock, as a build is. An
 artifact with a damaged entry, a missing object or a file whose digest differs is refused with
-one line and left for the runner to build.
+one line and left for the runner to build. While a pull runs, its keys are leased (lease.py), as a
+run's are, and their key locks held: a concurrent ``gc`` neither removes what the pull placed nor
+sweeps its temporary trees.
 """
 
 from __future__ import annotations
@@ -261,21 +263,45 @@ def pull(project: Project, be: Any, keys: list[str], labels: dict[str, str],
             _refuse(stats, say, be, labels, k, f"{entry_name(k)}: {got}")
         else:
             ok[k] = got
-    tmps = {k: store.new_tmp(k) for k in ok}
+    from palmcast.engine.flock import LockTimeout
+    from palmcast.engine.lease import take_lease
+
+    # gc keeps what a pull places (its lease), and leaves its temporary trees alone (their key
+    # locks held, as a build holds its key's); a key whose lock another process holds is being
+    # built or pulled there: left to it
+    owner = _Pulling()  # the lease lasts while this lives
+    release = take_lease(owner, store, set(ok))
+    locks: dict[str, Any] = {}
+    tmps: dict[str, Path] = {}
     try:
+        for k in ok:
+            lk = store.lock(k)
+            try:
+                locks[k] = lk.acquire(timeout=0)
+            except LockTimeout:
+                continue
+            tmps[k] = store.new_tmp(k)
+        ok = {k: v for k, v in ok.items() if k in locks}
         _fetch_objects(be, ok, tmps, stats, labels, say)
         for k, (text, m, _packs) in ok.items():
             if k in stats["refused"]:
                 continue
             _finish(tmps[k], text, m)
-            with store.lock(k):
-                if not store.complete(k):
-                    store.publish(tmps[k], k)
+            if not store.complete(k):
+                store.publish(tmps.pop(k), k)
+            locks.pop(k).release()  # published: the lease alone keeps it from gc now
             stats["pulled"].append(k)
     finally:
         for t in tmps.values():
             rmtree(t)
+        for lk in locks.values():
+            lk.release()
+        release()
     return stats
+
+
+class _Pulling:
+    """The owner of a pull's lease (released when the pull ends)."""
 
 
 def _refuse(stats: dict[str, Any], say: Callable[[str], None], be: Any, labels: dict[str, str], key: str, why: str) -> None:
