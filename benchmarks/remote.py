@@ -11,16 +11,22 @@ repeat, into a fresh prefix of one bucket:
 2. ``dvc push`` of the same files (a copy of every file under the artifacts the plan names, added
    with ``dvc add`` beforehand, untimed), then ``dvc pull`` into a fresh DVC clone with no cache;
 3. ``palmcast pull --all`` into a fresh clone (files/s, MB/s);
-4. ``palmcast run --pull`` in another fresh clone: the time until the study is complete (every
-   stage reused, the report published), after ``status --remote`` has checked that the remote
-   supplies every stage (else the figure is skipped rather than timing a build);
+4. ``palmcast run --pull`` in another fresh clone (without the study's published reports): the
+   time until the study is complete (every stage reused, the report published), after ``status
+   --remote`` has checked that the remote supplies every stage (else the figure is skipped rather
+   than timing a build);
 5. ``palmcast status`` in the study with a remote configured (on a port where nothing listens)
    and without one, alternately, through the whole engine (``PALMCAST_FASTPATH=0``) and from
    the stamp.
 
 The palmcast and DVC commands alternate, in the same run, against the same server; medians are
 printed with the ratios, with the machine and its load average at start and end. DVC is looked
-for at ``--dvc``, ``$PALMCAST_BENCH_DVC``, then ``PATH``; without it the DVC rows say so. Not a test.
+for at ``--dvc``, ``$PALMCAST_BENCH_DVC``, then ``PATH``; without it the DVC rows say so.
+
+``--status-only --study DIR --profile P --status-repeat N`` times only item 5, in a project that
+need not be built (the paper rehearsal's, ``/tmp/palmcast-rehearsal/project`` after
+``benchmarks/epic_rehearsal.py --status-only``: ``status --profile paper`` over 145,000 files),
+checking that every status gives the same answer. Not a test.
 """
 
 from __future__ import annotations
@@ -38,8 +44,9 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-IGNORE = shutil.ignore_patterns("artifacts", "runs", ".palmcast", ".venv", ".git", "__pycache__", ".pytest_cache",
-                                ".ruff_cache", ".hypothesis", "*.egg-info")
+IGNORE_NAMES = ("artifacts", "runs", ".palmcast", ".venv", ".git", "__pycache__", ".pytest_cache", ".ruff_cache",
+                ".hypothesis", "*.egg-info")
+IGNORE = shutil.ignore_patterns(*IGNORE_NAMES)
 CREDS = {"AWS_ACCESS_KEY_ID": "bench", "AWS_SECRET_ACCESS_KEY": "bench-secret", "AWS_DEFAULT_REGION": "us-east-1"}
 
 
@@ -77,10 +84,13 @@ def palmcast(root: Path, *args: str, env: dict[str, str] | None = None, check: b
     return sh([sys.executable, "-m", "palmcast.engine", "-C", str(root), *args], env=env, check=check)
 
 
-def fresh_clone(src: Path, dest: Path) -> Path:
+def fresh_clone(src: Path, dest: Path, reports: bool = True) -> Path:
+    """A copy of ``src`` without its store, records, caches or remotes (``reports=False``: nor its
+    published reports, so that a run must publish them)."""
     if dest.exists():
         shutil.rmtree(dest)
-    shutil.copytree(src, dest, ignore=IGNORE, symlinks=True)
+    ignore = IGNORE if reports else shutil.ignore_patterns("reports", *IGNORE_NAMES)
+    shutil.copytree(src, dest, ignore=ignore, symlinks=True)
     return dest
 
 
@@ -157,6 +167,44 @@ def med(xs: list[float]) -> float:
     return statistics.median(xs) if xs else float("nan")
 
 
+def status_only(study: Path, profile: str, repeat: int) -> None:
+    """``status`` with a remote configured (where nothing listens) and without, alternating in
+    pairs whose order flips, whole engine and from the stamp; medians, minima and the load."""
+    load0 = os.getloadavg()
+    print(f"machine: {cpu_model()}, {os.cpu_count()} CPUs; load average at start {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}")
+    palmcast(study, "remote", "remove", "dead", check=False)
+    rows: dict[str, list[float]] = _Rows()
+    dead = f"http://127.0.0.1:{free_port()}"
+    first: str | None = None
+    try:
+        for i in range(repeat):
+            for with_remote in ((True, False) if i % 2 == 0 else (False, True)):
+                if with_remote:
+                    palmcast(study, "remote", "add", "dead", "s3://nowhere/x", "--endpoint-url", dead)
+                for fast in ("0", "1"):  # untimed: the first status after the change leaves a new stamp
+                    palmcast(study, "status", "--profile", profile, env={"PALMCAST_FASTPATH": fast})
+                for fast in ("0", "1"):
+                    dt, out = palmcast(study, "status", "--profile", profile, env={"PALMCAST_FASTPATH": fast})
+                    first = first or out
+                    if out != first:
+                        raise SystemExit(f"benchmarks/remote.py: status changed its answer:\n{first}\n---\n{out}")
+                    label = f"status {'whole engine' if fast == '0' else 'from its stamp'}, {'with' if with_remote else 'no'} remote"
+                    rows.setdefault(label, []).append(dt)
+                if with_remote:
+                    palmcast(study, "remote", "remove", "dead")
+    finally:
+        palmcast(study, "remote", "remove", "dead", check=False)
+    load1 = os.getloadavg()
+    print(f"\nmedians over {repeat} alternations, wall seconds:")
+    for label, xs in rows.items():
+        print(f"  {label:45s} {med(xs):8.3f}  (min {min(xs):.3f}, max {max(xs):.3f})")
+    for kind in ("whole engine", "from its stamp"):
+        w, n = rows[f"status {kind}, with remote"], rows[f"status {kind}, no remote"]
+        print(f"  status {kind}: with remote / without = {med(w) / med(n):.3f}x ({med(w) - med(n):+.4f} s; "
+              f"minima {min(w):.3f} / {min(n):.3f})")
+    print(f"load average at end {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--study", type=Path, default=REPO)
@@ -170,7 +218,12 @@ def main() -> None:
     ap.add_argument("--synthetic", type=int, default=0, metavar="N",
                     help="instead of --study: a one-stage project in --dir writing N files of --size bytes (many small files)")
     ap.add_argument("--size", type=int, default=2048)
+    ap.add_argument("--status-only", action="store_true",
+                    help="only `status` with and without a remote configured, alternating (a study need not be built: "
+                         "e.g. the paper rehearsal's project, benchmarks/epic_rehearsal.py)")
     a = ap.parse_args()
+    if a.status_only:
+        return status_only(a.study.resolve(), a.profile, a.status_repeat)
     work = a.dir
     work.mkdir(parents=True, exist_ok=True)
     study = make_synthetic(work / "synthetic", a.synthetic, a.size) if a.synthetic else a.study.resolve()
@@ -243,7 +296,7 @@ def main() -> None:
                     sh(["git", "init", "-q"], cwd=dc)
                     dt, _ = sh([a.dvc, "pull", "-q"], cwd=dc)
                     rows.setdefault("dvc pull", []).append(dt)
-            c = fresh_clone(study, work / "clone-run")
+            c = fresh_clone(study, work / "clone-run", reports=False)
             palmcast(c, "remote", "add", "b", f"s3://bench/palmcast{r}", "--endpoint-url", url)
             t_status, out = palmcast(c, "status", "--profile", a.profile, "--remote")
             unsupplied = [ln for ln in out.splitlines() if ln.startswith("stale") and "can supply" not in ln]
@@ -254,6 +307,8 @@ def main() -> None:
                 ok = re.search(r"ok: 0 built, (\d+) reused", out)
                 if not ok:
                     raise SystemExit(f"benchmarks/remote.py: run --pull built something:\n{out[-3000:]}")
+                published = sorted(p.name for p in (c / "reports").rglob("report.md")) if (c / "reports").is_dir() else []
+                print(f"  run --pull: {ok.group(0)}; reports published in the clone: {published or 'none'}")
                 rows.setdefault("fresh clone: run --pull to a complete study", []).append(dt)
                 rows.setdefault("fresh clone: status --remote (first, cold caches)", []).append(t_status)
         # status with and without a remote configured: the remote points where nothing listens
