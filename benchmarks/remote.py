@@ -218,6 +218,8 @@ def main() -> None:
     ap.add_argument("--synthetic", type=int, default=0, metavar="N",
                     help="instead of --study: a one-stage project in --dir writing N files of --size bytes (many small files)")
     ap.add_argument("--size", type=int, default=2048)
+    ap.add_argument("--first-repeat", type=int, default=0, metavar="N",
+                    help="number the repeats from N (an odd N starts with DVC: the order alternates by number)")
     ap.add_argument("--status-only", action="store_true",
                     help="only `status` with and without a remote configured, alternating (a study need not be built: "
                          "e.g. the paper rehearsal's project, benchmarks/epic_rehearsal.py)")
@@ -260,7 +262,7 @@ def main() -> None:
     counts: dict[str, tuple[int, float]] = {}
     remotes_added: list[str] = []
     try:
-        for r in range(a.repeat):
+        for r in range(a.first_repeat, a.first_repeat + a.repeat):
             name = f"bench{r}"
             palmcast(study, "remote", "add", name, f"s3://bench/palmcast{r}", "--endpoint-url", url)
             remotes_added.append(name)
@@ -271,7 +273,7 @@ def main() -> None:
                     m = re.search(r"pushed (\d+) artifacts \((\d+) new objects, ([\d.]+) MB\)", out)
                     rows.setdefault("palmcast push", []).append(dt)
                     counts["palmcast push"] = (int(m.group(2)), float(m.group(3))) if m else (0, 0.0)
-                elif dvc_src is not None and (a.dvc_repeat is None or r < a.dvc_repeat):
+                elif dvc_src is not None and (a.dvc_repeat is None or r - a.first_repeat < a.dvc_repeat):
                     sh([a.dvc, "remote", "add", "-f", "-d", "s3", f"s3://bench/dvc{r}"], cwd=dvc_src)
                     sh([a.dvc, "remote", "modify", "s3", "endpointurl", url], cwd=dvc_src)
                     dt, _ = sh([a.dvc, "push", "-q"], cwd=dvc_src)
@@ -284,7 +286,7 @@ def main() -> None:
                     m = re.search(r"pulled (\d+) artifacts \((\d+) files, ([\d.]+) MB\)", out)
                     rows.setdefault("palmcast pull", []).append(dt)
                     counts["palmcast pull"] = (int(m.group(2)), float(m.group(3))) if m else (0, 0.0)
-                elif dvc_src is not None and (a.dvc_repeat is None or r < a.dvc_repeat):
+                elif dvc_src is not None and (a.dvc_repeat is None or r - a.first_repeat < a.dvc_repeat):
                     dc = work / "dvc-clone"
                     if dc.exists():
                         shutil.rmtree(dc)
