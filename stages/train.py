@@ -24,6 +24,7 @@ from palmcast.engine import StageContext
 from palmcast.forecast import temperature
 from palmcast.forecast.figures import draw_spread_vs_error
 from palmcast.forecast.model import ModelConfig, save_checkpoint
+from palmcast.forecast.tokens import token_selection
 from palmcast.forecast.train import (
     VAL_SPLITS,
     TrainConfig,
@@ -35,24 +36,6 @@ from palmcast.forecast.train import (
     write_history,
 )
 from palmcast.runtime.device import device_record, resolve_device
-
-TOKENS = ("all", "maps")
-
-
-def token_selection(model_p: dict, features: Path) -> dict:
-    """``model.tokens``: all channels, or only the world backbone's part/kind maps (backbone.json's map_channels)."""
-    model_p = dict(model_p)
-    tokens = model_p.pop("tokens", "all")
-    if tokens not in TOKENS:
-        raise TrainError(f"train.model.tokens={tokens!r}: valid: {', '.join(TOKENS)}")
-    if tokens == "maps":
-        maps = json.loads((features / "backbone.json").read_text()).get("map_channels")
-        if not maps:
-            raise TrainError("train.model.tokens=maps: the features have no part maps (features.backbone: world)")
-        model_p["token_channels"] = list(maps)
-    if model_p.get("pointer"):
-        model_p["token_grid"] = list(json.loads((features / "backbone.json").read_text())["grid"])
-    return model_p
 
 
 def run(ctx: StageContext) -> None:
