@@ -40,7 +40,8 @@ sys.path.insert(0, str(REPO))
 
 from palmcast.engine.resolve import resolve  # noqa: E402
 from palmcast.engine.spec import load_spec  # noqa: E402
-from palmcast.forecast.model import ModelConfig, TrajectoryModel, checkpoint_dict  # noqa: E402
+from palmcast.forecast.checkpoint import checkpoint_dict  # noqa: E402
+from palmcast.forecast.model import ModelConfig, TrajectoryModel  # noqa: E402
 from palmcast.forecast.train import Dataset, TrainConfig, train_model  # noqa: E402
 from palmcast.runtime.device import configure, device_record, peak_memory_mib, resolve_device  # noqa: E402
 

@@ -22,8 +22,9 @@ from pathlib import Path
 
 from palmcast.engine import StageContext
 from palmcast.forecast import temperature
+from palmcast.forecast.checkpoint import save_checkpoint
 from palmcast.forecast.figures import draw_spread_vs_error
-from palmcast.forecast.model import ModelConfig, save_checkpoint
+from palmcast.forecast.model import ModelConfig
 from palmcast.forecast.tokens import token_selection
 from palmcast.forecast.train import (
     VAL_SPLITS,

@@ -22,8 +22,8 @@ from palmcast.data.clips import frame_paths
 from palmcast.features import encode_loaded, load_backbone
 from palmcast.features.clip_tokens import clip_image
 from palmcast.forecast import evaluate as ev
+from palmcast.forecast.checkpoint import load_checkpoint
 from palmcast.forecast.figures import draw_forecast
-from palmcast.forecast.model import load_checkpoint
 from palmcast.forecast.robot_view import load_views, robot_view_markdown, robot_view_metrics
 from palmcast.forecast.train import VAL_SPLITS, load_study, subset_rows
 from palmcast.runtime.device import check_device_name, configure, fits_in_memory, resolve_device

@@ -1,7 +1,7 @@
 """The hand-trajectory model: Transformer encoder-decoder with a per-timestep CVAE head.
 
 Read top to bottom (nanoGPT-style): config -> attention -> blocks -> encoder ->
-decoder -> CVAE head -> the model (loss, sampling) -> checkpoint I/O.
+decoder -> CVAE head -> the model (loss, sampling); checkpoint I/O is palmcast.forecast.checkpoint.
 
 Notation (paper, section "Model" and appendix). f_1: spatial feature tokens of the
 first image o_1 (L tokens of C channels); f_g: those of the goal image (last
@@ -27,8 +27,7 @@ rewarded for moving the posterior away from the prior that sampling uses.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -39,8 +38,6 @@ from torch import nn
 from palmcast.config import strict_from_dict
 from palmcast.errors import PalmcastError
 from palmcast.geometry.deltas import from_deltas
-
-CHECKPOINT_FORMAT = "palmcast.model/1"  # a format name, not a module path: older checkpoints stay readable
 
 
 class ModelError(PalmcastError, ValueError):
@@ -467,50 +464,4 @@ class TrajectoryModel(nn.Module):
         return sum(p.numel() for p in self.parameters())
 
 
-# --------------------------------------------------------------------------- checkpoints
-
-
-def checkpoint_dict(model: TrajectoryModel) -> dict[str, Any]:
-    """What checkpoint.pt holds: plain types and tensors only, so weights_only=True loads it.
-
-    Tensors are saved from the CPU whatever device the model is on, so a checkpoint's
-    bytes name no device and it loads anywhere.
-    """
-    state = model.state_dict()
-    for name, tensor in state.items():  # in place: the state dict's type and metadata stay as saved
-        state[name] = tensor.cpu()
-    return {"format": CHECKPOINT_FORMAT, "config": asdict(model.cfg), "state_dict": state}
-
-
-def save_checkpoint(model: TrajectoryModel, path: str | Path) -> None:
-    torch.save(checkpoint_dict(model), Path(path))
-
-
-def load_checkpoint(path: str | Path) -> TrajectoryModel:
-    """Rebuild a model from checkpoint.pt (weights_only: no code runs while loading)."""
-    path = Path(path)
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError as exc:
-        raise ModelError(f"{path}: no such checkpoint") from exc
-    except Exception as exc:  # noqa: BLE001 - refused or corrupt pickles
-        raise ModelError(f"{path}: not a weights-only palmcast checkpoint ({exc.__class__.__name__})") from exc
-    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
-        raise ModelError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint (keys format, config, state_dict)")
-    model = TrajectoryModel(ModelConfig.from_dict(ck["config"]))
-    try:
-        model.load_state_dict(ck["state_dict"], strict=True)
-    except RuntimeError as exc:
-        raise ModelError(f"{path}: state dict does not match its config: {str(exc)[:300]}") from exc
-    return model.eval()
-
-
-__all__ = [
-    "CHECKPOINT_FORMAT",
-    "ModelConfig",
-    "ModelError",
-    "TrajectoryModel",
-    "checkpoint_dict",
-    "load_checkpoint",
-    "save_checkpoint",
-]
+__all__ = ["ModelConfig", "ModelError", "TrajectoryModel"]

@@ -72,7 +72,7 @@ class ModelPolicy:
     def load(cls, name: str, checkpoint: Path, backbone_json: Path) -> ModelPolicy:
         """From train's ``checkpoint.pt`` (weights-only) and features' ``backbone.json``."""
         from palmcast.features import encode_images, load_backbone
-        from palmcast.forecast.model import load_checkpoint
+        from palmcast.forecast.checkpoint import load_checkpoint
 
         return cls(name, load_checkpoint(checkpoint), load_backbone(backbone_json), encode_images)
 

@@ -18,12 +18,14 @@ from test_train import small_cfgs
 
 from palmcast.features import BackboneConfig, encode_images, encode_loaded, load_backbone
 from palmcast.features.errors import FeaturesError
-from palmcast.forecast.evaluation import EvaluateParams
-from palmcast.forecast.model import (
-    TrajectoryModel,
+from palmcast.forecast.checkpoint import (
     checkpoint_dict,
     load_checkpoint,
     save_checkpoint,
+)
+from palmcast.forecast.evaluation import EvaluateParams
+from palmcast.forecast.model import (
+    TrajectoryModel,
 )
 from palmcast.forecast.train import make_dataset, train_model
 from palmcast.runtime.device import (

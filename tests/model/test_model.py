@@ -6,12 +6,14 @@ import numpy as np
 import pytest
 import torch
 
+from palmcast.forecast.checkpoint import (
+    load_checkpoint,
+    save_checkpoint,
+)
 from palmcast.forecast.model import (
     ModelConfig,
     ModelError,
     TrajectoryModel,
-    load_checkpoint,
-    save_checkpoint,
 )
 
 

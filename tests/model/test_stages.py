@@ -13,7 +13,7 @@ import torch
 
 from palmcast.engine import Shard, StageContext
 from palmcast.features import FeaturesError
-from palmcast.forecast.model import load_checkpoint
+from palmcast.forecast.checkpoint import load_checkpoint
 from stages import evaluate as evaluate_stage
 from stages import features as features_stage
 from stages import train as train_stage

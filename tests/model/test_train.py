@@ -16,7 +16,8 @@ import pytest
 import torch
 from synthetic import make_split
 
-from palmcast.forecast.model import ModelConfig, checkpoint_dict
+from palmcast.forecast.checkpoint import checkpoint_dict
+from palmcast.forecast.model import ModelConfig
 from palmcast.forecast.train import (
     TrainConfig,
     TrainError,
@@ -104,7 +105,7 @@ def _script(state: Path, out: Path, epochs: int) -> list[str]:
 import sys, time, numpy as np, torch
 sys.path.insert(0, {str(HERE)!r})
 from synthetic import make_split
-from palmcast.forecast.model import save_checkpoint
+from palmcast.forecast.checkpoint import save_checkpoint
 from palmcast.forecast.train import make_dataset, train_model
 from test_train import small_cfgs
 sp = make_split(96, 0)
