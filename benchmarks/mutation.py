@@ -65,16 +65,19 @@ GUARDS: dict[str, tuple[list[str] | None, list[str], str | None]] = {
     "palmcast/engine/store.py": (
         ["manifest_problem", "_file_list", "_valid_latest", "Store.complete", "Store.damage", "Store.lock",
          "Store.clean_tmp", "Store.sweep_tmp", "Store.publish", "Store.latest", "Store.update_latest"],
-        ["test_engine_hardening.py", "test_engine_checked.py", "test_engine_scratch.py"], None),
-    "palmcast/engine/integrity.py": (None, ["test_engine_hardening.py", "test_engine_checked.py"], None),
+        ["test_engine_hardening.py", "test_engine_hardening2.py", "test_engine_checked.py", "test_engine_scratch.py"],
+        None),
+    "palmcast/engine/integrity.py": (
+        None, ["test_engine_hardening.py", "test_engine_hardening2.py", "test_engine_checked.py"], None),
     "palmcast/engine/checked.py": (
         ["_valid", "CheckedArtifacts.passes", "CheckedArtifacts.previous", "CheckedArtifacts.record"],
         ["test_engine_checked.py"], None),
     "palmcast/engine/publish.py": (
-        None, ["test_engine_spec_bounds.py", "test_engine_hardening.py", "test_engine_commands.py"], "publish or flipped"),
+        None, ["test_engine_spec_bounds.py", "test_engine_hardening.py", "test_engine_hardening2.py",
+               "test_engine_commands.py"], "publish or flipped"),
     "palmcast/engine/runner.py": (
         ["Runner.prepare", "Runner._damage", "Runner._publish", "plan_keys"],
-        ["test_engine_hardening.py", "test_engine_spec_bounds.py"], None),
+        ["test_engine_hardening.py", "test_engine_hardening2.py", "test_engine_spec_bounds.py"], None),
     "palmcast/engine/gc.py": (
         None, ["test_engine_hardening.py", "test_engine_commands.py", "test_engine_experiments.py",
                "test_engine_scratch.py"], "gc or forget or scratch"),
@@ -204,10 +207,12 @@ def mutants(module: str, wanted: list[str] | None) -> list[Mutant]:
 
 
 def make_copy(dest: Path) -> None:
-    """The working tree's engine, tests and pytest configuration (uncommitted edits included)."""
-    for rel in ("palmcast", "tests"):
+    """The working tree's code, tests, docs and pytest configuration (uncommitted edits included):
+    some guard tests read the docs (test_engine_commands.py reads docs/engine.md's example)."""
+    for rel in ("palmcast", "tests", "docs", "stages"):
         shutil.copytree(REPO / rel, dest / rel, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-    shutil.copy2(REPO / "pyproject.toml", dest / "pyproject.toml")
+    for rel in ("pyproject.toml", "pipeline.yaml"):
+        shutil.copy2(REPO / rel, dest / rel)
 
 
 def _clear_pyc(copy: Path, module: str) -> None:
@@ -296,10 +301,10 @@ def build_map(copy: Path, files: list[str], workers: int, timeout: float, extra:
     return {"lines": lines, "seconds": seconds, "files": files, "map_seconds": round(secs)}
 
 
-def selection(m: Mutant, cmap: dict, kills: dict[str, int]) -> list[str]:
-    """The guard tests that executed one of the mutant's lines, earlier killers of this module first,
-    then the fastest."""
-    guard = {f"tests/engine/{f}" for f in GUARDS[m.module][1]}
+def selection(m: Mutant, cmap: dict, kills: dict[str, int], every_file: bool = False) -> list[str]:
+    """The guard tests (``every_file``: any tests/engine file) that executed one of the mutant's
+    lines, earlier killers of this module first, then the fastest."""
+    guard = {f"tests/engine/{f}" for f in (cmap["files"] if every_file else GUARDS[m.module][1])}
     by_line = cmap["lines"].get(m.module, {})
     tests: set[str] = set()
     for n in range(m.line, max(m.line, m.end_line) + 1):
@@ -315,7 +320,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--shuffle", action="store_true",
                     help="run the mutants in a seeded random order: a run stopped early is a uniform sample")
     ap.add_argument("--no-map", action="store_true", help="run each mutant against all its guard files (-k narrowed)")
-    ap.add_argument("--all-tests", action="store_true", help="with --no-map: every tests/engine file per mutant")
+    ap.add_argument("--all-tests", action="store_true",
+                    help="every tests/engine file guards every module (with the map: those that execute the line)")
+    ap.add_argument("--map-only", action="store_true", help="build --map-file and exit")
     ap.add_argument("--map-file", type=Path, help="the coverage map: read it if it exists, else build and write it")
     ap.add_argument("--jobs", type=int, default=1, help="mutants run at once, each in its own copy")
     ap.add_argument("--workers", type=int, default=2, help="pytest-xdist workers for the map and for large selections")
@@ -373,9 +380,13 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"coverage map read from {args.map_file} ({len(cmap['seconds'])} tests)", flush=True)
             else:
                 files = sorted({f for m in modules for f in GUARDS[m][1]})
+                if args.all_tests:
+                    files = sorted(p.name for p in (REPO / "tests/engine").glob("test_*.py"))
                 cmap = build_map(c0, files, args.workers, args.timeout, extra)
                 if args.map_file:
                     args.map_file.write_text(json.dumps(cmap))
+                if args.map_only:
+                    return 0
         else:
             for m in modules:
                 files = sorted(p.name for p in (REPO / "tests/engine").glob("test_*.py")) if args.all_tests else GUARDS[m][1]
@@ -389,7 +400,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def one(x: Mutant) -> dict:
             if cmap is not None:
-                tests = selection(x, cmap, kills[x.module])
+                tests = selection(x, cmap, kills[x.module], args.all_tests)
                 select, workers = None, (args.workers if sum(cmap["seconds"].get(t, 5) for t in tests) > 60 else 1)
             else:
                 files = sorted(p.name for p in (REPO / "tests/engine").glob("test_*.py")) if args.all_tests else GUARDS[x.module][1]

@@ -113,6 +113,7 @@ def test_wrong_shaped_entry_falls_back_to_the_full_check():
     c.table["k" * 64] = ("not", "an entry")
     assert not c.passes("/nonexistent", "k" * 64)
     c.prefetch("/nonexistent", ["k" * 64])
+    assert c.previous("k" * 64) == {}  # no remembered (inode, ctime) from a wrong-shaped entry
 
 
 def test_status_and_run_agree_through_the_cache(proj):

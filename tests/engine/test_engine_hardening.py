@@ -10,7 +10,7 @@ import sys
 import time
 
 import pytest
-from engine_helpers import built, cli, env, run, write, write_spec
+from engine_helpers import built, cli, counts, env, run, write, write_spec
 
 from palmcast.engine.hashing import RACY_NS
 from palmcast.engine.store import Store
@@ -323,3 +323,15 @@ def test_gc_removes_nothing_while_a_live_runs_lease_is_unreadable(proj):
         lease.unlink()
     code, out, err = cli(proj, "gc", "--forget", "smoke+*")
     assert code == 0 and "removed 0 artifacts" not in out and len(Store(proj).keys()) < len(before), out + err
+
+
+def test_a_sharded_stage_whose_merge_is_gone_reuses_its_complete_shards(proj):
+    # a run killed after the shards and before the merge leaves this state: only the merge reruns
+    store = Store(proj)
+    key = store.latest("smoke")["shardy"]["key"]
+    with store.lock(key):
+        store.remove(key)
+    rec = run(proj)
+    assert rec["_code"] == 0, rec["_err"]
+    assert rec["stages"]["shardy"]["action"] == "built"
+    assert counts(proj) == {"shardy#merge": 1}

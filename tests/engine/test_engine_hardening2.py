@@ -96,6 +96,20 @@ def test_an_extra_file_inside_an_artifact_is_seen_and_rebuilt(mini, where):
     assert cli(mini, "verify")[0] == 0  # on main verify kept reporting it after every run
 
 
+def test_publish_checks_a_directory_output_for_files_the_manifest_lacks(mini):
+    # The check before a copy out of the store, on its own: the store's damage check would see the
+    # extra file first in a run, so only this reaches integrity.published_damage's listing
+    from palmcast.engine.hashing import StatCache
+    from palmcast.engine.integrity import published_damage
+
+    store, key = Store(mini), _key(mini, "make")
+    assert published_damage(store, key, "d", StatCache(None)) is None
+    extra = store.path(key) / "d" / "sub" / "extra"
+    os.chmod(extra.parent, 0o755)
+    extra.write_text("zz\n")
+    assert published_damage(store, key, "d", StatCache(None)) == f"{extra}: not in the manifest"
+
+
 def test_a_file_replaced_by_a_symlink_to_the_same_bytes_is_not_reused(mini, tmp_path):
     f = _art(mini, "use") / "out"
     copy = tmp_path / "copy"

@@ -45,3 +45,20 @@ def test_gc_drops_the_stat_cache_entries_of_files_that_are_gone(tmp_path: Path) 
     code, out, err = cli(tmp_path, "gc")
     assert code == 0, err
     assert set(json.loads(cache.read_text())["entries"]) == {here}
+
+
+def test_gc_removes_the_stores_crash_leftovers_but_not_a_build_that_holds_its_lock(tmp_path: Path) -> None:
+    from palmcast.engine.store import Store
+
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}}, "stages": {"s": {"outputs": ["out"]}}})
+    write(tmp_path, "stages/s.py", "def run(ctx):\n    ctx.outputs['out'].write_text('x')\n")
+    assert cli(tmp_path, "run", "-q")[0] == 0
+    store = Store(tmp_path)
+    left, held = (store.base / ".tmp" / f"{c * 64}.123.0a0b0c0d.gone" for c in "ab")
+    for d in (left, held):
+        (d / "sub").mkdir(parents=True)
+        (d / "sub" / "f").write_text("leftover")
+    with store.lock("b" * 64).acquire(timeout=0):  # a build of key b*64 under way
+        code, out, err = cli(tmp_path, "gc")
+    assert code == 0, err
+    assert not left.exists() and (held / "sub" / "f").read_text() == "leftover"
