@@ -82,6 +82,7 @@ def test_an_edit_with_size_and_mtime_restored_before_any_check_is_not_reused(min
     assert str(f) in rec["stages"]["make"]["reason"]  # one line saying which file and why
     assert (mini / "reports/smoke/out.txt").read_text() == clean
     assert cli(mini, "verify")[0] == 0
+    assert not list((Store(mini).base / ".tmp").glob("*.old"))  # the damaged artifact it replaced is gone
 
 
 @pytest.mark.parametrize("where", ["d", "d/sub", ""])
@@ -108,6 +109,30 @@ def test_publish_checks_a_directory_output_for_files_the_manifest_lacks(mini):
     os.chmod(extra.parent, 0o755)
     extra.write_text("zz\n")
     assert published_damage(store, key, "d", StatCache(None)) == f"{extra}: not in the manifest"
+
+
+def test_publish_reports_a_damaged_manifest_in_one_line(mini):
+    from palmcast.engine.hashing import StatCache
+    from palmcast.engine.integrity import published_damage
+
+    store, key = Store(mini), _key(mini, "make")
+    m = store.path(key) / "manifest.json"
+    os.chmod(m.parent, 0o755)
+    os.chmod(m, 0o644)
+    m.write_text("{not json")
+    problem = published_damage(store, key, "d", StatCache(None))
+    assert problem is not None and problem.startswith(f"{m}: corrupt manifest (") and "; " not in problem
+
+
+@pytest.mark.parametrize("entry", [[3], [3, "d", 0], ["3", "d"], [3, 4], (3, "d"), "3d"])
+def test_a_manifest_file_list_entry_of_the_wrong_shape_is_a_problem(entry):
+    from palmcast.engine.store import manifest_problem
+
+    good = {"key": "k", "outputs": {"d": {"type": "dir", "digest": "x", "files": {"a": [3, "d"]}}}}
+    assert manifest_problem(good, "k") is None
+    bad = json.loads(json.dumps(good))
+    bad["outputs"]["d"]["files"]["b"] = entry
+    assert manifest_problem(bad, "k") == "output 'd' has no file list"
 
 
 def test_a_file_replaced_by_a_symlink_to_the_same_bytes_is_not_reused(mini, tmp_path):

@@ -84,6 +84,21 @@ def test_stat_cache_skips_unchanged_and_rehashes_touched(tmp_path):
     assert c3.digest(str(f)) == d1 and c3.hashed_bytes == 5000
 
 
+def test_a_damaged_stat_cache_entry_is_rehashed_with_one_warning(tmp_path, capfd):
+    import json
+
+    from palmcast.engine.hashing import STAT_CACHE_VERSION
+
+    f = tmp_path / "x"
+    f.write_bytes(b"hello")
+    cache = tmp_path / "cache.json"
+    cache.write_text(json.dumps({"v": STAT_CACHE_VERSION, "entries": {str(f): ["not", "an", "entry"]}}))
+    c = StatCache(cache)
+    assert c.digest(str(f)) == hash_file(str(f)) and c.hashed_bytes == 5
+    err = capfd.readouterr().err
+    assert err.count("palmcast: warning:") == 1 and f"{cache}: damaged cache entry discarded; re-hashing" in err
+
+
 def test_a_fresh_ctime_is_racy_even_with_an_old_mtime(tmp_path):
     # `touch -r` right after an edit: the mtime is old, the ctime is now; a second edit in the
     # same tick would leave size, mtime, inode and ctime as cached, so nothing is cached yet
