@@ -105,6 +105,7 @@ class Mutant:
     end: int
     text: str  # the replacement
     end_line: int = 0
+    stmt_line: int = 0  # the first line of the statement holding it: the line coverage records
 
     def label(self) -> str:
         return f"{self.module}:{self.line} {self.op}: {self.before!r} -> {self.after!r}"
@@ -174,10 +175,19 @@ def mutants(module: str, wanted: list[str] | None) -> list[Mutant]:
         seen.add((start, end, text))
         before = src[start:end].decode()
         out.append(Mutant(module, node.lineno, op, " ".join(before.split())[:90], text[:90], start, end, text,
-                          node.end_lineno or node.lineno))
+                          node.end_lineno or node.lineno, owner.get(id(node), node.lineno)))
+
+    owner: dict[int, int] = {}  # id(node) -> the first line of the innermost statement holding it
+
+    def mark(n: ast.AST, cur: int) -> None:
+        for ch in ast.iter_child_nodes(n):
+            c = ch.lineno if isinstance(ch, ast.stmt) else cur
+            owner[id(ch)] = c
+            mark(ch, c)
 
     for fn in _functions(tree, wanted):
         skip = _skipped(fn)
+        mark(fn, fn.lineno)
         for node in ast.walk(fn):
             if id(node) in skip or node is fn:
                 continue
@@ -307,7 +317,9 @@ def selection(m: Mutant, cmap: dict, kills: dict[str, int], every_file: bool = F
     guard = {f"tests/engine/{f}" for f in (cmap["files"] if every_file else GUARDS[m.module][1])}
     by_line = cmap["lines"].get(m.module, {})
     tests: set[str] = set()
-    for n in range(m.line, max(m.line, m.end_line) + 1):
+    # coverage records a multi-line statement under its first line: a mutant on its second line
+    # is run against the tests that executed the statement
+    for n in {m.stmt_line or m.line, *range(m.line, max(m.line, m.end_line) + 1)}:
         tests.update(t for t in by_line.get(n, by_line.get(str(n), [])) if t.split("::")[0] in guard)
     return sorted(tests, key=lambda t: (-kills.get(t, 0), cmap["seconds"].get(t, 1e9), t))
 

@@ -221,3 +221,14 @@ def test_a_chmod_alone_is_hashed_once_and_passes(proj, monkeypatch):
     st2.save()
     _no_manifest_reads(monkeypatch)
     assert _store(proj).damage(key) is None  # remembered with the new signature
+
+
+def test_a_signature_exactly_racy_ns_old_is_remembered_and_one_ns_younger_is_not(monkeypatch):
+    now = 1_800_000_000 * 10**9
+    monkeypatch.setattr(time, "time_ns", lambda: now)
+    c = CheckedArtifacts(None, RACY_NS)
+    edge = now - RACY_NS  # (size, mtime_ns, inode, ctime_ns) of one file
+    c.record("a" * 64, [(".", ("f",), [5, edge, 7, edge])], {})
+    c.record("b" * 64, [(".", ("f",), [5, edge + 1, 7, edge])], {})
+    c.record("c" * 64, [(".", ("f",), [5, edge, 7, edge + 1])], {})
+    assert set(c.table) == {"a" * 64}

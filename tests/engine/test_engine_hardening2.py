@@ -135,6 +135,14 @@ def test_a_manifest_file_list_entry_of_the_wrong_shape_is_a_problem(entry):
     assert manifest_problem(bad, "k") == "output 'd' has no file list"
 
 
+@pytest.mark.parametrize("files", [None, [], [["a", 3, "d"]], "a"])
+def test_a_manifest_file_list_that_is_not_a_mapping_is_a_problem(files):
+    from palmcast.engine.store import manifest_problem
+
+    m = {"key": "k", "outputs": {"d": {"type": "dir", "digest": "x", "files": files}}}
+    assert manifest_problem(m, "k") == "output 'd' has no file list"
+
+
 def test_a_file_replaced_by_a_symlink_to_the_same_bytes_is_not_reused(mini, tmp_path):
     f = _art(mini, "use") / "out"
     copy = tmp_path / "copy"
