@@ -111,6 +111,16 @@ def test_publish_checks_a_directory_output_for_files_the_manifest_lacks(mini):
     assert published_damage(store, key, "d", StatCache(None)) == f"{extra}: not in the manifest"
 
 
+def test_publish_checks_every_files_digest_through_the_stat_cache(mini):
+    from palmcast.engine.hashing import StatCache
+    from palmcast.engine.integrity import published_damage
+
+    store, key = Store(mini), _key(mini, "make")
+    f = store.path(key) / "d" / "sub" / "f2.txt"
+    _edit_in_place(f)  # same size and mtime: only the digest tells
+    assert published_damage(store, key, "d", StatCache(None)) == f"{f}: content differs from the manifest"
+
+
 def test_publish_reports_a_damaged_manifest_in_one_line(mini):
     from palmcast.engine.hashing import StatCache
     from palmcast.engine.integrity import published_damage
@@ -133,6 +143,15 @@ def test_a_manifest_file_list_entry_of_the_wrong_shape_is_a_problem(entry):
     bad = json.loads(json.dumps(good))
     bad["outputs"]["d"]["files"]["b"] = entry
     assert manifest_problem(bad, "k") == "output 'd' has no file list"
+
+
+@pytest.mark.parametrize("size", [None, "3", 3.0])
+def test_a_file_output_without_an_integer_size_is_a_problem(size):
+    from palmcast.engine.store import manifest_problem
+
+    o = {"type": "file", "digest": "x", **({} if size is None else {"size": size})}
+    assert manifest_problem({"key": "k", "outputs": {"f": {**o, "size": 3}}}, "k") is None
+    assert manifest_problem({"key": "k", "outputs": {"f": o}}, "k") == "output 'f' has no size"
 
 
 @pytest.mark.parametrize("files", [None, [], [["a", 3, "d"]], "a"])
