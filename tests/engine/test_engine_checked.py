@@ -232,3 +232,11 @@ def test_a_signature_exactly_racy_ns_old_is_remembered_and_one_ns_younger_is_not
     c.record("b" * 64, [(".", ("f",), [5, edge + 1, 7, edge])], {})
     c.record("c" * 64, [(".", ("f",), [5, edge, 7, edge + 1])], {})
     assert set(c.table) == {"a" * 64}
+
+
+@pytest.mark.parametrize("group", [[".", ("f",)], (".", ("f",), 1), (1, ("f",)), (".", ["f"])])
+def test_an_entry_whose_directory_group_has_the_wrong_shape_is_not_valid(group):
+    from palmcast.engine.checked import _valid
+
+    assert _valid((((".", ("f",)),), (b"",), {}))
+    assert not _valid(((group,), (b"",), {}))

@@ -121,6 +121,14 @@ def test_publish_checks_every_files_digest_through_the_stat_cache(mini):
     assert published_damage(store, key, "d", StatCache(None)) == f"{f}: content differs from the manifest"
 
 
+def test_publish_of_an_output_the_manifest_lacks_is_refused(mini):
+    from palmcast.engine.hashing import StatCache
+    from palmcast.engine.integrity import published_damage
+
+    store, key = Store(mini), _key(mini, "make")
+    assert published_damage(store, key, "e", StatCache(None)) == f"{store.path(key)}: the manifest has no output 'e'"
+
+
 def test_publish_reports_a_damaged_manifest_in_one_line(mini):
     from palmcast.engine.hashing import StatCache
     from palmcast.engine.integrity import published_damage

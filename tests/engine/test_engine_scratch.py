@@ -62,3 +62,20 @@ def test_gc_removes_the_stores_crash_leftovers_but_not_a_build_that_holds_its_lo
         code, out, err = cli(tmp_path, "gc")
     assert code == 0, err
     assert not left.exists() and (held / "sub" / "f").read_text() == "leftover"
+
+
+def test_gc_keeps_what_the_last_run_of_a_profile_used_and_not_the_run_before(tmp_path: Path) -> None:
+    from palmcast.engine.store import Store
+
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}}, "stages": {"s": {"outputs": ["out"]}}})
+    keys = []
+    for v in "12":  # two runs of one profile and settings; the code changed between them
+        write(tmp_path, "stages/s.py", f"def run(ctx):\n    ctx.outputs['out'].write_text('{v}')\n")
+        assert cli(tmp_path, "run", "-q")[0] == 0
+        keys.append(Store(tmp_path).latest("smoke")["s"]["key"])
+    first, second = keys
+    assert first != second
+    assert cli(tmp_path, "gc", "--keep-last", "2")[0] == 0 and Store(tmp_path).complete(first)
+    code, out, err = cli(tmp_path, "gc")  # --keep-last 1
+    assert code == 0, err
+    assert not Store(tmp_path).complete(first) and Store(tmp_path).complete(second)
