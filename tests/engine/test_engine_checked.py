@@ -240,3 +240,11 @@ def test_an_entry_whose_directory_group_has_the_wrong_shape_is_not_valid(group):
 
     assert _valid((((".", ("f",)),), (b"",), {}))
     assert not _valid(((group,), (b"",), {}))
+
+
+def test_metrics_that_are_not_plain_data_keep_no_entry():
+    c = CheckedArtifacts(None, RACY_NS)
+    old = time.time_ns() - 10 * RACY_NS
+    c.record("a" * 64, [(".", ("f",), [5, old, 7, old])], {"loss": 0.5})
+    c.record("b" * 64, [(".", ("f",), [5, old, 7, old])], {"loss": object()})
+    assert set(c.table) == {"a" * 64}

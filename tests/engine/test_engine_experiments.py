@@ -154,8 +154,10 @@ def test_gc_after_a_named_run_keeps_what_either_plan_needs(exp):
     for args in ((), ("--set", "leaf.k=2")):
         code, out, _ = cli(exp, "status", *args)
         assert "stale" not in out, out
+    assert (exp / "artifacts/latest/gone").is_dir()  # the named run's links to its outputs
     code, out, _ = cli(exp, "gc", "--forget", "gone")
     assert "removed 0 artifacts" not in out and not (exp / "artifacts/latest/gone.json").exists()
+    assert not (exp / "artifacts/latest/gone").exists()
     for args in ((), ("--set", "leaf.k=2")):
         assert "stale" not in cli(exp, "status", *args)[1]
 

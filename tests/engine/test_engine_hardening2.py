@@ -129,6 +129,20 @@ def test_publish_of_an_output_the_manifest_lacks_is_refused(mini):
     assert published_damage(store, key, "e", StatCache(None)) == f"{store.path(key)}: the manifest has no output 'e'"
 
 
+def test_publishing_a_directory_again_leaves_nothing_beside_it(tmp_path):
+    from palmcast.engine.hashing import StatCache
+    from palmcast.engine.publish import publish_output
+
+    dest = tmp_path / "reports" / "out"
+    for v in "12":
+        src = tmp_path / f"src{v}"
+        (src / "sub").mkdir(parents=True)
+        (src / "sub" / "f").write_text(v)
+        assert publish_output(src, dest, StatCache(None))
+    assert (dest / "sub" / "f").read_text() == "2"
+    assert sorted(p.name for p in dest.parent.iterdir()) == ["out"]  # no .out.*.old left
+
+
 def test_publish_reports_a_damaged_manifest_in_one_line(mini):
     from palmcast.engine.hashing import StatCache
     from palmcast.engine.integrity import published_damage

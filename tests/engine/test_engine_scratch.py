@@ -79,3 +79,15 @@ def test_gc_keeps_what_the_last_run_of_a_profile_used_and_not_the_run_before(tmp
     code, out, err = cli(tmp_path, "gc")  # --keep-last 1
     assert code == 0, err
     assert not Store(tmp_path).complete(first) and Store(tmp_path).complete(second)
+
+
+def test_gc_of_a_store_without_a_scratch_directory(tmp_path: Path) -> None:
+    import shutil
+
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}}, "stages": {"s": {"outputs": ["out"]}}})
+    write(tmp_path, "stages/s.py", "def run(ctx):\n    ctx.outputs['out'].write_text('x')\n")
+    assert cli(tmp_path, "run", "-q")[0] == 0
+    shutil.rmtree(tmp_path / "artifacts" / ".scratch", ignore_errors=True)
+    code, out, err = cli(tmp_path, "gc")
+    assert code == 0, err
+    assert "removed 0 artifacts and 0 orphaned scratch directories" in out
