@@ -61,7 +61,8 @@ GUARDS: dict[str, tuple[list[str] | None, list[str], str | None]] = {
         "hashing or treecache or in_place or damaged_caches"),
     "palmcast/engine/keys.py": (
         ["shard_key", "KeyMaker.external", "KeyMaker.closure", "KeyMaker.deps", "KeyMaker.key"],
-        ["test_engine_invalidation.py", "test_engine_spec_bounds.py", "test_engine_hardening2.py"], None),
+        ["test_engine_invalidation.py", "test_engine_spec_bounds.py", "test_engine_hardening2.py",
+         "test_engine_spec_errors.py"], None),
     "palmcast/engine/store.py": (
         ["manifest_problem", "_file_list", "_valid_latest", "Store.complete", "Store.damage", "Store.lock",
          "Store.clean_tmp", "Store.sweep_tmp", "Store.publish", "Store.latest", "Store.update_latest"],
