@@ -188,6 +188,18 @@ def test_a_stage_that_modifies_its_input_fails(tmp_path, how):
     assert "a" in built(rec) and "damaged" in rec["stages"]["a"]["reason"]
 
 
+def test_a_stage_that_chmods_its_external_input_is_no_modification(tmp_path):
+    # the ctime changed, the bytes are the recorded digest's: compared against the input's own digest
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}},
+                          "stages": {"b": {"entry": "stages/s.py", "inputs": {"x": "data/in.txt"}, "outputs": ["out"]}}})
+    write(tmp_path, "data/in.txt", "x")
+    write(tmp_path, "stages/s.py",
+          "import os\n\ndef run(ctx):\n    os.chmod(ctx.inputs['x'], 0o600)\n    ctx.outputs['out'].write_text('y')\n")
+    rec = run(tmp_path)
+    assert rec["_code"] == 0, rec["_err"]
+    assert rec["stages"]["b"]["action"] == "built"
+
+
 HELD = """
 import os, time
 from pathlib import Path
