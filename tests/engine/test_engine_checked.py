@@ -248,3 +248,11 @@ def test_metrics_that_are_not_plain_data_keep_no_entry():
     c.record("a" * 64, [(".", ("f",), [5, old, 7, old])], {"loss": 0.5})
     c.record("b" * 64, [(".", ("f",), [5, old, 7, old])], {"loss": object()})
     assert set(c.table) == {"a" * 64}
+
+
+def test_an_entry_with_fewer_signature_values_than_files_remembers_nothing():
+    from array import array
+
+    c = CheckedArtifacts(None, RACY_NS)
+    c.table["k" * 64] = (((".", ("f", "g")),), (array("q", [1, 2, 3, 4]).tobytes(),), {})
+    assert c.previous("k" * 64) == {}
