@@ -347,3 +347,28 @@ def test_a_sharded_stage_whose_merge_is_gone_reuses_its_complete_shards(proj):
     assert rec["_code"] == 0, rec["_err"]
     assert rec["stages"]["shardy"]["action"] == "built"
     assert counts(proj) == {"shardy#merge": 1}
+
+
+def test_a_merge_waits_for_its_shard_with_a_worker_free(tmp_path):
+    # -j 2 and one shard: a merge queued without the shard among its dependencies would take the
+    # free worker while the shard waits (up to 5 s) for it, and find no shard output
+    marker = tmp_path / "merge-started"
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}},
+                          "stages": {"a": {"entry": "stages/s.py", "shards": 1, "outputs": ["out"]}}})
+    write(tmp_path, "stages/s.py", f"""
+        import os, time
+
+        def run(ctx):
+            for _ in range(100):
+                if os.path.exists({str(marker)!r}):
+                    break
+                time.sleep(0.05)
+            ctx.outputs["out"].write_text("shard")
+
+        def merge(ctx):
+            open({str(marker)!r}, "w").close()
+            ctx.outputs["out"].write_text(ctx.shard_outputs[0]["out"].read_text())
+        """)
+    rec = run(tmp_path, "-j", "2")
+    assert rec["_code"] == 0, rec["_err"]
+    assert rec["stages"]["a"]["action"] == "built"
