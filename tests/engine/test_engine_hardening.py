@@ -372,3 +372,4 @@ def test_a_merge_waits_for_its_shard_with_a_worker_free(tmp_path):
     rec = run(tmp_path, "-j", "2")
     assert rec["_code"] == 0, rec["_err"]
     assert rec["stages"]["a"]["action"] == "built"
+

@@ -129,7 +129,8 @@ def test_publish_of_an_output_the_manifest_lacks_is_refused(mini):
     assert published_damage(store, key, "e", StatCache(None)) == f"{store.path(key)}: the manifest has no output 'e'"
 
 
-def test_publishing_a_directory_again_leaves_nothing_beside_it(tmp_path):
+@pytest.mark.parametrize("kind", ["dir", "file"])
+def test_publishing_again_leaves_nothing_beside_it(tmp_path, kind):
     from palmcast.engine.hashing import StatCache
     from palmcast.engine.publish import publish_output
 
@@ -138,8 +139,8 @@ def test_publishing_a_directory_again_leaves_nothing_beside_it(tmp_path):
         src = tmp_path / f"src{v}"
         (src / "sub").mkdir(parents=True)
         (src / "sub" / "f").write_text(v)
-        assert publish_output(src, dest, StatCache(None))
-    assert (dest / "sub" / "f").read_text() == "2"
+        assert publish_output(src if kind == "dir" else src / "sub" / "f", dest, StatCache(None))
+    assert (dest / "sub" / "f" if kind == "dir" else dest).read_text() == "2"
     assert sorted(p.name for p in dest.parent.iterdir()) == ["out"]  # no .out.*.old left
 
 

@@ -196,3 +196,16 @@ def test_a_run_cannot_write_its_lease_while_gc_collects(tmp_path):
     assert run.wait() == 0
     with leased_keys(store) as keys:
         assert keys == set()
+
+
+def test_a_run_leaves_no_descriptor_open(tmp_path):
+    from engine_helpers import cli, write, write_spec
+
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {"s": {"v": 1}}}},
+                          "stages": {"s": {"params": "s", "outputs": ["out"]}}})
+    write(tmp_path, "stages/s.py", "def run(ctx):\n    ctx.outputs['out'].write_text(str(ctx.params['v']))\n")
+    assert cli(tmp_path, "run", "-q")[0] == 0  # imports and caches opened once
+    before = sorted(os.listdir("/proc/self/fd"))
+    for v in (2, 3):
+        assert cli(tmp_path, "run", "-q", "--set", f"s.v={v}")[0] == 0
+    assert sorted(os.listdir("/proc/self/fd")) == before  # the lease's descriptor closed with it
