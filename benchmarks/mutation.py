@@ -362,8 +362,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.shuffle:
         random.Random(args.seed).shuffle(every)
     if args.rerun:
+        data = json.loads(args.rerun.read_text())
         old = {(r["module"], r["line"], r["op"], r["before"], r["after"])
-               for r in json.loads(args.rerun.read_text()) if r["outcome"] not in ("killed", "killed (timeout)")}
+               for r in (data["results"] if isinstance(data, dict) else data) if not killed(r)}
         every = [x for x in every if (x.module, x.line, x.op, x.before, x.after) in old]
     if args.list:
         for x in every:

@@ -91,3 +91,20 @@ def test_gc_of_a_store_without_a_scratch_directory(tmp_path: Path) -> None:
     code, out, err = cli(tmp_path, "gc")
     assert code == 0, err
     assert "removed 0 artifacts and 0 orphaned scratch directories" in out
+
+
+def test_gc_keeps_an_orphaned_scratch_directory_while_a_build_holds_its_lock(tmp_path: Path) -> None:
+    from palmcast.engine.store import Store
+
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}}, "stages": {"s": {"outputs": ["out"]}}})
+    write(tmp_path, "stages/s.py", "def run(ctx):\n    ctx.outputs['out'].write_text('x')\n")
+    assert cli(tmp_path, "run", "-q")[0] == 0
+    store = Store(tmp_path)
+    orphan = store.scratch("c" * 64)  # no plan builds key c*64: gc removes it unless a build holds it
+    (orphan / "resume.bin").write_text("state")
+    with store.lock("c" * 64).acquire(timeout=0):
+        assert cli(tmp_path, "gc")[0] == 0
+        assert (orphan / "resume.bin").read_text() == "state"
+    code, out, err = cli(tmp_path, "gc")
+    assert code == 0, err
+    assert not orphan.exists() and "1 orphaned scratch director" in out
