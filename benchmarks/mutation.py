@@ -222,8 +222,8 @@ def make_copy(dest: Path) -> None:
     some guard tests read the docs (test_engine_commands.py reads docs/engine.md's example)."""
     for rel in ("palmcast", "tests", "docs", "stages"):
         shutil.copytree(REPO / rel, dest / rel, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-    for rel in ("pyproject.toml", "pipeline.yaml"):
-        shutil.copy2(REPO / rel, dest / rel)
+    shutil.copy2(REPO / "pyproject.toml", dest / "pyproject.toml")  # not pipeline.yaml: a test's project
+    # below the copy would find it (test_engine_spec_errors.py::test_no_pipeline_file)
 
 
 def _clear_pyc(copy: Path, module: str) -> None:
@@ -250,7 +250,7 @@ def run_tests(copy: Path, targets: list[str], workers: int, timeout: float, extr
     env.pop("PALMCAST_TEST_KILL_AT", None)
     env.update(env_extra or {})
     cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "--timeout", str(int(timeout)),
-           "--basetemp", str(copy / ".pytest-tmp"),  # its own: never the shared /tmp/pytest-of-<user>
+           "--basetemp", f"{copy}-pytest",  # its own (never the shared /tmp/pytest-of-<user>), outside the copy
            *(["-n", str(workers)] if workers > 1 else []), *(["-k", select] if select else []), *extra, *targets]
     t = time.monotonic()
     try:
