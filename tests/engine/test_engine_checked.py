@@ -113,6 +113,7 @@ def test_wrong_shaped_entry_falls_back_to_the_full_check():
     c.table["k" * 64] = ("not", "an entry")
     assert not c.passes("/nonexistent", "k" * 64)
     c.prefetch("/nonexistent", ["k" * 64])
+    assert c.previous("k" * 64) == {}  # no remembered (inode, ctime) from a wrong-shaped entry
 
 
 def test_status_and_run_agree_through_the_cache(proj):
@@ -220,3 +221,38 @@ def test_a_chmod_alone_is_hashed_once_and_passes(proj, monkeypatch):
     st2.save()
     _no_manifest_reads(monkeypatch)
     assert _store(proj).damage(key) is None  # remembered with the new signature
+
+
+def test_a_signature_exactly_racy_ns_old_is_remembered_and_one_ns_younger_is_not(monkeypatch):
+    now = 1_800_000_000 * 10**9
+    monkeypatch.setattr(time, "time_ns", lambda: now)
+    c = CheckedArtifacts(None, RACY_NS)
+    edge = now - RACY_NS  # (size, mtime_ns, inode, ctime_ns) of one file
+    c.record("a" * 64, [(".", ("f",), [5, edge, 7, edge])], {})
+    c.record("b" * 64, [(".", ("f",), [5, edge + 1, 7, edge])], {})
+    c.record("c" * 64, [(".", ("f",), [5, edge, 7, edge + 1])], {})
+    assert set(c.table) == {"a" * 64}
+
+
+@pytest.mark.parametrize("group", [[".", ("f",)], (".", ("f",), 1), (1, ("f",)), (".", ["f"])])
+def test_an_entry_whose_directory_group_has_the_wrong_shape_is_not_valid(group):
+    from palmcast.engine.checked import _valid
+
+    assert _valid((((".", ("f",)),), (b"",), {}))
+    assert not _valid(((group,), (b"",), {}))
+
+
+def test_metrics_that_are_not_plain_data_keep_no_entry():
+    c = CheckedArtifacts(None, RACY_NS)
+    old = time.time_ns() - 10 * RACY_NS
+    c.record("a" * 64, [(".", ("f",), [5, old, 7, old])], {"loss": 0.5})
+    c.record("b" * 64, [(".", ("f",), [5, old, 7, old])], {"loss": object()})
+    assert set(c.table) == {"a" * 64}
+
+
+def test_an_entry_with_fewer_signature_values_than_files_remembers_nothing():
+    from array import array
+
+    c = CheckedArtifacts(None, RACY_NS)
+    c.table["k" * 64] = (((".", ("f", "g")),), (array("q", [1, 2, 3, 4]).tobytes(),), {})
+    assert c.previous("k" * 64) == {}

@@ -10,7 +10,7 @@ import sys
 import time
 
 import pytest
-from engine_helpers import built, cli, env, run, write, write_spec
+from engine_helpers import built, cli, counts, env, run, write, write_spec
 
 from palmcast.engine.hashing import RACY_NS
 from palmcast.engine.store import Store
@@ -188,6 +188,18 @@ def test_a_stage_that_modifies_its_input_fails(tmp_path, how):
     assert "a" in built(rec) and "damaged" in rec["stages"]["a"]["reason"]
 
 
+def test_a_stage_that_chmods_its_external_input_is_no_modification(tmp_path):
+    # the ctime changed, the bytes are the recorded digest's: compared against the input's own digest
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}},
+                          "stages": {"b": {"entry": "stages/s.py", "inputs": {"x": "data/in.txt"}, "outputs": ["out"]}}})
+    write(tmp_path, "data/in.txt", "x")
+    write(tmp_path, "stages/s.py",
+          "import os\n\ndef run(ctx):\n    os.chmod(ctx.inputs['x'], 0o600)\n    ctx.outputs['out'].write_text('y')\n")
+    rec = run(tmp_path)
+    assert rec["_code"] == 0, rec["_err"]
+    assert rec["stages"]["b"]["action"] == "built"
+
+
 HELD = """
 import os, time
 from pathlib import Path
@@ -323,3 +335,41 @@ def test_gc_removes_nothing_while_a_live_runs_lease_is_unreadable(proj):
         lease.unlink()
     code, out, err = cli(proj, "gc", "--forget", "smoke+*")
     assert code == 0 and "removed 0 artifacts" not in out and len(Store(proj).keys()) < len(before), out + err
+
+
+def test_a_sharded_stage_whose_merge_is_gone_reuses_its_complete_shards(proj):
+    # a run killed after the shards and before the merge leaves this state: only the merge reruns
+    store = Store(proj)
+    key = store.latest("smoke")["shardy"]["key"]
+    with store.lock(key):
+        store.remove(key)
+    rec = run(proj)
+    assert rec["_code"] == 0, rec["_err"]
+    assert rec["stages"]["shardy"]["action"] == "built"
+    assert counts(proj) == {"shardy#merge": 1}
+
+
+def test_a_merge_waits_for_its_shard_with_a_worker_free(tmp_path):
+    # -j 2 and one shard: a merge queued without the shard among its dependencies would take the
+    # free worker while the shard waits (up to 5 s) for it, and find no shard output
+    marker = tmp_path / "merge-started"
+    write_spec(tmp_path, {"profiles": {"smoke": {"params": {}}},
+                          "stages": {"a": {"entry": "stages/s.py", "shards": 1, "outputs": ["out"]}}})
+    write(tmp_path, "stages/s.py", f"""
+        import os, time
+
+        def run(ctx):
+            for _ in range(100):
+                if os.path.exists({str(marker)!r}):
+                    break
+                time.sleep(0.05)
+            ctx.outputs["out"].write_text("shard")
+
+        def merge(ctx):
+            open({str(marker)!r}, "w").close()
+            ctx.outputs["out"].write_text(ctx.shard_outputs[0]["out"].read_text())
+        """)
+    rec = run(tmp_path, "-j", "2")
+    assert rec["_code"] == 0, rec["_err"]
+    assert rec["stages"]["a"]["action"] == "built"
+

@@ -82,6 +82,7 @@ def test_an_edit_with_size_and_mtime_restored_before_any_check_is_not_reused(min
     assert str(f) in rec["stages"]["make"]["reason"]  # one line saying which file and why
     assert (mini / "reports/smoke/out.txt").read_text() == clean
     assert cli(mini, "verify")[0] == 0
+    assert not list((Store(mini).base / ".tmp").glob("*.old"))  # the damaged artifact it replaced is gone
 
 
 @pytest.mark.parametrize("where", ["d", "d/sub", ""])
@@ -94,6 +95,94 @@ def test_an_extra_file_inside_an_artifact_is_seen_and_rebuilt(mini, where):
     rec = run(mini)
     assert rec["stages"]["make"]["action"] == "built" and f"{extra}: not in the manifest" in rec["stages"]["make"]["reason"]
     assert cli(mini, "verify")[0] == 0  # on main verify kept reporting it after every run
+
+
+def test_publish_checks_a_directory_output_for_files_the_manifest_lacks(mini):
+    # The check before a copy out of the store, on its own: the store's damage check would see the
+    # extra file first in a run, so only this reaches integrity.published_damage's listing
+    from palmcast.engine.hashing import StatCache
+    from palmcast.engine.integrity import published_damage
+
+    store, key = Store(mini), _key(mini, "make")
+    assert published_damage(store, key, "d", StatCache(None)) is None
+    extra = store.path(key) / "d" / "sub" / "extra"
+    os.chmod(extra.parent, 0o755)
+    extra.write_text("zz\n")
+    assert published_damage(store, key, "d", StatCache(None)) == f"{extra}: not in the manifest"
+
+
+def test_publish_checks_every_files_digest_through_the_stat_cache(mini):
+    from palmcast.engine.hashing import StatCache
+    from palmcast.engine.integrity import published_damage
+
+    store, key = Store(mini), _key(mini, "make")
+    f = store.path(key) / "d" / "sub" / "f2.txt"
+    _edit_in_place(f)  # same size and mtime: only the digest tells
+    assert published_damage(store, key, "d", StatCache(None)) == f"{f}: content differs from the manifest"
+
+
+def test_publish_of_an_output_the_manifest_lacks_is_refused(mini):
+    from palmcast.engine.hashing import StatCache
+    from palmcast.engine.integrity import published_damage
+
+    store, key = Store(mini), _key(mini, "make")
+    assert published_damage(store, key, "e", StatCache(None)) == f"{store.path(key)}: the manifest has no output 'e'"
+
+
+@pytest.mark.parametrize("kind", ["dir", "file"])
+def test_publishing_again_leaves_nothing_beside_it(tmp_path, kind):
+    from palmcast.engine.hashing import StatCache
+    from palmcast.engine.publish import publish_output
+
+    dest = tmp_path / "reports" / "out"
+    for v in "12":
+        src = tmp_path / f"src{v}"
+        (src / "sub").mkdir(parents=True)
+        (src / "sub" / "f").write_text(v)
+        assert publish_output(src if kind == "dir" else src / "sub" / "f", dest, StatCache(None))
+    assert (dest / "sub" / "f" if kind == "dir" else dest).read_text() == "2"
+    assert sorted(p.name for p in dest.parent.iterdir()) == ["out"]  # no .out.*.old left
+
+
+def test_publish_reports_a_damaged_manifest_in_one_line(mini):
+    from palmcast.engine.hashing import StatCache
+    from palmcast.engine.integrity import published_damage
+
+    store, key = Store(mini), _key(mini, "make")
+    m = store.path(key) / "manifest.json"
+    os.chmod(m.parent, 0o755)
+    os.chmod(m, 0o644)
+    m.write_text("{not json")
+    problem = published_damage(store, key, "d", StatCache(None))
+    assert problem is not None and problem.startswith(f"{m}: corrupt manifest (") and "; " not in problem
+
+
+@pytest.mark.parametrize("entry", [[3], [3, "d", 0], ["3", "d"], [3, 4], (3, "d"), "3d"])
+def test_a_manifest_file_list_entry_of_the_wrong_shape_is_a_problem(entry):
+    from palmcast.engine.store import manifest_problem
+
+    good = {"key": "k", "outputs": {"d": {"type": "dir", "digest": "x", "files": {"a": [3, "d"]}}}}
+    assert manifest_problem(good, "k") is None
+    bad = json.loads(json.dumps(good))
+    bad["outputs"]["d"]["files"]["b"] = entry
+    assert manifest_problem(bad, "k") == "output 'd' has no file list"
+
+
+@pytest.mark.parametrize("size", [None, "3", 3.0])
+def test_a_file_output_without_an_integer_size_is_a_problem(size):
+    from palmcast.engine.store import manifest_problem
+
+    o = {"type": "file", "digest": "x", **({} if size is None else {"size": size})}
+    assert manifest_problem({"key": "k", "outputs": {"f": {**o, "size": 3}}}, "k") is None
+    assert manifest_problem({"key": "k", "outputs": {"f": o}}, "k") == "output 'f' has no size"
+
+
+@pytest.mark.parametrize("files", [None, [], [["a", 3, "d"]], "a"])
+def test_a_manifest_file_list_that_is_not_a_mapping_is_a_problem(files):
+    from palmcast.engine.store import manifest_problem
+
+    m = {"key": "k", "outputs": {"d": {"type": "dir", "digest": "x", "files": files}}}
+    assert manifest_problem(m, "k") == "output 'd' has no file list"
 
 
 def test_a_file_replaced_by_a_symlink_to_the_same_bytes_is_not_reused(mini, tmp_path):
